@@ -1,0 +1,167 @@
+"""Guards and transitions of the hybrid system (MODEL.md §5, §6).
+
+Guard vector (an event fires when a guard goes from > 0 to <= 0 inside a step):
+
+====  =================================================================================
+0, 1  contact of the free wheel L, R: off -> on when max(k(z + eps), eps_F - F) <= 0 (touch-down
+      z = 0 with F = -k z - c zdot > 0); on -> off when min(-k z, F) <= 0 (force back to 0)
+2, 3  lift-off of the rolling wheel L, R: N <= 0
+4     overturn: alpha_over - |alpha| <= 0
+5     jackknife: psi_max - |chi| <= 0
+====  =================================================================================
+
+Capture (a resting free wheel becoming a rolling one) and the stability test are decided at the
+end of each step (see `stepper`).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..model.contact import wheel_kinematics
+from ..model.energy import mechanical
+from ..model.geometry import heading, roll_angle
+from ..model.states import LEFT, RIGHT, evaluate
+from ..model.transitions import to_B, to_N, to_one_wheel
+from ..outcomes import (FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B, STATE_L,
+                        STATE_N, STATE_R)
+
+N_GUARDS = 6
+EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
+EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
+
+# rolling wheels (L, R) of each state, in STATES order B, L, R, N
+ROLLING = jnp.array([[True, True], [True, False], [False, True], [False, False]])
+
+
+class Disc(NamedTuple):
+    """Discrete part of the hybrid state and the per-trajectory diagnostics."""
+    mode: jnp.ndarray          # int32 state index (B, L, R, N)
+    flags: jnp.ndarray         # (2,) bool: free wheel's contact element engaged
+    clock: jnp.ndarray         # (2,) dwell clock of each wheel (capture rule)
+    since_lo: jnp.ndarray      # (2,) time since the wheel's own lift-off
+    status: jnp.ndarray        # int32 outcome code, RUNNING while undecided
+    t_out: jnp.ndarray         # time of the outcome
+    side: jnp.ndarray          # int32 overturn side (+1 left up, -1 right up)
+    impacts: jnp.ndarray       # (2,) int32
+    liftoffs: jnp.ndarray      # int32
+    captures: jnp.ndarray      # int32
+    energy_jumps: jnp.ndarray  # J, signed sum of energy changes at captures / instant switches
+
+
+class Observed(NamedTuple):
+    z: jnp.ndarray       # (2,)
+    zdot: jnp.ndarray    # (2,)
+    F_raw: jnp.ndarray   # (2,)
+    chi: jnp.ndarray
+    alpha: jnp.ndarray
+
+
+def observe(p, der, Q, omega) -> Observed:
+    wl = wheel_kinematics(p, der, Q, omega, der.rho_L)
+    wr = wheel_kinematics(p, der, Q, omega, der.rho_R)
+    z = jnp.stack([wl.z, wr.z])
+    return Observed(z, jnp.stack([wl.zdot, wr.zdot]), jnp.stack([wl.F_raw, wr.F_raw]),
+                    heading(Q), roll_angle(wl.z, wr.z, p.b))
+
+
+def ground_force(mode, flags, ev, ob):
+    """Vertical ground force on each wheel: N if rolling, the spring–damper force if free."""
+    rolling = ROLLING[mode]
+    return jnp.where(rolling, ev.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
+
+
+def guards(p, mode, flags, N, ob):
+    """Guard vector (see the module docstring); N = normal forces of the rolling wheels."""
+    rolling = ROLLING[mode]
+    g_on = jnp.maximum(p.k * (ob.z + EPS_Z), EPS_F - ob.F_raw)
+    g_off = jnp.minimum(-p.k * ob.z, ob.F_raw)
+    g_contact = jnp.where(rolling, 1.0, jnp.where(flags, g_off, g_on))
+    g_lift = jnp.where(rolling, N, 1.0)
+    return jnp.concatenate([g_contact, g_lift,
+                            jnp.stack([p.alpha_over - jnp.abs(ob.alpha),
+                                       p.psi_max - jnp.abs(ob.chi)])])
+
+
+def map_state(p, der, target, Q, omega):
+    """Coordinates of pose (Q, omega) in state `target` (with the projections of MODEL.md §5)."""
+    return jax.lax.switch(target, (
+        lambda: to_B(p, der, Q, omega),
+        lambda: to_one_wheel(p, der, LEFT, Q, omega),
+        lambda: to_one_wheel(p, der, RIGHT, Q, omega),
+        lambda: to_N(Q, omega)))
+
+
+def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
+    """Apply the events in `mask` (guards that fired) and the captures in `ready`.
+
+    Returns the new discrete state and coordinates.  Branchless: every candidate is computed
+    and the result selected.
+    """
+    mode = d.mode
+    rolling = ROLLING[mode]
+    flight = jnp.asarray(p.flight, dtype=bool)
+    # 1. contact element of free wheels switches on/off; an engagement faster than v_capture
+    #    is an impact
+    toggle = mask[0:2] & ~rolling
+    engage = toggle & ~d.flags
+    impacts = d.impacts + (engage & (jnp.abs(ob.zdot) > p.v_capture)).astype(jnp.int32)
+    flags = d.flags ^ toggle
+    # 2. lift-off of rolling wheels
+    lo = mask[2:4] & rolling
+    lo_any = lo[0] | lo[1]
+    # lift-off target; three-state variant: an entry into N captures the other wheel at once
+    other_engaged = jnp.where(mode == STATE_L, flags[RIGHT], flags[LEFT])
+    from_one = jnp.where(flight, STATE_N, jnp.where(mode == STATE_L, STATE_R, STATE_L))
+    t_lo = jnp.select(
+        [mode == STATE_B, (mode == STATE_L) | (mode == STATE_R)],
+        [jnp.where(lo[0] & lo[1], STATE_N, jnp.where(lo[0], STATE_R, STATE_L)), from_one],
+        STATE_N)
+    instant = lo_any & ~flight & (mode != STATE_B)
+    excluded = lo_any & ~flight & ((mode == STATE_B) & lo[0] & lo[1]
+                                    | instant & ~other_engaged)
+    # 3. capture of resting free wheels (only at step ends; lift-off has priority)
+    rd = ready & ~rolling & ~lo_any
+    t_cap = jnp.select(
+        [mode == STATE_N],
+        [jnp.where(rd[0] & rd[1], STATE_B, jnp.where(rd[0], STATE_L, STATE_R))],
+        STATE_B)
+    cap_any = rd[0] | rd[1]
+    target = jnp.where(lo_any, t_lo, jnp.where(cap_any, t_cap, mode))
+    # wheels that become rolling: captured ones, or the other wheel of an instant switch
+    becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
+    # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi)
+    mapped = map_state(p, der, target, ev.Q, ev.omega)
+    x_new = jnp.where(target == mode, x, jnp.where(mode == STATE_B, x, mapped))
+    flags_new = flags & ~ROLLING[target]
+    ev_new = evaluate(target, p, der, x_new, flags_new)
+    # a capture (or instant switch) needs a positive normal force at the captured wheel(s)
+    ok = jnp.all(jnp.where(becomes_rolling, ev_new.N > 0, True))
+    projecting = (cap_any & ~lo_any) | instant
+    refused = projecting & ~ok
+    excluded = excluded | (instant & ~ok)
+    keep = refused & ~instant | excluded   # refused capture: nothing changes but the clocks
+    target = jnp.where(keep, mode, target)
+    x_new = jnp.where(keep, x, x_new)
+    flags_new = jnp.where(keep, flags, flags_new)
+    accepted = projecting & ~keep
+    ob_new = observe(p, der, ev_new.Q, ev_new.omega)
+    e_old = mechanical(p, der, ev.Q, ev.omega, ob.z, flags)
+    e_new = mechanical(p, der, ev_new.Q, ev_new.omega, ob_new.z, flags_new)
+    energy_jumps = d.energy_jumps + jnp.where(accepted, e_new - e_old, 0.0)
+    clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
+    since_lo = jnp.where(lo, 0.0, d.since_lo)
+    # 5. outcomes
+    over, jack = mask[4], mask[5]
+    status = jnp.select([d.status != RUNNING, over, jack, excluded],
+                        [d.status, OVERTURNED, JACKKNIFED, FLIGHT_EXCLUDED], RUNNING)
+    decided_now = (d.status == RUNNING) & (status != RUNNING)
+    side = jnp.where(decided_now & over, jnp.where(ob.alpha > 0, 1, -1), d.side)
+    t_out = jnp.where(decided_now, t_now, d.t_out)
+    new = Disc(target.astype(jnp.int32), flags_new, clock, since_lo, status.astype(jnp.int32),
+               t_out, side.astype(jnp.int32), impacts,
+               d.liftoffs + jnp.sum(lo).astype(jnp.int32),
+               d.captures + accepted.astype(jnp.int32), energy_jumps)
+    return new, x_new

@@ -1,0 +1,34 @@
+"""Classical fixed-step RK4 over the state selected with lax.switch, discrete state frozen.
+
+The four stages run as a `lax.scan` over the stage coefficients, so the (four-branch) switch
+appears once in the compiled program instead of four times: compile time is dominated by the
+number of RHS call sites.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..model.states import evaluate
+
+_C = jnp.array([0.0, 0.5, 0.5, 1.0])   # stage offsets
+_W = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+
+def rk4(p, der, mode, flags, x, h):
+    """One RK4 step of size h (h may be 0: identity). Returns (x_new, StateEval at x)."""
+    def stage(carry, cw):
+        k_prev, acc = carry
+        c, w = cw
+        ev = evaluate(mode, p, der, x + c * h * k_prev, flags)
+        return (ev.dx, acc + w * ev.dx), ev
+
+    (_, acc), evs = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)), (_C, _W))
+    return x + h * acc, jax.tree_util.tree_map(lambda a: a[0], evs)
+
+
+def hermite(x0, f0, x1, f1, h, s):
+    """Cubic Hermite interpolant of one step at fraction s in [0, 1] (dense output)."""
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * x0 + (s3 - 2 * s2 + s) * h * f0
+            + (-2 * s3 + 3 * s2) * x1 + (s3 - s2) * h * f1)

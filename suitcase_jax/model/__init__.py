@@ -1,0 +1,1 @@
+"""The model: parameters, geometry, the four motion states, contact and transitions."""

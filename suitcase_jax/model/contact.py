@@ -1,0 +1,51 @@
+"""Contact element of a free wheel (MODEL.md §3): vertical spring–damper and side friction.
+
+The spring–damper acts while the wheel's contact flag is on; the integrator switches the flag
+at the located instants where the wheel touches down (z = 0) or where the force returns to zero
+(MODEL.md's F = max(0, -k z - c ż) while z < 0).  Inside a step the flag is frozen and the force
+is the smooth (unclipped) law, so RK4 sees a smooth right-hand side between events.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .geometry import EX, EZ
+
+
+class WheelKinematics(NamedTuple):
+    rho: jnp.ndarray     # (3,) world vector A -> wheel
+    z: jnp.ndarray       # height above the ground
+    zdot: jnp.ndarray    # vertical velocity
+    slip: jnp.ndarray    # velocity along the axle direction y (ground frame)
+    F_raw: jnp.ndarray   # -k z - c zdot, the spring-damper law before clipping
+
+
+def wheel_kinematics(p, der, Q, omega, rho_ref) -> WheelKinematics:
+    rho = Q @ rho_ref
+    vel = p.v * EX + jnp.cross(omega, rho)     # ground-frame velocity of the wheel point
+    z = p.h + rho[2]
+    zdot = vel[2]
+    slip = vel @ Q[:, 1]
+    return WheelKinematics(rho, z, zdot, slip, -p.k * z - der.c * zdot)
+
+
+def free_wheel_moment(p, der, Q, omega, rho_ref, active):
+    """Moment about A of a free wheel's contact force, and the wheel's kinematics.
+
+    Force = F e_z - mu F sat(slip / v_slip) y with F = -k z - c zdot while `active`, else 0.
+    """
+    w = wheel_kinematics(p, der, Q, omega, rho_ref)
+    F = jnp.where(active, w.F_raw, 0.0)
+    lateral = -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)
+    force = F * EZ + lateral * Q[:, 1]
+    return jnp.cross(w.rho, force), w
+
+
+def contact_power(p, der, w: WheelKinematics, active):
+    """Dissipated power of an active contact: damper c zdot^2 and friction mu F |slip| sat."""
+    F = jnp.where(active, w.F_raw, 0.0)
+    damper = jnp.where(active, der.c * w.zdot**2, 0.0)
+    friction = p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0) * w.slip
+    return damper, friction

@@ -1,0 +1,60 @@
+"""Quantities derived once per trajectory from `Params` (MODEL.md §1–§3).
+
+`derive` is a pure JAX function of the parameter pytree: it is evaluated once per lane (inside
+`vmap` for batches) and the result is carried, constant, through the integration.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .params import Params
+
+
+class Derived(NamedTuple):
+    d: jnp.ndarray        # horizontal distance A -> axle, sqrt(l^2 - h^2)
+    rho_L: jnp.ndarray    # (3,) reference vector A -> left wheel
+    rho_R: jnp.ndarray    # (3,) reference vector A -> right wheel
+    rho_C: jnp.ndarray    # (3,) reference vector A -> centre of mass
+    a_L: jnp.ndarray      # (3,) unit rotation axis of state L, -rho_L/|rho_L|
+    a_R: jnp.ndarray      # (3,) unit rotation axis of state R
+    J: jnp.ndarray        # (3,) principal moments about C (axle, length, normal)
+    I_A: jnp.ndarray      # (3,3) reference inertia tensor about A
+    m_eff: jnp.ndarray    # effective vertical mass of the free wheel in state L
+    c: jnp.ndarray        # contact damping coefficient actually used
+    gvec: jnp.ndarray     # (3,) gravity vector (0, 0, -g)
+
+
+def box_inertia(l, b, f, m):
+    """Homogeneous box of length l, width 2b, depth 2f about its centre (MODEL.md §2)."""
+    return (m * (l**2 + 4 * f**2) / 12, m * (4 * b**2 + 4 * f**2) / 12, m * (l**2 + 4 * b**2) / 12)
+
+
+def derive(p: Params) -> Derived:
+    l, h, b, e, f, m = (jnp.asarray(getattr(p, n), dtype=jnp.float64) for n in "lhbefm")
+    d = jnp.sqrt(l**2 - h**2)
+    zero = jnp.zeros_like(d)
+    rho_W = jnp.stack([-d, zero, -h])
+    rho_L = jnp.stack([-d, b + zero, -h])
+    rho_R = jnp.stack([-d, -b + zero, -h])
+    u = jnp.stack([d, zero, h]) / l
+    n = jnp.stack([-h, zero, d]) / l
+    rho_C = rho_W + e * u + f * n
+    a_L = -rho_L / jnp.linalg.norm(rho_L)
+    a_R = -rho_R / jnp.linalg.norm(rho_R)
+    box = box_inertia(l, b, f, m)
+    given = (p.J_axle, p.J_length, p.J_normal)
+    J = jnp.stack([jnp.where(jnp.isnan(jnp.asarray(gv, dtype=jnp.float64)), bx, gv)
+                   for gv, bx in zip(given, box)])
+    ey = jnp.array([0.0, 1.0, 0.0])
+    frame = jnp.stack([ey + 0 * u, u, n], axis=1)  # columns: principal axes in the body
+    J_body = frame @ jnp.diag(J) @ frame.T
+    I_A = J_body + m * (jnp.dot(rho_C, rho_C) * jnp.eye(3) - jnp.outer(rho_C, rho_C))
+    arm = jnp.cross(a_L, rho_R)[2]
+    m_eff = (a_L @ I_A @ a_L) / arm**2
+    k = jnp.asarray(p.k, dtype=jnp.float64)
+    c_given = jnp.asarray(p.c, dtype=jnp.float64)
+    c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
+    gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
+    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, m_eff, c, gvec)

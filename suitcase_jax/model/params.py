@@ -1,0 +1,185 @@
+"""Model parameters (MODEL.md §1–§6) as a validated, batchable JAX pytree.
+
+`Params` holds every physical, contact, capture, outcome and integration setting.  It is a
+frozen dataclass registered as a pytree: every field is a leaf, so any of them can be given as
+an array and batched with `jax.vmap` (the sweep engine does exactly that).  Validation runs on
+construction for concrete values (Python or NumPy numbers/arrays) and names the offending field
+and value; leaves that are JAX tracers (inside `jit`/`vmap`) are not validated again.
+
+Optional fields (`c`, `J_axle`, `J_length`, `J_normal`) use NaN for "derive the default"
+(damping from the ratio ζ, inertia from the box formula), so that a batch may mix given and
+derived values.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import numpy as np
+
+# Field name -> (default, unit, description).  The order is the pytree leaf order.
+FIELDS: dict[str, tuple[Any, str, str]] = {
+    # geometry (m) and mass (kg); defaults: the paper's Fig. 3 suitcase
+    "l": (0.58, "m", "length from the axle midpoint to the towing point A"),
+    "h": (0.553, "m", "height of the towing point A above the ground"),
+    "b": (0.16, "m", "half track: distance of each wheel from the axle midpoint"),
+    "e": (0.3, "m", "centre of mass: distance from the axle along the suitcase length"),
+    "f": (0.1, "m", "centre of mass: offset normal to the A-L-R plane, away from the ground"),
+    "m": (5.0, "kg", "mass"),
+    "J_axle": (math.nan, "kg m2", "moment of inertia about C, axle axis (NaN: box formula)"),
+    "J_length": (math.nan, "kg m2", "moment of inertia about C, length axis (NaN: box formula)"),
+    "J_normal": (math.nan, "kg m2", "moment of inertia about C, normal axis (NaN: box formula)"),
+    "v": (1.0, "m/s", "towing speed"),
+    "g": (9.81, "m/s2", "gravitational acceleration"),
+    # contact element
+    "k": (2.0e4, "N/m", "contact spring stiffness"),
+    "zeta": (0.5, "1", "contact damping ratio (used when c is NaN)"),
+    "c": (math.nan, "N s/m", "contact damping coefficient (NaN: from zeta)"),
+    "mu": (0.8, "1", "side friction coefficient of a free wheel in compliant contact"),
+    "v_slip": (0.1, "m/s", "regularisation speed of the side friction"),
+    # capture
+    "v_capture": (0.01, "m/s", "vertical speed below which a resting wheel may be captured"),
+    "z_capture": (1.0e-3, "m", "initial-condition tolerance of a wheel's height"),
+    "t_dwell": (0.05, "s", "time a wheel must rest on its spring before capture"),
+    # outcomes
+    "psi_stable": (1.0e-3, "rad", "fallback heading below which state B counts as stable"),
+    "alpha_over": (math.pi / 4, "rad", "roll angle counted as overturning"),
+    "psi_max": (math.pi / 2, "rad", "heading counted as jackknifing"),
+    # integration
+    "t_end": (20.0, "s", "simulated time limit"),
+    "dt": (1.0e-3, "s", "fixed RK4 step"),
+    "flight": (True, "1", "include the no-wheel state N (False: the paper's three-state variant)"),
+}
+
+FIELD_NAMES: tuple[str, ...] = tuple(FIELDS)
+OPTIONAL_NAN = ("J_axle", "J_length", "J_normal", "c")
+
+
+class ParamError(ValueError):
+    """A parameter value that the model refuses; the message names field and value."""
+
+
+def _is_concrete(x: Any) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _first_bad(name: str, value: Any, bad: np.ndarray, rule: str) -> None:
+    if np.any(bad):
+        arr = np.asarray(value, dtype=float)
+        shown = arr if arr.ndim == 0 else arr[np.nonzero(np.broadcast_to(bad, arr.shape))[0][0]]
+        raise ParamError(f"invalid parameter {name}={float(shown):g}: {rule}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """All parameters of MODEL.md with its defaults.  See `FIELDS` for units and meaning."""
+
+    l: Any = FIELDS["l"][0]
+    h: Any = FIELDS["h"][0]
+    b: Any = FIELDS["b"][0]
+    e: Any = FIELDS["e"][0]
+    f: Any = FIELDS["f"][0]
+    m: Any = FIELDS["m"][0]
+    J_axle: Any = FIELDS["J_axle"][0]
+    J_length: Any = FIELDS["J_length"][0]
+    J_normal: Any = FIELDS["J_normal"][0]
+    v: Any = FIELDS["v"][0]
+    g: Any = FIELDS["g"][0]
+    k: Any = FIELDS["k"][0]
+    zeta: Any = FIELDS["zeta"][0]
+    c: Any = FIELDS["c"][0]
+    mu: Any = FIELDS["mu"][0]
+    v_slip: Any = FIELDS["v_slip"][0]
+    v_capture: Any = FIELDS["v_capture"][0]
+    z_capture: Any = FIELDS["z_capture"][0]
+    t_dwell: Any = FIELDS["t_dwell"][0]
+    psi_stable: Any = FIELDS["psi_stable"][0]
+    alpha_over: Any = FIELDS["alpha_over"][0]
+    psi_max: Any = FIELDS["psi_max"][0]
+    t_end: Any = FIELDS["t_end"][0]
+    dt: Any = FIELDS["dt"][0]
+    flight: Any = FIELDS["flight"][0]
+
+    def __post_init__(self) -> None:
+        for name in FIELD_NAMES:
+            val = getattr(self, name)
+            if val is None and name in OPTIONAL_NAN:
+                object.__setattr__(self, name, math.nan)
+        if all(_is_concrete(getattr(self, n)) for n in FIELD_NAMES):
+            validate(self)
+
+    def replace(self, **changes: Any) -> "Params":
+        unknown = sorted(set(changes) - set(FIELD_NAMES))
+        if unknown:
+            raise ParamError(f"unknown parameter {unknown[0]!r}; known: {', '.join(FIELD_NAMES)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python view (floats/bools, or lists for batched fields)."""
+        out: dict[str, Any] = {}
+        for n in FIELD_NAMES:
+            a = np.asarray(getattr(self, n))
+            out[n] = a.tolist() if a.ndim else a.item()
+        return out
+
+    def resolved(self) -> dict[str, float]:
+        """The derived defaults made explicit (c from zeta, inertia from the box formula)."""
+        from .derived import derive  # local import: derived depends on this module
+
+        d = derive(self)
+        return {
+            **self.to_dict(),
+            "c": np.asarray(d.c).tolist(),
+            "J_axle": np.asarray(d.J[0]).tolist(),
+            "J_length": np.asarray(d.J[1]).tolist(),
+            "J_normal": np.asarray(d.J[2]).tolist(),
+        }
+
+
+def _flatten(p: Params):
+    return tuple(getattr(p, n) for n in FIELD_NAMES), None
+
+
+def _unflatten(_aux, leaves) -> Params:
+    obj = object.__new__(Params)
+    for n, v in zip(FIELD_NAMES, leaves):
+        object.__setattr__(obj, n, v)
+    return obj
+
+
+jax.tree_util.register_pytree_node(Params, _flatten, _unflatten)
+
+
+def validate(p: Params) -> None:
+    """Raise `ParamError` naming the first offending field/value (arrays checked elementwise)."""
+    a = {n: np.asarray(getattr(p, n), dtype=float) for n in FIELD_NAMES}
+    for n, x in a.items():
+        if n in OPTIONAL_NAN:
+            continue
+        _first_bad(n, x, ~np.isfinite(x), "must be a finite number")
+    for n in ("l", "h", "b", "m", "k", "g", "v_slip", "v_capture", "z_capture", "t_dwell",
+              "psi_stable", "alpha_over", "psi_max", "t_end", "dt"):
+        _first_bad(n, a[n], a[n] <= 0, "must be positive")
+    for n in ("v", "zeta", "mu"):
+        _first_bad(n, a[n], a[n] < 0, "must not be negative")
+    _first_bad("c", a["c"], a["c"] < 0, "damping must not be negative")
+    _first_bad("c", a["c"], np.isinf(a["c"]), "must be finite (or NaN to use zeta)")
+    l, h = np.broadcast_arrays(a["l"], a["h"])
+    _first_bad("h", h, h >= l, f"the towing height must be below the length l (need 0 < h < l)")
+    _first_bad("alpha_over", a["alpha_over"], a["alpha_over"] >= math.pi / 2, "must be below pi/2")
+    dt, t_end = np.broadcast_arrays(a["dt"], a["t_end"])
+    _first_bad("dt", dt, dt > t_end, "the step must not exceed t_end")
+    for n in ("J_axle", "J_length", "J_normal"):
+        _first_bad(n, a[n], a[n] <= 0, "inertia must be positive definite (moments > 0)")
+        _first_bad(n, a[n], np.isinf(a[n]), "must be finite (or NaN for the box formula)")
+    # triangle inequality of principal moments about C (physical inertia tensor)
+    from .derived import box_inertia
+
+    J = [np.where(np.isnan(a[n]), box, a[n]) for n, box in zip(
+        ("J_axle", "J_length", "J_normal"), box_inertia(a["l"], a["b"], a["f"], a["m"]))]
+    for i, n in enumerate(("J_axle", "J_length", "J_normal")):
+        others = J[(i + 1) % 3] + J[(i + 2) % 3]
+        _first_bad(n, J[i], J[i] > others * (1 + 1e-12),
+                   "principal moments must satisfy the triangle inequality")

@@ -1,0 +1,94 @@
+"""Maps between the coordinate sets of the motion states (MODEL.md §5).
+
+- `to_N`: any pose -> flight coordinates; exact (orientation and angular velocity preserved).
+- `to_one_wheel`: capture of one wheel (N -> L/R, and the three-state variant's instant switch):
+  the pose of the family Rz(psi) Rot(a, beta) nearest to Q (smallest rotation angle, i.e. the
+  largest trace of Q_new^T Q), and the angular velocity projected onto the admissible line
+  {psi_dot(beta, psi) e_z + Omega a_w} in the I_A metric (kinetic-energy projection).
+- `to_B`: capture into B keeps the heading; omega is then the single admissible point.
+- `one_wheel_start`: the initial condition (beta0, Omega0, heading chi0) of state L or R.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .geometry import EZ, heading, rot, rotz, matrix_to_zyx
+from .states import LEFT, one_wheel_axis, one_wheel_omega, one_wheel_pose
+
+NEWTON_ITERATIONS = 4
+
+
+def wrap(a):
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def to_N(Q, omega):
+    return jnp.concatenate([matrix_to_zyx(Q), omega])
+
+
+def to_B(p, der, Q, omega):
+    return jnp.zeros(6).at[1].set(heading(Q))
+
+
+def one_wheel_psi_from_heading(der, side, beta, chi):
+    """Coordinate psi of state L/R whose heading is chi at tilt beta (exact: Rz adds to chi)."""
+    _, a = one_wheel_axis(der, side)
+    return wrap(chi - heading(rot(a, beta)))
+
+
+def one_wheel_start(p, der, side, beta0, Omega0, chi0):
+    psi = one_wheel_psi_from_heading(der, side, beta0, chi0)
+    return jnp.zeros(6).at[0].set(beta0).at[1].set(psi).at[3].set(Omega0)
+
+
+def _beta_from_height(der, side, target):
+    """Tilt beta of state L/R at which the free wheel's reference vector has z = target."""
+    rho_free = der.rho_R if side == LEFT else der.rho_L
+    _, a = one_wheel_axis(der, side)
+    # (Rot(a, beta) rho)_z = A cos(beta) + B sin(beta) + C   (Rodrigues)
+    adot = a @ rho_free
+    A = rho_free[2] - a[2] * adot
+    B = jnp.cross(a, rho_free)[2]
+    C = a[2] * adot
+    r = jnp.hypot(A, B)
+    phi = jnp.arctan2(B, A)
+    delta = jnp.arccos(jnp.clip((target - C) / r, -1.0, 1.0))
+    b1, b2 = wrap(phi + delta), wrap(phi - delta)
+    return jnp.where(jnp.abs(b1) <= jnp.abs(b2), b1, b2)
+
+
+def nearest_one_wheel_pose(der, side, Q):
+    """(beta, psi) maximising trace(Q_new^T Q) over the one-wheel family (Newton, fixed count)."""
+    rho_free = der.rho_R if side == LEFT else der.rho_L
+    beta = _beta_from_height(der, side, (Q @ rho_free)[2])
+    _, a = one_wheel_axis(der, side)
+    psi = wrap(heading(Q) - heading(rot(a, beta)))
+    q = jnp.stack([beta, psi])
+
+    def score(q):
+        return jnp.trace(one_wheel_pose(der, side, q[0], q[1]).T @ Q)
+
+    grad = jax.grad(score)
+    hess = jax.hessian(score)
+
+    def newton(_, q):
+        H = hess(q)
+        # the maximum has a negative definite Hessian; guard the step against a bad start
+        dq = -jnp.linalg.solve(H - 1e-12 * jnp.eye(2), grad(q))
+        return q + jnp.clip(dq, -0.2, 0.2)
+
+    q = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, q)
+    return q[0], q[1]
+
+
+def to_one_wheel(p, der, side, Q, omega):
+    beta, psi = nearest_one_wheel_pose(der, side, Q)
+    Q_new = one_wheel_pose(der, side, beta, psi)
+    _, a = one_wheel_axis(der, side)
+    a_w = rotz(psi) @ a
+    _, psid = one_wheel_omega(p, der, side, beta, psi, 0.0)
+    I_A = Q_new @ der.I_A @ Q_new.T
+    Omega = (a_w @ I_A @ (omega - psid * EZ)) / (a_w @ I_A @ a_w)
+    return jnp.zeros(6).at[0].set(beta).at[1].set(psi).at[3].set(Omega)
+

@@ -1,0 +1,122 @@
+"""One trajectory, with its time histories — the batch engine's compiled chunk on one lane."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from .batch import chunk_fn, prepare, results_from_carry
+from .model.params import FIELD_NAMES, Params, ParamError
+from .outcomes import OUTCOMES, RUNNING, SIDES, STATES, STATE_L, STATE_R
+
+HISTORY_KEYS = ("t", "state", "beta", "omega", "psi", "chi", "z_L", "z_R", "N_L", "N_R", "alpha")
+
+
+@dataclasses.dataclass
+class SimResult:
+    outcome: str
+    overturn_side: int
+    t_outcome: float
+    impacts_L: int
+    impacts_R: int
+    liftoffs: int
+    max_roll: float
+    max_heading: float
+    captures: int
+    energy_jumps: float
+    time_in_state: dict[str, float]
+    final_state: str
+    params: dict[str, Any]
+    initial: dict[str, Any]
+    history: dict[str, np.ndarray] | None = None
+
+    @property
+    def impacts(self) -> dict[str, int]:
+        return {"L": self.impacts_L, "R": self.impacts_R}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (everything but the history)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if f.name != "history"}
+        out["overturn_side_name"] = SIDES[self.overturn_side]
+        out["t_outcome"] = None if math.isnan(self.t_outcome) else self.t_outcome
+        return out
+
+    def __str__(self) -> str:
+        t = "-" if math.isnan(self.t_outcome) else f"{self.t_outcome:.4f} s"
+        side = f" ({SIDES[self.overturn_side]})" if self.outcome == "overturned" else ""
+        tis = ", ".join(f"{k} {v:.3f} s" for k, v in self.time_in_state.items())
+        return (f"outcome: {self.outcome}{side} at {t}\n"
+                f"impacts: L {self.impacts_L}, R {self.impacts_R}; lift-offs: {self.liftoffs}; "
+                f"captures: {self.captures} (energy change {self.energy_jumps:+.4f} J)\n"
+                f"max |roll| {math.degrees(self.max_roll):.2f} deg, "
+                f"max |heading| {math.degrees(self.max_heading):.2f} deg\n"
+                f"time in state: {tis}; final state {self.final_state}")
+
+
+def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
+             omega0: float = 0.0, psi0: float = 0.0, record: bool = True,
+             chunk_steps: int = 500, **overrides: Any) -> SimResult:
+    """Simulate one trajectory from (beta0, omega0, heading psi0) in state `mode`.
+
+    Extra keyword arguments override fields of `params` (e.g. ``simulate(v=1.5)``).
+    Uses exactly the compiled chunk of the batch engine (one lane).
+    """
+    params = Params() if params is None else params
+    if overrides:
+        params = params.replace(**overrides)
+    for name, val in (("beta0", beta0), ("omega0", omega0), ("psi0", psi0)):
+        if np.ndim(val) != 0:
+            raise ParamError(f"initial condition {name} must be a scalar, got shape {np.shape(val)}")
+    for name in FIELD_NAMES:
+        if np.ndim(getattr(params, name)) != 0:
+            raise ParamError(f"simulate takes scalar parameters; {name} has shape "
+                             f"{np.shape(getattr(params, name))} (use run_batch for batches)")
+    p, der, carry, _ = prepare(params, mode, beta0, omega0, psi0)
+    fn = chunk_fn(int(chunk_steps), bool(record))
+    n_max = 4 * int(math.ceil(float(params.t_end) / float(params.dt))) + chunk_steps
+    recs = []
+    steps = 0
+    while True:
+        out = fn(p, der, carry)
+        carry, rec = out if record else (out, None)
+        if record:
+            recs.append(rec)
+        steps += chunk_steps
+        if int(np.asarray(carry.d.status)[0]) != RUNNING or steps >= n_max:
+            break
+    res = results_from_carry(carry)
+    history = _history(recs, carry, beta0, omega0, psi0, mode) if record else None
+    code = int(res["outcome"][0])
+    return SimResult(
+        outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
+        t_outcome=float(res["t_outcome"][0]), impacts_L=int(res["impacts_L"][0]),
+        impacts_R=int(res["impacts_R"][0]), liftoffs=int(res["liftoffs"][0]),
+        max_roll=float(res["max_roll"][0]), max_heading=float(res["max_heading"][0]),
+        captures=int(res["captures"][0]), energy_jumps=float(res["energy_jumps"][0]),
+        time_in_state={s: float(v) for s, v in zip(STATES, res["time_in_state"][0])},
+        final_state=STATES[int(res["final_state"][0])], params=params.resolved(),
+        initial={"mode": mode, "beta0": float(beta0), "omega0": float(omega0),
+                 "psi0": float(psi0)},
+        history=history)
+
+
+def _history(recs, carry, beta0, omega0, psi0, mode) -> dict[str, np.ndarray]:
+    cat = {f: np.concatenate([np.asarray(getattr(r, f))[0] for r in recs]) for f in recs[0]._fields}
+    t_out = float(np.asarray(carry.d.t_out)[0])
+    t = cat["t"]
+    n = t.size if math.isnan(t_out) else int(np.searchsorted(t, t_out - 1e-12) + 1)
+    n = min(n, t.size)
+    state = cat["state"][:n].astype(np.int8)
+    x = cat["x"][:n]
+    one = (state == STATE_L) | (state == STATE_R)
+    hist = {
+        "t": t[:n], "state": state,
+        "beta": np.where(one, x[:, 0], np.nan), "omega": np.where(one, x[:, 3], np.nan),
+        "psi": np.where(one | (state == 0), x[:, 1], np.nan),
+        "chi": cat["chi"][:n], "z_L": cat["z"][:n, 0], "z_R": cat["z"][:n, 1],
+        "N_L": cat["force"][:n, 0], "N_R": cat["force"][:n, 1], "alpha": cat["alpha"][:n],
+    }
+    return hist

@@ -24,7 +24,12 @@ from .outcomes import RUNNING, state_code
 RESULT_KEYS = ("outcome", "overturn_side", "t_outcome", "impacts_L", "impacts_R", "liftoffs",
                "captures", "energy_jumps", "max_roll", "max_heading", "time_in_state",
                "final_state")
+# Lanes are computed in batches of at least MIN_BATCH: XLA:CPU vectorises the lane axis, and a
+# lane computed on the SIMD path can differ in the last bits from one on the scalar path (and a
+# rocking trajectory amplifies that).  With every batch >= 8, a point gives the same numbers in
+# any batch, and `simulate` (which pads its one lane to MIN_BATCH copies) equals the sweeps.
 MIN_BATCH = 8
+SHRINK = 4
 
 
 def lane_params(params: Params, n: int) -> Params:
@@ -62,14 +67,22 @@ def chunk_fn(n_steps: int, record: bool):
 
 
 def prepare(params: Params, mode: str, beta0, omega0, psi0):
-    """Validate and build the lane-batched inputs: (params, derived, initial carry, n)."""
+    """Validate and build the lane-batched inputs: (params, derived, initial carry, n).
+
+    The arrays have n_pad >= n lanes (a multiple of MIN_BATCH); lanes n.. repeat the last point.
+    """
     code = state_code(mode)
     if code not in (1, 2, 0):
         raise ParamError(f"invalid start state {mode!r}: use L, R or B")
     b, o, s = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=np.float64))
                                     for a in (beta0, omega0, psi0)))
     n = b.size
-    p = lane_params(params, n)
+    # pad to a multiple of MIN_BATCH lanes (repeating the last point) so that even the derived
+    # quantities and initial states are computed on the SIMD path (see MIN_BATCH)
+    n_pad = -(-n // MIN_BATCH) * MIN_BATCH
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], n_pad - n, axis=0)])  # noqa: E731
+    b, o, s = pad(b), pad(o), pad(s)
+    p = jax.tree_util.tree_map(lambda a: jnp.asarray(pad(np.asarray(a))), lane_params(params, n))
     der = _derive_fn()(p)
     check_initial(p, der, code, b, o, s)
     carry = _init_fn(code)(p, der, jnp.asarray(b), jnp.asarray(o), jnp.asarray(s))
@@ -109,15 +122,15 @@ def run_batch(params: Params, beta0, omega0, psi0, mode="L", *, batch_size=1024,
         raise ParamError(f"batch_size={batch_size} and chunk_steps={chunk_steps} must be >= 1")
     p, der, carry, n = prepare(params, mode, beta0, omega0, psi0)
     step_fn = chunk_fn(int(chunk_steps), False)
-    active = np.arange(n)
-    B = min(_next_pow2(int(batch_size)), _next_pow2(n))
+    active = np.arange(n)   # the padding lanes are never run
+    B = max(MIN_BATCH, min(_next_pow2(int(batch_size)), _next_pow2(n)))
     take = jax.jit(lambda tree, idx: jax.tree_util.tree_map(lambda a: a[idx], tree))
     put = jax.jit(lambda tree, idx, sub: jax.tree_util.tree_map(
         lambda a, s: a.at[idx].set(s), tree, sub))
-    status = np.asarray(carry.d.status)
+    status = np.array(carry.d.status)
     while active.size:
-        while B > MIN_BATCH and active.size <= B // 2:
-            B //= 2
+        while B > MIN_BATCH and active.size <= B // SHRINK:
+            B //= SHRINK   # few distinct batch shapes: each one is a compilation
         sel = active[:B]
         if sel.size < B:
             sel = np.concatenate([sel, np.full(B - sel.size, sel[0])])
@@ -130,4 +143,4 @@ def run_batch(params: Params, beta0, omega0, psi0, mode="L", *, batch_size=1024,
         if progress is not None and (~keep).any():
             progress(int((~keep).sum()))
         active = active[keep]
-    return results_from_carry(carry)
+    return {k: a[:n] for k, a in results_from_carry(carry).items()}

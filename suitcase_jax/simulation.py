@@ -31,6 +31,7 @@ class SimResult:
     params: dict[str, Any]
     initial: dict[str, Any]
     history: dict[str, np.ndarray] | None = None
+    events: list[dict[str, Any]] | None = None
 
     @property
     def impacts(self) -> dict[str, int]:
@@ -74,6 +75,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         if np.ndim(getattr(params, name)) != 0:
             raise ParamError(f"simulate takes scalar parameters; {name} has shape "
                              f"{np.shape(getattr(params, name))} (use run_batch for batches)")
+    # prepare pads the one lane to MIN_BATCH copies: the same SIMD path as in the sweeps
     p, der, carry, _ = prepare(params, mode, beta0, omega0, psi0)
     fn = chunk_fn(int(chunk_steps), bool(record))
     n_max = 4 * int(math.ceil(float(params.t_end) / float(params.dt))) + chunk_steps
@@ -88,7 +90,8 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         if int(np.asarray(carry.d.status)[0]) != RUNNING or steps >= n_max:
             break
     res = results_from_carry(carry)
-    history = _history(recs, carry, beta0, omega0, psi0, mode) if record else None
+    history, events = (_history(recs, carry, float(params.v_capture)) if record
+                       else (None, None))
     code = int(res["outcome"][0])
     return SimResult(
         outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
@@ -100,10 +103,10 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         final_state=STATES[int(res["final_state"][0])], params=params.resolved(),
         initial={"mode": mode, "beta0": float(beta0), "omega0": float(omega0),
                  "psi0": float(psi0)},
-        history=history)
+        history=history, events=events)
 
 
-def _history(recs, carry, beta0, omega0, psi0, mode) -> dict[str, np.ndarray]:
+def _history(recs, carry, v_capture):
     cat = {f: np.concatenate([np.asarray(getattr(r, f))[0] for r in recs]) for f in recs[0]._fields}
     t_out = float(np.asarray(carry.d.t_out)[0])
     t = cat["t"]
@@ -118,5 +121,38 @@ def _history(recs, carry, beta0, omega0, psi0, mode) -> dict[str, np.ndarray]:
         "psi": np.where(one | (state == 0), x[:, 1], np.nan),
         "chi": cat["chi"][:n], "z_L": cat["z"][:n, 0], "z_R": cat["z"][:n, 1],
         "N_L": cat["force"][:n, 0], "N_R": cat["force"][:n, 1], "alpha": cat["alpha"][:n],
+        "contact_L": cat["flags"][:n, 0], "contact_R": cat["flags"][:n, 1],
     }
-    return hist
+    return hist, _events(cat, n, v_capture)
+
+
+def _events(cat, n, v_capture) -> list[dict[str, Any]]:
+    """The event log: touch-downs (impacts), releases, lift-offs, captures, outcomes."""
+    out: list[dict[str, Any]] = []
+    wheels = "LR"
+    for i in range(n):
+        for j in range(cat["ev_t"].shape[1]):
+            mask = cat["ev_mask"][i, j]
+            if not mask.any():
+                continue
+            t = float(cat["ev_t"][i, j])
+            before, after = (STATES[int(m)] for m in cat["ev_mode"][i, j])
+            for w in range(2):
+                if mask[w]:
+                    if cat["ev_flags"][i, j, w]:
+                        out.append({"t": t, "event": "release", "wheel": wheels[w]})
+                    else:
+                        zd = float(cat["ev_zdot"][i, j, w])
+                        out.append({"t": t, "event": "touchdown", "wheel": wheels[w],
+                                    "zdot": zd, "impact": bool(abs(zd) > v_capture)})
+                if mask[2 + w]:
+                    out.append({"t": t, "event": "liftoff", "wheel": wheels[w],
+                                "from": before, "to": after})
+            if mask[4]:
+                out.append({"t": t, "event": "overturn"})
+            if mask[5]:
+                out.append({"t": t, "event": "jackknife"})
+        cap = int(cat["capture"][i])
+        if cap >= 0:
+            out.append({"t": float(cat["t"][i]), "event": "capture", "to": STATES[cap]})
+    return out

@@ -148,8 +148,8 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     flags_new = jnp.where(keep, flags, flags_new)
     accepted = projecting & ~keep
     ob_new = observe(p, der, ev_new.Q, ev_new.omega)
-    e_old = mechanical(p, der, ev.Q, ev.omega, ob.z, flags)
-    e_new = mechanical(p, der, ev_new.Q, ev_new.omega, ob_new.z, flags_new)
+    e_old = mechanical(p, der, ev.Q, ev.omega, ob.z)
+    e_new = mechanical(p, der, ev_new.Q, ev_new.omega, ob_new.z)
     energy_jumps = d.energy_jumps + jnp.where(accepted, e_new - e_old, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
     since_lo = jnp.where(lo, 0.0, d.since_lo)

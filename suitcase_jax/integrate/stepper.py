@@ -27,7 +27,7 @@ from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED
 from .events import N_GUARDS, ROLLING, Disc, guards, ground_force, observe, transition
 from .rk4 import hermite, rk4
 
-LOCATE_ITERATIONS = 6
+LOCATE_ITERATIONS = 10
 SUBSTEPS = 2        # events located per step (a third one is applied at the next step)
 STEP_CAP = 3        # a lane is undecided after STEP_CAP * t_end / dt steps whatever its t
 STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
@@ -51,12 +51,20 @@ class Record(NamedTuple):
     alpha: jnp.ndarray
     z: jnp.ndarray
     force: jnp.ndarray   # (2,) vertical ground force on L, R
+    flags: jnp.ndarray   # (2,) contact elements engaged
+    ev_t: jnp.ndarray        # (SUBSTEPS,) time of each sub-step's end (an event if ev_mask)
+    ev_mask: jnp.ndarray     # (SUBSTEPS, N_GUARDS) guards applied there
+    ev_flags: jnp.ndarray    # (SUBSTEPS, 2) contact flags before the event
+    ev_zdot: jnp.ndarray     # (SUBSTEPS, 2) wheel vertical speeds at the event
+    ev_mode: jnp.ndarray     # (SUBSTEPS, 2) state before and after
+    capture: jnp.ndarray     # state entered by a capture at the step end, -1 if none
 
 
 def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
     """Earliest crossing time in (0, h] of the fired guards.
 
-    Illinois (regula falsi) iterations on min(fired guards) along the step's dense output: the
+    Safeguarded Illinois (regula falsi) iterations on min(fired guards) along the step's dense
+    output (bisection whenever a secant step failed to halve the bracket): the
     pose-derived guards (contact, roll, heading) are evaluated on the cubic Hermite interpolant,
     the normal forces (which need the full dynamics) interpolated linearly between the ends.
     Returns the far side of the final bracket, where the guard has crossed.
@@ -74,21 +82,26 @@ def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
     fb = jnp.where(jnp.isfinite(fb), fb, -1.0)
 
     def body(_, st):
-        a, b, fa, fb, last = st
+        a, b, fa, fb, last, bisect = st
         width = b - a
-        c = b - fb * width / (fb - fa)
-        c = jnp.clip(jnp.where(jnp.isfinite(c), c, a + 0.5 * width), a + 1e-3 * width,
-                     b - 1e-3 * width)
+        secant = b - fb * width / (fb - fa)
+        secant = jnp.clip(jnp.where(jnp.isfinite(secant), secant, a + 0.5 * width),
+                          a + 1e-3 * width, b - 1e-3 * width)
+        c = jnp.where(bisect, a + 0.5 * width, secant)
         fc = phi(c)
         right = fc <= 0            # the crossing lies in (a, c]
         # Illinois: halve the value kept at the end point that stays twice in a row
         fa_new = jnp.where(right, jnp.where(last == 1, 0.5 * fa, fa), fc)
         fb_new = jnp.where(right, fc, jnp.where(last == -1, 0.5 * fb, fb))
-        return (jnp.where(right, a, c), jnp.where(right, c, b), fa_new, fb_new,
-                jnp.where(right, 1, -1))
+        a_new, b_new = jnp.where(right, a, c), jnp.where(right, c, b)
+        # safeguard: a step that did not halve the bracket is followed by a bisection, so the
+        # bracket shrinks at least by 2 every two iterations whatever the guard's shape
+        return (a_new, b_new, fa_new, fb_new, jnp.where(right, 1, -1),
+                (b_new - a_new) > 0.5 * width)
 
     _, b, *_ = jax.lax.fori_loop(0, LOCATE_ITERATIONS, body,
-                                 (jnp.zeros_like(h), h, fa, fb, jnp.asarray(0)))
+                                 (jnp.zeros_like(h), h, fa, fb, jnp.asarray(0),
+                                  jnp.asarray(False)))
     return b
 
 
@@ -136,9 +149,10 @@ def _substep(p, der, s: _Sub, t_stop):
     mask = late | (fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
     d_new, x_new = transition(p, der, d, x_ev, ev, ob, mask, jnp.zeros(2, dtype=bool),
                               s.t + tau)
-    return _Sub(s.t + tau, x_new, d_new, jnp.maximum(s.max_roll, jnp.abs(ob.alpha)),
-                jnp.maximum(s.max_heading, jnp.abs(ob.chi)),
-                s.time_in_state.at[d.mode].add(tau))
+    new = _Sub(s.t + tau, x_new, d_new, jnp.maximum(s.max_roll, jnp.abs(ob.alpha)),
+               jnp.maximum(s.max_heading, jnp.abs(ob.chi)),
+               s.time_in_state.at[d.mode].add(tau))
+    return new, (s.t + tau, mask, d.flags, ob.zdot, jnp.stack([d.mode, d_new.mode]))
 
 
 def step(p, der, c: Carry):
@@ -147,7 +161,8 @@ def step(p, der, c: Carry):
     running = c.d.status == RUNNING
     t_stop = c.t + dt
     s = _Sub(c.t, c.x, c.d, c.max_roll, c.max_heading, c.time_in_state)
-    s = jax.lax.fori_loop(0, SUBSTEPS, lambda _, s: _substep(p, der, s, t_stop), s)
+    s, sub_log = jax.lax.scan(lambda s, _: _substep(p, der, s, t_stop), s, None,
+                              length=SUBSTEPS)
     d = s.d
     # time left over if the sub-steps ended at events: the lane pauses there (the next step
     # starts at its own t, so no time is lost; the step grid is not assumed anywhere)
@@ -177,8 +192,10 @@ def step(p, der, c: Carry):
     d2 = d2._replace(status=status.astype(jnp.int32), t_out=t_out)
     new = Carry(t2, x3, d2, s.max_roll, s.max_heading, s.time_in_state, n_steps)
     out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
+    captured = d2.captures > d.captures
     rec = Record(t2, d.mode, s.x, ob2.chi, ob2.alpha, ob2.z,
-                 ground_force(d.mode, d.flags, e2, ob2))
+                 ground_force(d.mode, d.flags, e2, ob2), d.flags, *sub_log,
+                 jnp.where(captured, d2.mode, -1))
     return out, rec
 
 

@@ -1,0 +1,188 @@
+"""Whole trajectories through the jitted step: invariants, symmetry, events (MODEL.md §7)."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import suitcase_jax as sj
+from suitcase_jax import Params, ParamError
+from suitcase_jax.batch import chunk_fn, prepare, run_batch
+from suitcase_jax.model.derived import derive
+from suitcase_jax.model.energy import mechanical
+from suitcase_jax.model.geometry import EX, zyx_to_matrix
+from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose, rhs_N
+from suitcase_jax.integrate.rk4 import rk4
+from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
+
+FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
+P = Params()
+NOFLAGS = jnp.zeros(2, dtype=bool)
+
+
+@pytest.fixture(scope="module")
+def fig3():
+    return sj.simulate(P, **FIG3)
+
+
+@pytest.fixture(scope="module")
+def rocking():
+    # a longer rocking trajectory of the Fig. 9 suitcase with flight phases
+    return sj.simulate(P.replace(e=0.135, f=0.06, m=7.2, v=2.5), mode="L", beta0=-0.35)
+
+
+def test_fig3_case_ends_with_both_wheels_down(fig3):
+    assert fig3.outcome == "stable"
+    assert fig3.final_state == "B"
+    assert fig3.impacts_R >= 1                      # the free right wheel comes down
+    first = fig3.events[0]
+    assert first["event"] == "touchdown" and first["wheel"] == "R" and first["impact"]
+
+
+@pytest.mark.parametrize("which", ["fig3", "rocking"])
+def test_rolling_wheel_residuals_along_trajectory(which, request):
+    res = request.getfixturevalue(which)
+    h = res.history
+    der = derive(P if which == "fig3" else P.replace(e=0.135, f=0.06, m=7.2))
+    v = res.params["v"]
+    st = h["state"]
+    # height of rolling wheels: exactly on the ground
+    assert np.all(np.abs(h["z_L"][(st == 0) | (st == 1)]) < 1e-12)
+    assert np.all(np.abs(h["z_R"][(st == 0) | (st == 2)]) < 1e-12)
+    assert np.any(st == STATE_L)
+    # no-slip, checked on the integrated motion: the wheel's velocity from finite differences
+    # of its recorded positions has no component along the axle (O(dt^2) in the differences)
+    for side, code in ((LEFT, STATE_L), (RIGHT, STATE_R)):
+        rho = der.rho_L if side == LEFT else der.rho_R
+        idx = [i for i in range(1, len(st) - 1)
+               if st[i - 1] == st[i] == st[i + 1] == code
+               and abs((h["t"][i + 1] - h["t"][i]) - (h["t"][i] - h["t"][i - 1])) < 1e-12]
+        if not idx:
+            continue
+        slips = []
+        for i in idx[:: max(1, len(idx) // 40)]:
+            pos = [np.asarray(v * h["t"][j] * EX + one_wheel_pose(der, side, h["beta"][j],
+                                                                  h["psi"][j]) @ rho)
+                   for j in (i - 1, i + 1)]
+            vel = (pos[1] - pos[0]) / (h["t"][i + 1] - h["t"][i - 1])
+            y = np.asarray(one_wheel_pose(der, side, h["beta"][i], h["psi"][i]))[:, 1]
+            slips.append(abs(vel @ y))
+        assert max(slips) < 2e-4 * max(v, 1.0), max(slips)
+
+
+def _flight_run(params, x0, t_end):
+    """Run the full stepper from a flight-state x0 (lane batch of one)."""
+    p, der, c, _ = prepare(params, "B", 0.0, 0.0, 0.0)
+    c = c._replace(x=c.x.at[0].set(x0), d=c.d._replace(mode=c.d.mode.at[0].set(STATE_N)))
+    fn = chunk_fn(500, True)
+    recs = []
+    while float(c.t[0]) < t_end:
+        c, rec = fn(p, der, c)
+        recs.append(rec)
+    cat = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x)[0] for x in a]), *recs)
+    return der, c, cat
+
+
+def _energies(params, cat):
+    der = derive(params)
+    E = []
+    for i in range(cat.t.size):
+        Q = zyx_to_matrix(jnp.asarray(cat.x[i, :3]))
+        E.append(float(mechanical(params, der, Q, jnp.asarray(cat.x[i, 3:]),
+                                  jnp.asarray(cat.z[i]))))
+    return np.array(E)
+
+
+def test_energy_conserved_in_flight_without_contact_to_rk4_order():
+    params = P.replace(e=0.135, f=0.06, m=7.2)
+    der = derive(params)
+    x0 = jnp.array([0.1, -0.2, 0.15, 0.5, -1.0, 2.0])
+    E = lambda x: float(mechanical(params, der, zyx_to_matrix(x[:3]), x[3:], jnp.zeros(2)))
+    drifts = []
+    for dt in (4e-3, 2e-3):
+        step = jax.jit(lambda x: rk4(params, der, STATE_N, NOFLAGS, x, dt)[0])
+        x = x0
+        for _ in range(int(round(0.4 / dt))):
+            x = step(x)
+        drifts.append(abs(E(x) - E(x0)))
+    assert drifts[1] < 1e-7 * abs(E(x0)) + 1e-9
+    assert 2 ** 3.5 < drifts[0] / drifts[1] < 2 ** 5.5, drifts
+
+
+def test_damper_only_dissipates_with_contact_and_no_side_friction():
+    params = P.replace(mu=0.0, t_dwell=100.0, t_end=0.6)   # no capture: pure flight + contact
+    # tilted, wheels slightly above the ground and falling
+    x0 = jnp.array([0.05, 0.01, -0.05, 0.0, 0.8, 0.5])
+    der, c, cat = _flight_run(params, x0, 0.6)
+    assert np.all(cat.state == STATE_N)
+    assert cat.flags.any(), "the run must contain contact phases"
+    E = _energies(params, cat)
+    rises = np.diff(E)
+    assert rises.max() < 1e-6, rises.max()
+    assert E[-1] < E[0] - 1e-3
+
+
+def test_energy_never_rises_at_zero_speed_with_side_friction():
+    params = P.replace(v=0.0, t_dwell=100.0, t_end=0.6)
+    x0 = jnp.array([0.3, 0.01, -0.05, 0.4, 0.8, -0.5])
+    der, c, cat = _flight_run(params, x0, 0.6)
+    assert cat.flags.any()
+    E = _energies(params, cat)
+    assert np.diff(E).max() < 1e-6
+
+
+def test_mirror_symmetry_of_whole_trajectories(fig3):
+    r = sj.simulate(P, mode="R", beta0=0.2, omega0=0.0, psi0=-0.1)
+    assert r.outcome == fig3.outcome
+    assert r.t_outcome == pytest.approx(fig3.t_outcome, abs=1e-9)
+    assert (r.impacts_L, r.impacts_R) == (fig3.impacts_R, fig3.impacts_L)
+    assert r.time_in_state["L"] == pytest.approx(fig3.time_in_state["R"], abs=1e-9)
+    n = min(len(r.history["t"]), len(fig3.history["t"]))
+    np.testing.assert_allclose(r.history["z_L"][:n], fig3.history["z_R"][:n], atol=1e-9)
+    np.testing.assert_allclose(r.history["chi"][:n], -fig3.history["chi"][:n], atol=1e-9)
+
+
+def test_events_located_well_below_the_step(fig3):
+    fine = sj.simulate(P.replace(dt=1e-4), **FIG3)
+    first = [e for e in fig3.events if e["event"] in ("touchdown", "release")]
+    first_f = [e for e in fine.events if e["event"] in ("touchdown", "release")]
+    # the first impact and the first release of the left wheel agree to << dt = 1 ms
+    for e, ef in zip(first[:3], first_f[:3]):
+        assert (e["event"], e["wheel"]) == (ef["event"], ef["wheel"])
+        assert abs(e["t"] - ef["t"]) < 5e-5, (e, ef)
+
+
+def test_three_state_variant_never_flies_and_reports_its_energy_loss():
+    r = sj.simulate(P.replace(flight=False), **FIG3)
+    assert r.time_in_state["N"] == 0.0
+    assert r.outcome in ("stable", "overturned", "jackknifed", "flight_excluded", "undecided")
+    assert r.energy_jumps < 0      # the instant switches are dissipative (MODEL.md §5)
+
+
+def test_start_near_ground_is_state_B():
+    r = sj.simulate(P, mode="L", beta0=0.0, psi0=0.05, record=False)
+    assert r.time_in_state["L"] == 0.0 and r.outcome == "stable"
+
+
+def test_start_below_ground_is_refused():
+    with pytest.raises(ParamError, match="beta0=0.2"):
+        sj.simulate(P, mode="L", beta0=0.2)
+    with pytest.raises(ParamError, match="start state"):
+        sj.simulate(P, mode="N", beta0=-0.1)
+
+
+def test_batch_equals_simulate():
+    pts = [(-0.2, 0.0, 0.1, 1.0), (-0.3, 0.5, 0.0, 2.0), (-0.1, -1.0, -0.1, 0.6),
+           (-0.25, 0.0, 0.2, 1.5)]
+    b, o, s, v = (np.array(a) for a in zip(*pts))
+    params = P.replace(v=v, t_end=3.0)
+    res = run_batch(params, b, o, s, batch_size=4)
+    for i, (bi, oi, si, vi) in enumerate(pts):
+        r = sj.simulate(P.replace(v=vi, t_end=3.0), mode="L", beta0=bi, omega0=oi, psi0=si,
+                        record=False)
+        assert sj.OUTCOMES[res["outcome"][i]] == r.outcome
+        if not math.isnan(r.t_outcome):
+            assert res["t_outcome"][i] == pytest.approx(r.t_outcome, abs=1e-12)
+        assert res["impacts_L"][i] == r.impacts_L and res["impacts_R"][i] == r.impacts_R
+        assert res["max_roll"][i] == pytest.approx(r.max_roll, abs=1e-12)

@@ -1,0 +1,59 @@
+"""The ``run`` and ``info`` sub-commands of ``suitcase-jax`` (registered by `register`)."""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def register(subparsers) -> None:
+    """Add ``run`` and ``info`` to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "run", help="run a parameter sweep from a TOML config into an HDF5/netCDF file",
+        description="Run a basin-of-attraction sweep (see docs/sweeps.md).")
+    p.add_argument("config", help="sweep config (TOML)")
+    p.add_argument("--out", metavar="PATH", help="output file (default: sweep.out of the config)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue PATH.partial, recomputing only unfinished tiles")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing output (or discard an existing .partial)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value: params.v=1.5, axes.v.num=8, sweep.tile_size=64,"
+                        " or a bare parameter name (v=1.5, beta0=-0.2); repeatable")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    q = subparsers.add_parser("info", help="describe a sweep results file",
+                              description="Describe a sweep results file: axes, outcome counts, "
+                                          "provenance, and whether it is complete.")
+    q.add_argument("path", help="results file (.h5 or .h5.partial)")
+    q.set_defaults(func=cmd_info)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .runner import EXIT_INTERRUPTED, format_summary, run_sweep
+
+    if args.resume and args.force:
+        from ..errors import UserError
+
+        raise UserError("--resume and --force exclude each other")
+    cfg = load_config(args.config, args.overrides, out=args.out)
+    res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet)
+    print(format_summary(res))
+    if res.status == "interrupted":
+        cmd = ["suitcase-jax", "run", args.config, "--resume"]
+        if args.out:
+            cmd += ["--out", args.out]
+        for o in args.overrides:
+            cmd += ["--set", o]
+        print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from ..io.hdf5 import describe
+
+    print(describe(args.path))
+    return 0

@@ -1,0 +1,466 @@
+"""Sweep configuration: read a TOML file, apply ``--set`` overrides, validate, resolve.
+
+The result of `load_config` / `resolve_config` is a `SweepConfig`: the validated settings plus
+the *resolved* configuration, a plain JSON-able dict with every default filled in, the axis
+values listed explicitly and the derived damping ``c`` and inertias ``J_*`` made explicit (via
+`Params.resolved`).  That dict is what an output file records and what its SHA-256 hash is
+computed from (see `config_hash`); `docs/sweeps.md` is the user-facing reference.
+
+Every error is a `UserError` whose message names the offending key and value.  Nothing here
+writes anything.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import UserError, parse_assignments
+from ..model.params import FIELDS, Params, ParamError
+
+FORMAT = 1  # version of the resolved-config layout recorded in files
+
+INITIAL_NAMES = ("beta0", "omega0", "psi0")
+INITIAL_UNITS = {"beta0": "rad", "omega0": "rad/s", "psi0": "rad"}
+INITIAL_LONG = {
+    "beta0": "initial tilt angle beta0",
+    "omega0": "initial tilt rate Omega0",
+    "psi0": "initial heading psi0",
+}
+INTEGRATION_FIELDS = ("dt", "t_end")  # Params fields that live in [integration]
+PARAM_FIELDS = tuple(n for n in FIELDS if n not in INTEGRATION_FIELDS)
+AXIS_NAMES = tuple(FIELDS) + INITIAL_NAMES
+MODES = ("L", "R", "B")
+
+DEFAULT_TILE_SIZE = 4096
+DEFAULT_BATCH_SIZE = 1024
+DEFAULT_CHUNK_STEPS = 256
+
+SECTIONS = ("sweep", "params", "initial", "integration", "axes")
+SWEEP_KEYS = ("name", "mode", "out", "tile_size")
+INTEGRATION_KEYS = INTEGRATION_FIELDS + ("batch_size", "chunk_steps")
+AXIS_KEYS = ("start", "stop", "num", "values")
+
+# Which Params fields each derived quantity depends on (box formula, MODEL.md §2; damping from
+# zeta and the effective wheel mass, §3).  Used to tell whether a derived value is one number
+# for the whole sweep or varies along an axis.
+_J_DEPS = {"J_axle": ("l", "f", "m"), "J_length": ("b", "f", "m"), "J_normal": ("l", "b", "m")}
+_C_DEPS = ("k", "zeta", "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal")
+DERIVED = ("c", "J_axle", "J_length", "J_normal")
+
+
+def units_of(name: str) -> str:
+    return INITIAL_UNITS[name] if name in INITIAL_UNITS else FIELDS[name][1]
+
+
+def long_name_of(name: str) -> str:
+    return INITIAL_LONG[name] if name in INITIAL_LONG else FIELDS[name][2]
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    name: str
+    values: np.ndarray  # float64, or bool for `flight`
+    spec: dict[str, Any]  # as given: {start, stop, num} or {values}
+
+    @property
+    def size(self) -> int:
+        return int(self.values.size)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    name: str
+    mode: str
+    out: Path
+    tile_size: int
+    batch_size: int
+    chunk_steps: int
+    fixed: dict[str, Any]  # fixed Params fields as given (derived fields NaN unless given)
+    initial: dict[str, float]  # fixed initial conditions (those not swept)
+    axes: tuple[Axis, ...]
+    resolved: dict[str, Any]  # the recorded, JSON-able resolved configuration
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(a.size for a in self.axes)
+
+    @property
+    def n_points(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    @property
+    def n_tiles(self) -> int:
+        return -(-self.n_points // self.tile_size)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.axes)
+
+    @property
+    def sha256(self) -> str:
+        return config_hash(self.resolved)
+
+    def derived_on_axes(self) -> dict[str, list[str]]:
+        return dict(self.resolved.get("derived_on_axes", {}))
+
+
+# --------------------------------------------------------------------------- reading
+def read_toml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise UserError(f"config file not found: {str(p)!r}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"cannot read config file {str(p)!r}: {exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+
+
+def load_config(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
+                out: str | Path | None = None) -> SweepConfig:
+    """Read ``path``, apply ``--set`` overrides (``["params.v=1.5", ...]``) and resolve."""
+    raw = read_toml(path)
+    return resolve_config(raw, overrides, default_name=Path(path).stem, out=out)
+
+
+# --------------------------------------------------------------------------- overrides
+def _section_of_bare(name: str) -> str:
+    if name in INITIAL_NAMES:
+        return "initial"
+    if name in INTEGRATION_FIELDS:
+        return "integration"
+    if name in FIELDS:
+        return "params"
+    raise UserError(
+        f"unknown override {name!r}: use a dotted path (sweep.tile_size, params.v, axes.v.num, ...)"
+        f" or a bare parameter name ({', '.join(AXIS_NAMES)})")
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None
+                    ) -> dict[str, Any]:
+    """Return a copy of ``raw`` with the overrides applied.
+
+    A dotted key sets that path (``axes.v.num=8``); a bare parameter name goes to [params],
+    [integration] (dt, t_end) or [initial] (beta0, omega0, psi0).  An override wins over the file:
+    fixing a value that the file sweeps drops that axis, sweeping (``axes.X...``) a value the file
+    fixes drops the fixed value, and setting ``values`` of an axis drops its start/stop/num (and
+    vice versa).  Conflicts among the overrides themselves are reported by validation.
+    """
+    if overrides is None:
+        return copy.deepcopy(raw)
+    items = overrides if isinstance(overrides, dict) else parse_assignments(list(overrides))
+    cfg = copy.deepcopy(raw)
+    set_fixed: set[str] = set()
+    set_axis_keys: dict[str, set[str]] = {}
+    for key, value in items.items():
+        parts = [p.strip() for p in key.split(".")]
+        if any(not p for p in parts):
+            raise UserError(f"bad override key {key!r}")
+        if len(parts) == 1:
+            parts = [_section_of_bare(parts[0]), parts[0]]
+        section = parts[0]
+        if section not in SECTIONS:
+            raise UserError(f"unknown config section {section!r} in override {key!r}; "
+                            f"known: {', '.join(SECTIONS)}")
+        if section == "axes":
+            if len(parts) not in (2, 3):
+                raise UserError(f"bad override key {key!r}: use axes.NAME.KEY or axes.NAME={{...}}")
+            axname = parts[1]
+            axes = cfg.setdefault("axes", {})
+            if not isinstance(axes, dict):
+                raise UserError("config: [axes] must be a table of tables")
+            first = axname not in set_axis_keys
+            set_axis_keys.setdefault(axname, set())
+            if len(parts) == 2:
+                axes[axname] = value
+                set_axis_keys[axname].add("*")
+            else:
+                sub = parts[2]
+                if first and isinstance(axes.get(axname), dict):
+                    # the file's spec of the other form is superseded
+                    drop = ("start", "stop", "num") if sub == "values" else (
+                        ("values",) if sub in ("start", "stop", "num") else ())
+                    for d in drop:
+                        axes[axname].pop(d, None)
+                ax = axes.setdefault(axname, {})
+                if not isinstance(ax, dict):
+                    raise UserError(f"config: axes.{axname} must be a table")
+                ax[sub] = value
+                set_axis_keys[axname].add(sub)
+            # sweeping a value the file fixes: the override wins
+            sec = _section_of_bare(axname) if axname in AXIS_NAMES else None
+            if sec and isinstance(cfg.get(sec), dict) and axname not in set_fixed:
+                cfg[sec].pop(axname, None)
+        else:
+            node = cfg
+            for p in parts[:-1]:
+                nxt = node.setdefault(p, {})
+                if not isinstance(nxt, dict):
+                    raise UserError(f"bad override key {key!r}: {p!r} is not a table")
+                node = nxt
+            node[parts[-1]] = value
+            if len(parts) == 2 and section in ("params", "initial", "integration"):
+                set_fixed.add(parts[1])
+                axes = cfg.get("axes")
+                if isinstance(axes, dict) and parts[1] in axes and parts[1] not in set_axis_keys:
+                    del axes[parts[1]]  # fixing a value the file sweeps: the override wins
+    return cfg
+
+
+# --------------------------------------------------------------------------- validation
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _number(key: str, x: Any, *, finite: bool = True) -> float:
+    if not _is_number(x):
+        raise UserError(f"config: {key} = {x!r} must be a number")
+    v = float(x)
+    if finite and not math.isfinite(v):
+        raise UserError(f"config: {key} = {x!r} must be a finite number")
+    return v
+
+
+def _int(key: str, x: Any, lo: int = 1) -> int:
+    if isinstance(x, bool) or not isinstance(x, int):
+        raise UserError(f"config: {key} = {x!r} must be an integer")
+    if x < lo:
+        raise UserError(f"config: {key} = {x!r} must be >= {lo}")
+    return int(x)
+
+
+def _table(raw: dict[str, Any], name: str) -> dict[str, Any]:
+    t = raw.get(name, {})
+    if not isinstance(t, dict):
+        raise UserError(f"config: [{name}] must be a table, got {t!r}")
+    return t
+
+
+def _check_keys(section: str, table: dict[str, Any], allowed: tuple[str, ...], hint: str = ""):
+    for k in table:
+        if k not in allowed:
+            extra = f" ({hint})" if hint else ""
+            raise UserError(f"config: unknown key {section}.{k} = {table[k]!r}{extra}; "
+                            f"known: {', '.join(allowed)}")
+
+
+def _param_value(key: str, name: str, x: Any) -> Any:
+    if name == "flight":
+        if not isinstance(x, bool):
+            raise UserError(f"config: {key} = {x!r} must be true or false")
+        return x
+    if name in ("c", "J_axle", "J_length", "J_normal"):
+        return _number(key, x, finite=False)  # NaN = derive; Params says the rest
+    return _number(key, x)
+
+
+def _parse_axis(name: str, spec: Any) -> Axis:
+    key = f"axes.{name}"
+    if name not in AXIS_NAMES:
+        raise UserError(f"config: unknown axis {key}: not a parameter or initial condition; "
+                        f"known: {', '.join(AXIS_NAMES)}")
+    if not isinstance(spec, dict):
+        raise UserError(f"config: {key} = {spec!r} must be a table with start/stop/num or values")
+    _check_keys(key, spec, AXIS_KEYS)
+    if "values" in spec:
+        other = [k for k in ("start", "stop", "num") if k in spec]
+        if other:
+            raise UserError(f"config: {key} gives both values and {other[0]} = {spec[other[0]]!r};"
+                            " use either values or start/stop/num")
+        vals = spec["values"]
+        if not isinstance(vals, list) or not vals:
+            raise UserError(f"config: {key}.values = {vals!r} must be a non-empty list")
+        if name == "flight":
+            for i, v in enumerate(vals):
+                if not isinstance(v, bool):
+                    raise UserError(f"config: {key}.values[{i}] = {v!r} must be true or false")
+            arr = np.asarray(vals, dtype=bool)
+        else:
+            arr = np.asarray([_number(f"{key}.values[{i}]", v) for i, v in enumerate(vals)],
+                             dtype=np.float64)
+        return Axis(name, arr, {"values": arr.tolist()})
+    missing = [k for k in ("start", "stop", "num") if k not in spec]
+    if missing:
+        raise UserError(f"config: {key} needs start, stop and num (or values); "
+                        f"{key}.{missing[0]} is missing")
+    if name == "flight":
+        raise UserError(f"config: {key} must be given as values = [true, false]")
+    start = _number(f"{key}.start", spec["start"])
+    stop = _number(f"{key}.stop", spec["stop"])
+    num = _int(f"{key}.num", spec["num"], 1)
+    arr = np.linspace(start, stop, num, dtype=np.float64)
+    return Axis(name, arr, {"start": start, "stop": stop, "num": num})
+
+
+def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None = None, *,
+                   default_name: str = "sweep", out: str | Path | None = None) -> SweepConfig:
+    """Validate a parsed TOML dict (plus overrides) and return the resolved `SweepConfig`."""
+    if not isinstance(raw, dict):
+        raise UserError("config: top level must be a table")
+    raw = apply_overrides(raw, overrides)
+    for k in raw:
+        if k not in SECTIONS:
+            raise UserError(f"config: unknown section or key {k!r} = {raw[k]!r}; "
+                            f"known sections: {', '.join(SECTIONS)}")
+    sweep = _table(raw, "sweep")
+    params_t = _table(raw, "params")
+    initial_t = _table(raw, "initial")
+    integ_t = _table(raw, "integration")
+    axes_t = _table(raw, "axes")
+
+    _check_keys("sweep", sweep, SWEEP_KEYS)
+    name = sweep.get("name", default_name)
+    if not isinstance(name, str) or not name.strip():
+        raise UserError(f"config: sweep.name = {name!r} must be a non-empty string")
+    mode = sweep.get("mode", "L")
+    if not isinstance(mode, str) or mode.upper() not in MODES:
+        raise UserError(f"config: sweep.mode = {mode!r} must be one of L, R, B")
+    mode = mode.upper()
+    if out is None:
+        out = sweep.get("out", f"results/{name}.h5")
+        if not isinstance(out, str) or not out.strip():
+            raise UserError(f"config: sweep.out = {out!r} must be a non-empty path string")
+    out_path = Path(out)
+    if out_path.name.endswith(".partial"):
+        raise UserError(f"config: output path {str(out_path)!r} must not end in .partial")
+    tile_size = _int("sweep.tile_size", sweep.get("tile_size", DEFAULT_TILE_SIZE), 1)
+
+    for k in params_t:
+        if k in INTEGRATION_FIELDS:
+            raise UserError(f"config: params.{k} = {params_t[k]!r}: {k} belongs in [integration]")
+        if k in INITIAL_NAMES:
+            raise UserError(f"config: params.{k} = {params_t[k]!r}: {k} belongs in [initial]")
+    _check_keys("params", params_t, PARAM_FIELDS, "Params fields")
+    _check_keys("initial", initial_t, INITIAL_NAMES)
+    _check_keys("integration", integ_t, INTEGRATION_KEYS)
+    batch_size = _int("integration.batch_size",
+                      integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)), 1)
+    chunk_steps = _int("integration.chunk_steps", integ_t.get("chunk_steps", DEFAULT_CHUNK_STEPS),
+                       1)
+
+    # axes (table order = dimension order)
+    axes: list[Axis] = []
+    for axname, spec in axes_t.items():
+        axes.append(_parse_axis(axname, spec))
+    if not axes:
+        raise UserError("config: no [axes.NAME] table: a sweep needs at least one axis")
+    axis_set = {a.name for a in axes}
+
+    given: dict[str, tuple[str, Any]] = {}
+    for sec, table in (("params", params_t), ("integration", integ_t), ("initial", initial_t)):
+        for k, v in table.items():
+            if k in ("batch_size", "chunk_steps"):
+                continue
+            key = f"{sec}.{k}"
+            if k in axis_set:
+                raise UserError(f"config: {key} = {v!r} is also swept as axes.{k}; "
+                                "a value is either fixed or an axis")
+            if k in INITIAL_NAMES:
+                given[k] = (key, _number(key, v))
+            else:
+                given[k] = (key, _param_value(key, k, v))
+
+    fixed = {n: FIELDS[n][0] for n in FIELDS if n not in axis_set}
+    fixed.update({k: v for k, (_, v) in given.items() if k in FIELDS})
+    initial = {n: 0.0 for n in ("omega0", "psi0") if n not in axis_set}
+    initial.update({k: v for k, (_, v) in given.items() if k in INITIAL_NAMES})
+    if "beta0" not in axis_set and "beta0" not in initial:
+        raise UserError("config: initial.beta0 is missing: give [initial] beta0 = ... or sweep "
+                        "it with [axes.beta0]")
+
+    cfg = SweepConfig(name=name, mode=mode, out=out_path, tile_size=tile_size,
+                      batch_size=batch_size, chunk_steps=chunk_steps, fixed=fixed,
+                      initial=initial, axes=tuple(axes), resolved={})
+    _validate_grid(cfg, given)
+    resolved = _resolved_dict(cfg, given)
+    return dataclasses.replace(cfg, resolved=resolved)
+
+
+def _validate_grid(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> None:
+    """Build the Params of every grid point, tile by tile (memory bounded by the tile size)."""
+    from .grid import tile_inputs
+
+    for t in range(cfg.n_tiles):
+        try:
+            tile_inputs(cfg, t)
+        except ParamError as exc:
+            raise UserError(f"config: {_param_hint(exc, cfg, given)}") from None
+
+
+def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> str:
+    msg = str(exc)
+    for n, (key, _) in given.items():
+        if f" {n}=" in msg:
+            return f"{msg} (from {key})"
+    for a in cfg.axes:
+        if f" {a.name}=" in msg:
+            return f"{msg} (from axes.{a.name})"
+    return msg
+
+
+# --------------------------------------------------------------------------- resolution
+def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[str, Any]:
+    axis_set = set(cfg.axis_names)
+    # derived values: one number if none of their inputs is swept, else per point
+    derived_on_axes: dict[str, list[str]] = {}
+    deps = {**_J_DEPS, "c": _C_DEPS}
+    for n in DERIVED:
+        if n in axis_set or not math.isnan(float(cfg.fixed[n])):
+            continue  # swept or given explicitly
+        on = [a for a in cfg.axis_names if a in deps[n]]
+        if on:
+            derived_on_axes[n] = on
+    first = {a.name: a.values[0].item() for a in cfg.axes if a.name in FIELDS}
+    res = Params(**{**cfg.fixed, **first}).resolved()
+    params: dict[str, Any] = {}
+    for n in PARAM_FIELDS:
+        if n in axis_set:
+            continue
+        if n in derived_on_axes:
+            params[n] = None  # varies along axes: stored per point in the file
+        elif n == "flight":
+            params[n] = bool(res[n])
+        else:
+            params[n] = float(res[n])
+    integration: dict[str, Any] = {n: float(cfg.fixed[n]) for n in INTEGRATION_FIELDS
+                                   if n not in axis_set}
+    integration["batch_size"] = cfg.batch_size
+    integration["chunk_steps"] = cfg.chunk_steps
+    axes = []
+    for a in cfg.axes:
+        entry: dict[str, Any] = {"name": a.name, "units": units_of(a.name), **a.spec,
+                                 "values": a.values.tolist()}
+        axes.append(entry)
+    return {
+        "format": FORMAT,
+        "sweep": {"name": cfg.name, "mode": cfg.mode, "out": str(cfg.out),
+                  "tile_size": cfg.tile_size},
+        "params": params,
+        "initial": {k: float(v) for k, v in cfg.initial.items()},
+        "integration": integration,
+        "axes": axes,
+        "derived_on_axes": derived_on_axes,
+    }
+
+
+def canonical_json(d: dict[str, Any]) -> str:
+    return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def config_hash(resolved: dict[str, Any]) -> str:
+    """SHA-256 of the resolved config without ``sweep.out`` (where the file goes is not what it
+    contains)."""
+    d = copy.deepcopy(resolved)
+    d.get("sweep", {}).pop("out", None)
+    return hashlib.sha256(canonical_json(d).encode("utf-8")).hexdigest()

@@ -1,0 +1,262 @@
+"""Run a sweep: the flattened grid in tiles, one `run_batch` call per tile, written as it goes.
+
+Memory is bounded by the tile size: a tile's inputs are built from its index range
+(`grid.tile_inputs`) and its results are written to the (partial) file, flushed, and dropped
+before the next tile starts.  See docs/sweeps.md for the resume and interruption semantics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..errors import UserError
+from ..io import hdf5
+from ..model.params import FIELDS, Params, ParamError
+from .config import SweepConfig
+from .grid import tile_inputs, tile_range
+
+EXIT_INTERRUPTED = 130
+
+
+@dataclasses.dataclass
+class SweepResult:
+    path: Path  # the complete file, or the .partial one when interrupted
+    status: str  # "complete", "interrupted" or "already complete"
+    counts: dict[str, int]
+    tiles_done: int
+    n_tiles: int
+    n_computed: int  # trajectories computed by this call
+    wall_s: float
+
+    @property
+    def complete(self) -> bool:
+        return self.status in ("complete", "already complete")
+
+    @property
+    def throughput(self) -> float:
+        return self.n_computed / self.wall_s if self.wall_s > 0 else float("nan")
+
+
+# --------------------------------------------------------------------------- derived values
+def derived_tables(cfg: SweepConfig) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+    """Derived c / J_* that vary along axes, on the sub-grid of the axes they depend on."""
+    on = cfg.derived_on_axes()
+    out: dict[str, tuple[tuple[str, ...], np.ndarray]] = {}
+    for name, dims in on.items():
+        axes = [a for a in cfg.axes if a.name in dims]
+        shape = tuple(a.size for a in axes)
+        mesh = np.meshgrid(*[a.values for a in axes], indexing="ij")
+        k = int(np.prod(shape, dtype=np.int64))
+        fields: dict[str, Any] = {n: np.full(k, cfg.fixed[n]) for n in cfg.fixed}
+        for a in cfg.axes:  # axes not in dims: their values do not matter; take the first
+            if a.name in FIELDS:
+                fields[a.name] = np.full(k, a.values[0])
+        for a, m in zip(axes, mesh):
+            fields[a.name] = m.ravel()
+        out[name] = (tuple(dims), _derive_values(fields, name, k).reshape(shape))
+    return out
+
+
+def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
+    p = Params(**fields)
+    try:
+        import jax
+
+        from ..model.derived import derive
+
+        d = jax.jit(jax.vmap(derive))(p)
+        if name == "c":
+            return np.asarray(d.c, dtype=np.float64)
+        i = ("J_axle", "J_length", "J_normal").index(name)
+        return np.asarray(d.J[:, i], dtype=np.float64)
+    except Exception:  # pragma: no cover - fallback if derive's interface changes
+        vals = np.empty(k)
+        for i in range(k):
+            vals[i] = Params(**{n: np.asarray(v)[i].item() for n, v in fields.items()}
+                             ).resolved()[name]
+        return vals
+
+
+# --------------------------------------------------------------------------- pre-check
+def precheck(cfg: SweepConfig) -> None:
+    """Run the engine's own initial-condition check on every tile before anything is written.
+
+    `Params` validation already ran for every grid point (config resolution); this adds the
+    engine's refusal of starts with a wheel below the ground (MODEL.md §7), so that such a
+    config also writes nothing.  Skipped if the engine does not provide the check.
+    """
+    try:
+        import jax
+
+        from ..batch import lane_params
+        from ..integrate.initial import check_initial
+        from ..model.derived import derive
+        from ..outcomes import state_code
+    except ImportError:  # pragma: no cover - engine without these helpers
+        return
+    derive_fn = jax.jit(jax.vmap(derive))
+    code = state_code(cfg.mode)
+    for t in range(cfg.n_tiles):
+        params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+        lanes = lane_params(params, beta0.size)
+        try:
+            check_initial(lanes, derive_fn(lanes), code, beta0, omega0, psi0)
+        except ParamError as exc:
+            raise UserError(f"config: {' '.join(str(exc).split())}") from None
+
+
+# --------------------------------------------------------------------------- Ctrl-C
+class _StopFlag:
+    """First Ctrl-C: finish the tile in flight, then stop.  Second Ctrl-C: abort at once."""
+
+    def __init__(self, log: Callable[[str], None]):
+        self.stop = False
+        self._log = log
+        self._old = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.stop:
+            raise KeyboardInterrupt
+        self.stop = True
+        self._log("\ninterrupt: stopping after the tile in flight (Ctrl-C again to abort it)")
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+
+# --------------------------------------------------------------------------- the sweep
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
+              progress: bool = True, log: Callable[[str], None] = _stderr) -> SweepResult:
+    """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md."""
+    from .. import batch
+
+    out = Path(cfg.out)
+    part = hdf5.partial_path(out)
+    t0 = time.perf_counter()
+
+    if resume and not part.exists() and out.exists():
+        import h5py
+
+        try:
+            with h5py.File(out, "r") as f:
+                old = str(f.attrs.get("config_sha256", ""))
+                counts = hdf5.outcome_counts(f)
+        except OSError as exc:
+            raise UserError(f"cannot read {str(out)!r}: {exc}") from None
+        if old != cfg.sha256:
+            raise UserError(f"cannot resume: {str(out)!r} is complete but from a different "
+                            f"config (hash {old[:12]} vs {cfg.sha256[:12]}); use --force to "
+                            "overwrite it")
+        log(f"{out} is already complete; nothing to resume")
+        return SweepResult(out, "already complete", counts, cfg.n_tiles, cfg.n_tiles, 0, 0.0)
+
+    if resume and part.exists():
+        f = hdf5.open_for_resume(part, cfg)
+    else:
+        if resume:
+            log(f"no partial run {part} to resume; starting a new one")
+        if out.exists() and not force:
+            raise UserError(f"output {str(out)!r} exists; use --force to overwrite it")
+        if part.exists() and not force:
+            raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
+                            "--force to start over")
+        precheck(cfg)
+        derived = derived_tables(cfg)
+        if part.exists():
+            part.unlink()
+        f = hdf5.create(part, cfg, derived)
+
+    interrupted = False
+    n_computed = 0
+    try:
+        done = hdf5.done_mask(f)
+        pending = [int(t) for t in np.nonzero(~done)[0]]
+        done_points = sum(tile_range(cfg, t)[1] - tile_range(cfg, t)[0]
+                          for t in range(cfg.n_tiles) if done[t])
+        bar = _progress_bar(cfg, done_points, int(done.sum()), enabled=progress)
+        try:
+            with _StopFlag(log) as flag:
+                for t in pending:
+                    if flag.stop:
+                        interrupted = True
+                        break
+                    a, b = tile_range(cfg, t)
+                    params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+                    seen = [0]
+
+                    def _tick(k, _n=b - a, _seen=seen):
+                        k = max(0, min(int(k), _n - _seen[0]))
+                        _seen[0] += k
+                        bar.update(k)
+
+                    res = batch.run_batch(params, beta0, omega0, psi0, cfg.mode,
+                                          batch_size=cfg.batch_size,
+                                          chunk_steps=cfg.chunk_steps, progress=_tick)
+                    missing = [k for k in batch.RESULT_KEYS if k not in res]
+                    if missing:
+                        raise RuntimeError(f"run_batch result lacks {missing}")
+                    hdf5.write_tile(f, t, a, b, res)
+                    n_computed += b - a
+                    bar.update((b - a) - seen[0])
+                    done[t] = True
+                    bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}", refresh=True)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+        if interrupted or not done.all():
+            interrupted = True
+        counts = hdf5.outcome_counts(f)
+        tiles_done = int(hdf5.done_mask(f).sum())
+    finally:
+        f.close()
+    wall = time.perf_counter() - t0
+
+    if interrupted:
+        log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
+        return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
+                           wall)
+    os.replace(part, out)
+    return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
+
+
+def _progress_bar(cfg: SweepConfig, initial: int, tiles_done: int, *, enabled: bool):
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.n_points, initial=initial, unit="traj", desc=cfg.name,
+               disable=not enabled, dynamic_ncols=True, file=sys.stderr, smoothing=0.1)
+    bar.set_postfix_str(f"tiles {tiles_done}/{cfg.n_tiles}", refresh=False)
+    return bar
+
+
+def format_summary(res: SweepResult) -> str:
+    total = sum(res.counts.values())
+    head = {"complete": "done", "interrupted": "interrupted", "already complete": "complete"}
+    lines = [f"{head[res.status]}: {res.path} ({res.tiles_done}/{res.n_tiles} tiles, "
+             f"{total} trajectories)"]
+    for name, c in res.counts.items():
+        pct = 100.0 * c / total if total else 0.0
+        lines.append(f"  {name:<16} {c:>8}  {pct:5.1f}%")
+    if res.n_computed:
+        lines.append(f"  wall time {res.wall_s:.2f} s, {res.n_computed} trajectories computed, "
+                     f"{res.throughput:.1f} trajectories/s")
+    return "\n".join(lines)

@@ -108,10 +108,9 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
 
 def _history(recs, carry, v_capture):
     cat = {f: np.concatenate([np.asarray(getattr(r, f))[0] for r in recs]) for f in recs[0]._fields}
-    t_out = float(np.asarray(carry.d.t_out)[0])
     t = cat["t"]
-    n = t.size if math.isnan(t_out) else int(np.searchsorted(t, t_out - 1e-12) + 1)
-    n = min(n, t.size)
+    # records after the lane was decided repeat its final time: keep up to the first of them
+    n = min(int(np.searchsorted(t, float(np.asarray(carry.t)[0]), side="left")) + 1, t.size)
     state = cat["state"][:n].astype(np.int8)
     x = cat["x"][:n]
     one = (state == STATE_L) | (state == STATE_R)

@@ -77,9 +77,10 @@ def _flight_run(params, x0, t_end):
     c = c._replace(x=c.x.at[0].set(x0), d=c.d._replace(mode=c.d.mode.at[0].set(STATE_N)))
     fn = chunk_fn(500, True)
     recs = []
-    while float(c.t[0]) < t_end:
+    while int(c.d.status[0]) == -1:
         c, rec = fn(p, der, c)
         recs.append(rec)
+    assert float(c.t[0]) == pytest.approx(t_end)
     cat = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x)[0] for x in a]), *recs)
     return der, c, cat
 

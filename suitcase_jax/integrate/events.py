@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from ..model.contact import wheel_kinematics
 from ..model.energy import mechanical
 from ..model.geometry import heading, roll_angle
-from ..model.states import LEFT, RIGHT, evaluate
+from ..model.states import BRANCH, LEFT, RIGHT, evaluate
 from ..model.transitions import to_B, to_N, to_one_wheel
 from ..outcomes import (FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B, STATE_L,
                         STATE_N, STATE_R)
@@ -87,11 +87,10 @@ def guards(p, mode, flags, N, ob):
 
 def map_state(p, der, target, Q, omega):
     """Coordinates of pose (Q, omega) in state `target` (with the projections of MODEL.md §5)."""
-    return jax.lax.switch(target, (
-        lambda: to_B(p, der, Q, omega),
-        lambda: to_one_wheel(p, der, LEFT, Q, omega),
-        lambda: to_one_wheel(p, der, RIGHT, Q, omega),
-        lambda: to_N(Q, omega)))
+    return jax.lax.switch(BRANCH[target], (
+        lambda side: to_B(p, der, Q, omega),
+        lambda side: to_one_wheel(p, der, side, Q, omega),
+        lambda side: to_N(Q, omega)), jnp.clip(target - 1, 0, 1))
 
 
 def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):

@@ -28,7 +28,7 @@ from .events import N_GUARDS, ROLLING, Disc, guards, ground_force, observe, tran
 from .rk4 import hermite, rk4
 
 LOCATE_ITERATIONS = 10
-SUBSTEPS = 2        # events located per step (a third one is applied at the next step)
+SUBSTEPS = 1        # events located per step: a step that meets an event ends there
 STEP_CAP = 3        # a lane is undecided after STEP_CAP * t_end / dt steps whatever its t
 STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
 
@@ -159,7 +159,7 @@ def step(p, der, c: Carry):
     """One step of size dt: SUBSTEPS event-to-event sub-steps, then captures and outcomes."""
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
     running = c.d.status == RUNNING
-    t_stop = c.t + dt
+    t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
     s = _Sub(c.t, c.x, c.d, c.max_roll, c.max_heading, c.time_in_state)
     s, sub_log = jax.lax.scan(lambda s, _: _substep(p, der, s, t_stop), s, None,
                               length=SUBSTEPS)
@@ -184,7 +184,7 @@ def step(p, der, c: Carry):
     stable = in_B & (_stable_in_B(p, der, chi) | (jnp.abs(chi) <= p.psi_stable))
     nonfinite = ~jnp.all(jnp.isfinite(x3))
     n_steps = c.n_steps + 1
-    late = (t2 >= p.t_end - 0.5 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
+    late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
     status = jnp.select([d2.status != RUNNING, nonfinite, stable, late],
                         [d2.status, NONFINITE, STABLE, UNDECIDED], RUNNING)
     t_out = jnp.where((d2.status == RUNNING) & (status != RUNNING),

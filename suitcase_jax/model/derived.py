@@ -21,6 +21,7 @@ class Derived(NamedTuple):
     a_R: jnp.ndarray      # (3,) unit rotation axis of state R
     J: jnp.ndarray        # (3,) principal moments about C (axle, length, normal)
     I_A: jnp.ndarray      # (3,3) reference inertia tensor about A
+    I_A_inv: jnp.ndarray  # (3,3) its inverse
     m_eff: jnp.ndarray    # effective vertical mass of the free wheel in state L
     c: jnp.ndarray        # contact damping coefficient actually used
     gvec: jnp.ndarray     # (3,) gravity vector (0, 0, -g)
@@ -57,4 +58,4 @@ def derive(p: Params) -> Derived:
     c_given = jnp.asarray(p.c, dtype=jnp.float64)
     c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
     gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
-    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, m_eff, c, gvec)
+    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, jnp.linalg.inv(I_A), m_eff, c, gvec)

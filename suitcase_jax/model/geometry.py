@@ -72,3 +72,15 @@ def wheel_heights(Q, h, der):
 def roll_angle(z_L, z_R, b):
     """alpha = asin((z_L - z_R)/(2b)), positive when the left wheel is higher."""
     return jnp.arcsin(jnp.clip((z_L - z_R) / (2 * b), -1.0, 1.0))
+
+
+def solve2(A, r):
+    """Solution of the 2x2 system A x = r (explicit: batched LAPACK calls are slow on CPU)."""
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return jnp.stack([r[0] * A[1, 1] - A[0, 1] * r[1], A[0, 0] * r[1] - r[0] * A[1, 0]]) / det
+
+
+def solve3_columns(c1, c2, c3, r):
+    """Solution x of [c1 c2 c3] x = r by Cramer's rule with triple products."""
+    det = c1 @ jnp.cross(c2, c3)
+    return jnp.stack([r @ jnp.cross(c2, c3), c1 @ jnp.cross(r, c3), c1 @ jnp.cross(c2, r)]) / det

@@ -13,10 +13,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .geometry import EZ, heading, rot, rotz, matrix_to_zyx
+from .geometry import EZ, heading, matrix_to_zyx, rot, rotz, skew, solve2
 from .states import LEFT, one_wheel_axis, one_wheel_omega, one_wheel_pose
 
-NEWTON_ITERATIONS = 4
+NEWTON_ITERATIONS = 3
 
 
 def wrap(a):
@@ -42,9 +42,13 @@ def one_wheel_start(p, der, side, beta0, Omega0, chi0):
     return jnp.zeros(6).at[0].set(beta0).at[1].set(psi).at[3].set(Omega0)
 
 
+def _free_wheel(der, side):
+    return jnp.where(side == LEFT, der.rho_R, der.rho_L)
+
+
 def _beta_from_height(der, side, target):
     """Tilt beta of state L/R at which the free wheel's reference vector has z = target."""
-    rho_free = der.rho_R if side == LEFT else der.rho_L
+    rho_free = _free_wheel(der, side)
     _, a = one_wheel_axis(der, side)
     # (Rot(a, beta) rho)_z = A cos(beta) + B sin(beta) + C   (Rodrigues)
     adot = a @ rho_free
@@ -59,26 +63,28 @@ def _beta_from_height(der, side, target):
 
 
 def nearest_one_wheel_pose(der, side, Q):
-    """(beta, psi) maximising trace(Q_new^T Q) over the one-wheel family (Newton, fixed count)."""
-    rho_free = der.rho_R if side == LEFT else der.rho_L
-    beta = _beta_from_height(der, side, (Q @ rho_free)[2])
+    """(beta, psi) maximising f = trace(Q_new^T Q) over the one-wheel family Rz(psi) Rot(a, beta).
+
+    Newton's method from the pose that has the free wheel's height and the heading of Q
+    (a fixed number of iterations).  With P = Rz Rot(a, beta), K_z = [e_z]x, K = [a]x and
+    <X, Y> = trace(X^T Y): f_psi = <K_z P, Q>, f_beta = <P K, Q>, f_psipsi = <K_z^2 P, Q>,
+    f_betabeta = <P K^2, Q>, f_psibeta = <K_z P K, Q>.
+    """
+    beta = _beta_from_height(der, side, (Q @ _free_wheel(der, side))[2])
     _, a = one_wheel_axis(der, side)
     psi = wrap(heading(Q) - heading(rot(a, beta)))
-    q = jnp.stack([beta, psi])
-
-    def score(q):
-        return jnp.trace(one_wheel_pose(der, side, q[0], q[1]).T @ Q)
-
-    grad = jax.grad(score)
-    hess = jax.hessian(score)
+    Kz, K = skew(EZ), skew(a)
 
     def newton(_, q):
-        H = hess(q)
+        P = one_wheel_pose(der, side, q[0], q[1])
+        inner = lambda X: jnp.sum(X * Q)  # noqa: E731
+        KzP, PK = Kz @ P, P @ K
+        g = jnp.stack([inner(PK), inner(KzP)])
+        H = jnp.array([[inner(PK @ K), inner(KzP @ K)], [inner(KzP @ K), inner(Kz @ KzP)]])
         # the maximum has a negative definite Hessian; guard the step against a bad start
-        dq = -jnp.linalg.solve(H - 1e-12 * jnp.eye(2), grad(q))
-        return q + jnp.clip(dq, -0.2, 0.2)
+        return q + jnp.clip(-solve2(H, g), -0.2, 0.2)
 
-    q = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, q)
+    q = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, jnp.stack([beta, psi]))
     return q[0], q[1]
 
 

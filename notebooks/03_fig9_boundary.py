@@ -1,0 +1,121 @@
+# ---
+# jupyter:
+#   jupytext:
+#     cell_metadata_filter: -all
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 3 · The paper's Fig. 9: stability boundary against speed, with measurements
+#
+# Driven by the shipped config `sweeps/fig9.toml`: the experiment's suitcase (l = 0.58 m,
+# h = 0.553 m, b = 0.16 m, e = 0.135 m, f = 0.06 m, m = 7.2 kg, full four-state model), a map
+# of initial tilt |β0| against towing speed v. The blue line is the simulated boundary
+# (attractive region below, repelling above), the red dots are measurements, and the right
+# axis is the obstacle diameter d0 = K·|β0| that the paper uses to place them.
+#
+# **The measurement file `notebooks/data/fig9_measurements_example.csv` is ILLUSTRATIVE:
+# invented numbers, not the paper's data** — the paper shows its red dots but gives no
+# values. The file states its proportionality constant (`# K = 100`, mm per rad) in a
+# comment line; swap in a real file with its own K to compare against an experiment.
+#
+# `SIZE = "full"` runs the config as shipped (64 × 64 trajectories, written to
+# `results/notebooks/fig9_full.h5`, reused when complete, resumed when partial). `SIZE = "tiny"`:
+# 3 × 3 cells and a 2 s time limit — a smoke test, not physics.
+
+# %%
+import os
+import tempfile
+from pathlib import Path
+
+SIZE = os.environ.get("SUITCASE_NOTEBOOK_SIZE", "full")  # "tiny" (tests) or "full"
+assert SIZE in ("tiny", "full"), f"SUITCASE_NOTEBOOK_SIZE={SIZE!r}: use tiny or full"
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import suitcase_jax as sj
+import suitcase_jax.plot as sp
+from suitcase_jax.io.hdf5 import partial_path
+from suitcase_jax.sweep import load_config, run_sweep
+from suitcase_jax.sweep.runner import format_summary
+
+REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
+CONFIG = REPO / "sweeps" / "fig9.toml"
+MEASUREMENTS = REPO / "notebooks" / "data" / "fig9_measurements_example.csv"  # ILLUSTRATIVE
+OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (
+    tempfile.mkdtemp(prefix="suitcase_nb03_") if SIZE == "tiny"
+    else REPO / "results" / "notebooks"))
+OUT.mkdir(parents=True, exist_ok=True)
+
+TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
+        "integration.batch_size": 8}  # 8 lanes: one compiled batch shape on CPU
+cfg = load_config(CONFIG, TINY if SIZE == "tiny" else None, out=OUT / f"fig9_{SIZE}.h5")
+print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
+      f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}")
+
+# %%
+# tiny: always recompute; otherwise reuse a complete file of the same config and resume a
+# partial one (a file from a different config is refused: delete it)
+fresh = SIZE == "tiny"
+resume = not fresh and (cfg.out.exists() or partial_path(cfg.out).exists())
+result = run_sweep(cfg, resume=resume, force=fresh, progress=SIZE == "full")
+print(format_summary(result))
+ds = sp.open_results(result.path)
+
+# %% [markdown]
+# ## The measurements (illustrative)
+
+# %%
+meas = sp.read_measurements(MEASUREMENTS)
+print(f"{MEASUREMENTS.name}: {meas.v.size} points, K = {meas.K:g} {meas.d0_units}/rad "
+      "(ILLUSTRATIVE data, not the paper's)")
+for v, d0, beta in zip(meas.v, meas.d0_values(), meas.beta_abs()):
+    print(f"  v = {v:4.2f} m/s   d0 = {d0:5.1f} {meas.d0_units}   |beta0| = d0/K = {beta:.3f} rad")
+
+# %% [markdown]
+# ## Simulation against measurement (the Fig. 9 layout)
+
+# %%
+ax, secax = sp.plot_comparison(ds, meas)
+ax.set_title("Fig. 9 suitcase; red dots: ILLUSTRATIVE example data", fontsize="small")
+ax.figure.savefig(OUT / "03_fig9_boundary_main.png", dpi=120)
+plt.show()
+
+# %% [markdown]
+# ## The trend in numbers
+#
+# The simulated boundary β0\*(v) is the top of the lowest stable interval at each speed
+# (`Boundary.edge("lowest")`). The paper: "the attractive domain is smaller for larger speeds",
+# i.e. β0\* falls with v. The cell also says on which side of the simulated boundary each
+# (illustrative) point lies.
+
+# %%
+b = sp.boundary_crossings(ds, abs_y=True)
+edge = b.edge("lowest")
+frac = sp.stable_fraction(ds, along="v")
+for v, e, n, fr in zip(b.x, edge, b.counts, frac.values):
+    where = (f"beta0* = {e:.3f} rad" if np.isfinite(e) else
+             "stable over the whole computed range" if fr == 1 else
+             "unstable over the whole computed range" if fr == 0 else "no stable-below crossing")
+    print(f"v = {v:4.2f} m/s: {where}" + (f" ({n} crossings)" if n > 1 else ""))
+ok = np.isfinite(edge)
+if ok.sum() >= 2:
+    slope = np.polyfit(b.x[ok], edge[ok], 1)[0]
+    print(f"least-squares slope of beta0*(v): {slope:+.3f} rad per m/s -> the attractive region "
+          f"{'shrinks' if slope < 0 else 'does not shrink'} with speed")
+    below = meas.beta_abs() < np.interp(meas.v, b.x[ok], edge[ok])
+    print(f"illustrative points below the simulated boundary: {int(below.sum())} of {below.size}")
+else:
+    print("too few speeds with a boundary to tell the trend"
+          + (" [tiny grid: expected]" if SIZE == "tiny" else ""))
+print("stable fraction per speed:", np.round(frac.values, 2).tolist())

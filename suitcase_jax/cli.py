@@ -26,12 +26,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def enable_compilation_cache() -> None:
+    """Keep XLA's compiled programs between runs (each batch shape compiles for 10-30 s).
+
+    Uses $JAX_COMPILATION_CACHE_DIR when set, else ~/.cache/suitcase_jax/jax;
+    SUITCASE_JAX_NO_CACHE=1 turns it off.  The cache holds compiled code only, never results.
+    """
+    import os
+
+    if os.environ.get("SUITCASE_JAX_NO_CACHE") or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    import jax
+
+    path = os.path.join(os.path.expanduser("~"), ".cache", "suitcase_jax", "jax")
+    try:
+        os.makedirs(path, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", path)
+    except (OSError, AttributeError):  # read-only home or an old jax: run without the cache
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: usage errors exit 2, --help/--version exit 0
         return int(exc.code or 0)
+    enable_compilation_cache()
     try:
         return int(args.func(args))
     except (UserError, ParamError, ValueError) as exc:

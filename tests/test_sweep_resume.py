@@ -225,11 +225,9 @@ def _simulate():
 
 
 def test_sweep_equals_simulate(tmp_path):
-    """Each cell of a tiny real sweep equals `simulate` of that point: outcomes, states and
-    counts exactly; times to 1e-4 s (a tenth of a step) and other floats to 1e-4 relative: the
-    engine's results depend on the lane count at rounding level (seen: ~1e-6 relative in
-    energy_jumps after captures), so bitwise equality with the one-lane simulate is not
-    expected."""
+    """Each cell of a tiny real sweep equals `simulate` of that point to rounding: the engine
+    pads every batch to a multiple of 8 lanes, so a point gives the same numbers in any batch
+    (tile_size 3 here against simulate's single point)."""
     simulate = _simulate()
     from suitcase_jax import Params
 
@@ -277,12 +275,12 @@ def test_sweep_equals_simulate(tmp_path):
             if math.isnan(t):
                 assert math.isnan(data["t_outcome"][i, j]), where
             else:
-                assert data["t_outcome"][i, j] == pytest.approx(t, abs=1e-4), where
+                assert data["t_outcome"][i, j] == pytest.approx(t, abs=1e-12), where
             for k in ("energy_jumps", "max_roll", "max_heading"):
-                assert data[k][i, j] == pytest.approx(float(getattr(sim, k)), rel=1e-4,
-                                                      abs=1e-7), (where, k)
+                assert data[k][i, j] == pytest.approx(float(getattr(sim, k)), rel=1e-12,
+                                                      abs=1e-12), (where, k)
             tis = sim.time_in_state
             for s_i, s in enumerate(STATES):
                 ref = tis[s] if isinstance(tis, dict) else np.asarray(tis)[s_i]
-                assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-4), \
+                assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-12), \
                     (where, s)

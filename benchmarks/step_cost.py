@@ -1,0 +1,71 @@
+"""Cost of one hybrid step per lane, and of its parts, against the batch size.
+
+    python benchmarks/step_cost.py [--batch 8 64 256 1024]
+
+Prints microseconds per lane for: one RHS evaluation through lax.switch (all branches run under
+vmap), one RK4 step, and one full hybrid step (RK4 + guards + event location + transitions +
+captures + outcome tests), with the ratio step / RK4 — the overhead of the hybrid machinery over
+a plain fixed-step integrator.  Machine and JAX version are printed with the table.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import jax
+import numpy as np
+
+import suitcase_jax as sj
+from suitcase_jax import batch
+from suitcase_jax.integrate import stepper
+from suitcase_jax.integrate.rk4 import rk4
+from suitcase_jax.model.states import evaluate
+
+REPS = 64
+
+
+def _timed(fn, *args):
+    fn(*args).block_until_ready()
+    t0 = time.perf_counter()
+    fn(*args).block_until_ready()
+    return time.perf_counter() - t0
+
+
+def measure(B: int):
+    P = sj.Params(e=0.135, f=0.06, m=7.2)       # the Fig. 9 suitcase, a v x beta0 spread
+    p, der, c, _ = batch.prepare(P.replace(v=np.linspace(0.5, 3, B)), "L",
+                                 -np.linspace(0.02, 0.35, B), np.zeros(B), np.zeros(B))
+
+    def looped(f):
+        body = lambda p, d, c: jax.lax.fori_loop(  # noqa: E731
+            0, REPS, lambda i, x: x + 1e-12 * f(p, d, c._replace(x=x)), c.x)
+        return jax.jit(jax.vmap(body))
+
+    per = lambda s: s / REPS / B * 1e6  # noqa: E731  microseconds per lane and call
+    t_eval = per(_timed(looped(lambda p, d, c: evaluate(c.d.mode, p, d, c.x, c.d.flags).dx),
+                        p, der, c))
+    t_rk4 = per(_timed(looped(lambda p, d, c: rk4(p, d, c.d.mode, c.d.flags, c.x, 1e-3)[0]),
+                       p, der, c))
+    chunk = batch.chunk_fn(REPS, False)
+    t_step = per(_timed(lambda p, d, c: chunk(p, d, c).t, p, der, c))
+    return t_eval, t_rk4, t_step
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, nargs="+", default=[8, 64, 256, 1024])
+    args = ap.parse_args()
+    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs; JAX {jax.__version__} "
+          f"({jax.devices()[0].platform}), x64 {jax.config.jax_enable_x64}")
+    print("| lanes | RHS eval [us/lane] | RK4 step [us/lane] | hybrid step [us/lane] | "
+          "step / RK4 | lane-steps/s |")
+    print("|---|---|---|---|---|---|")
+    for B in args.batch:
+        e, r, s = measure(B)
+        print(f"| {B} | {e:.2f} | {r:.2f} | {s:.2f} | {s / r:.1f} | {1e6 / s:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -21,6 +21,14 @@ SYMBOLS: dict[str, str] = {
     "l": "l", "b": "b", "m": "m", "k": "k", "zeta": "ζ", "mu": "μ",
 }
 
+#: short axis names for figures (a file's long_name is a full sentence)
+SHORT_NAMES: dict[str, str] = {
+    "v": "towing speed", "beta0": "initial tilt", "omega0": "initial tilt rate",
+    "psi0": "initial heading", "e": "centre of mass along the length",
+    "f": "centre of mass off the wheel plane", "h": "towing height", "l": "length",
+    "b": "half track", "m": "mass",
+}
+
 
 def open_results(path: str | os.PathLike):
     """Open a results file as an `xarray.Dataset` (engine h5netcdf); UserError if unreadable."""
@@ -194,7 +202,7 @@ def axis_label(da, name: str, absolute: bool = False) -> str:
     attrs = dict(da[name].attrs) if name in da.coords else {}
     units = attrs.get("units")
     sym = SYMBOLS.get(name, name)
-    long = attrs.get("long_name")
+    long = SHORT_NAMES.get(name, attrs.get("long_name"))
     if absolute:
         text = f"|{sym}|" if not long else f"{long} |{sym}|"
     else:

@@ -193,8 +193,11 @@ def step(p, der, c: Carry):
     new = Carry(t2, x3, d2, s.max_roll, s.max_heading, s.time_in_state, n_steps)
     out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
     captured = d2.captures > d.captures
-    rec = Record(t2, d.mode, s.x, ob2.chi, ob2.alpha, ob2.z,
-                 ground_force(d.mode, d.flags, e2, ob2), d.flags, *sub_log,
+    # the record shows the state after the step's captures (its pose moved by the capture map;
+    # the ground forces are those just before it)
+    ob3 = observe(p, der, *pose(d2.mode, p, der, x3))
+    rec = Record(t2, d2.mode, x3, ob3.chi, ob3.alpha, ob3.z,
+                 ground_force(d.mode, d.flags, e2, ob2), d2.flags, *sub_log,
                  jnp.where(captured, d2.mode, -1))
     return out, rec
 

@@ -34,7 +34,6 @@
 
 # %%
 import os
-import tempfile
 from pathlib import Path
 
 SIZE = os.environ.get("SUITCASE_NOTEBOOK_SIZE", "full")  # "tiny" (tests) or "full"
@@ -45,17 +44,12 @@ import numpy as np
 
 import suitcase_jax as sj
 import suitcase_jax.plot as sp
-from suitcase_jax.io.hdf5 import partial_path
-from suitcase_jax.sweep import load_config, run_sweep
-from suitcase_jax.sweep.runner import format_summary
+from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "fig9.toml"
 MEASUREMENTS = REPO / "notebooks" / "data" / "fig9_measurements_example.csv"  # ILLUSTRATIVE
-OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (
-    tempfile.mkdtemp(prefix="suitcase_nb03_") if SIZE == "tiny"
-    else REPO / "results" / "notebooks"))
-OUT.mkdir(parents=True, exist_ok=True)
+OUT = notebook_output_dir(SIZE, "nb03")  # tiny: a temporary folder
 
 TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
         "integration.batch_size": 8}  # 8 lanes: one compiled batch shape on CPU
@@ -66,10 +60,7 @@ print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))
 # %%
 # tiny: always recompute; otherwise reuse a complete file of the same config and resume a
 # partial one (a file from a different config is refused: delete it)
-fresh = SIZE == "tiny"
-resume = not fresh and (cfg.out.exists() or partial_path(cfg.out).exists())
-result = run_sweep(cfg, resume=resume, force=fresh, progress=SIZE == "full")
-print(format_summary(result))
+result = run_or_reuse(cfg, fresh=SIZE == "tiny", progress=SIZE == "full")
 ds = sp.open_results(result.path)
 
 # %% [markdown]

@@ -34,7 +34,6 @@
 
 # %%
 import os
-import tempfile
 from pathlib import Path
 
 SIZE = os.environ.get("SUITCASE_NOTEBOOK_SIZE", "full")  # "tiny" (tests), "medium" or "full"
@@ -45,16 +44,11 @@ import numpy as np
 
 import suitcase_jax as sj
 import suitcase_jax.plot as sp
-from suitcase_jax.io.hdf5 import partial_path
-from suitcase_jax.sweep import load_config, run_sweep
-from suitcase_jax.sweep.runner import format_summary
+from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "design_ef.toml"
-OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (
-    tempfile.mkdtemp(prefix="suitcase_nb04_") if SIZE == "tiny"
-    else REPO / "results" / "notebooks"))
-OUT.mkdir(parents=True, exist_ok=True)
+OUT = notebook_output_dir(SIZE, "nb04")  # tiny: a temporary folder
 
 OVERRIDES = {
     "tiny": {"axes.e.num": 3, "axes.f.num": 3, "integration.t_end": 2.0,
@@ -69,10 +63,7 @@ print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))
 # %%
 # tiny: always recompute; otherwise reuse a complete file of the same config and resume a
 # partial one (a file from a different config is refused: delete it)
-fresh = SIZE == "tiny"
-resume = not fresh and (cfg.out.exists() or partial_path(cfg.out).exists())
-result = run_sweep(cfg, resume=resume, force=fresh, progress=SIZE != "tiny")
-print(format_summary(result))
+result = run_or_reuse(cfg, fresh=SIZE == "tiny", progress=SIZE != "tiny")
 ds = sp.open_results(result.path)
 
 # %% [markdown]

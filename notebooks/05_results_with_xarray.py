@@ -31,7 +31,6 @@
 # %%
 import json
 import os
-import tempfile
 from pathlib import Path
 
 SIZE = os.environ.get("SUITCASE_NOTEBOOK_SIZE", "full")  # "tiny" (tests) or "full"
@@ -42,24 +41,19 @@ import numpy as np
 import xarray as xr
 
 import suitcase_jax as sj
-from suitcase_jax.io.hdf5 import partial_path
-from suitcase_jax.sweep import load_config, run_sweep
+from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "quick.toml"
-OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (
-    tempfile.mkdtemp(prefix="suitcase_nb05_") if SIZE == "tiny"
-    else REPO / "results" / "notebooks"))
-OUT.mkdir(parents=True, exist_ok=True)
+OUT = notebook_output_dir(SIZE, "nb05")  # tiny: a temporary folder
 
 PATH = os.environ.get("SUITCASE_RESULTS")
 if PATH is None:
     TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
             "integration.batch_size": 8}
     cfg = load_config(CONFIG, TINY if SIZE == "tiny" else None, out=OUT / f"quick_{SIZE}.h5")
-    fresh = SIZE == "tiny"  # tiny: recompute; full: reuse / resume a file of the same config
-    resume = not fresh and (cfg.out.exists() or partial_path(cfg.out).exists())
-    PATH = run_sweep(cfg, resume=resume, force=fresh, progress=SIZE == "full").path
+    # tiny: recompute; full: reuse / resume a file of the same config
+    PATH = run_or_reuse(cfg, fresh=SIZE == "tiny", progress=SIZE == "full").path
 print(f"SIZE = {SIZE}: results file {PATH}")
 
 # %% [markdown]

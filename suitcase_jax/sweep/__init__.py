@@ -10,7 +10,7 @@ docs/sweeps.md is the reference for the config format, the file layout and resum
 from __future__ import annotations
 
 from .config import Axis, SweepConfig, config_hash, load_config, resolve_config
-from .runner import SweepResult, run_sweep
+from .runner import SweepResult, notebook_output_dir, run_or_reuse, run_sweep
 
 __all__ = ["Axis", "SweepConfig", "SweepResult", "config_hash", "load_config", "resolve_config",
-           "run_sweep"]
+           "run_sweep", "run_or_reuse", "notebook_output_dir"]

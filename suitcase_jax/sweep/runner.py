@@ -260,3 +260,29 @@ def format_summary(res: SweepResult) -> str:
         lines.append(f"  wall time {res.wall_s:.2f} s, {res.n_computed} trajectories computed, "
                      f"{res.throughput:.1f} trajectories/s")
     return "\n".join(lines)
+
+
+def run_or_reuse(cfg: SweepConfig, *, fresh: bool, progress: bool = True) -> SweepResult:
+    """Run `cfg`; unless `fresh`, reuse a complete file of the same config or resume its
+    ``.partial`` (a file of another config is refused, as with ``--resume``).  Prints the
+    summary.  The notebooks' way of running a shipped config."""
+    resume = not fresh and (cfg.out.exists() or hdf5.partial_path(cfg.out).exists())
+    result = run_sweep(cfg, resume=resume, force=fresh, progress=progress)
+    print(format_summary(result))
+    return result
+
+
+def notebook_output_dir(size: str, tag: str) -> Path:
+    """Where a notebook writes: $SUITCASE_NOTEBOOK_OUT, else a fresh temporary folder for the
+    tests' "tiny" size, else ``results/notebooks`` of the current directory's checkout."""
+    import tempfile
+
+    env = os.environ.get("SUITCASE_NOTEBOOK_OUT")
+    if env:
+        out = Path(env)
+    elif size == "tiny":
+        out = Path(tempfile.mkdtemp(prefix=f"suitcase_{tag}_"))
+    else:
+        out = Path(__file__).resolve().parents[2] / "results" / "notebooks"
+    out.mkdir(parents=True, exist_ok=True)
+    return out

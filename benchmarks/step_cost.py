@@ -19,7 +19,6 @@ import numpy as np
 
 import suitcase_jax as sj
 from suitcase_jax import batch
-from suitcase_jax.integrate import stepper
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.model.states import evaluate
 

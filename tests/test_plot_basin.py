@@ -9,7 +9,7 @@ from matplotlib.colors import to_rgba
 
 from suitcase_jax.errors import UserError
 from suitcase_jax.outcomes import OUTCOMES
-from suitcase_jax.plot import (FILL_COLOR, OUTCOME_COLORS, default_axes, open_results,
+from suitcase_jax.plot import (FILL_COLOR, default_axes, open_results,
                                outcome_color, plot_basin, select_2d)
 from suitcase_jax.plot.synthetic import synthetic_results
 

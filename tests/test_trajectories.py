@@ -12,7 +12,7 @@ from suitcase_jax.batch import chunk_fn, prepare, run_batch
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.energy import mechanical
 from suitcase_jax.model.geometry import EX, zyx_to_matrix
-from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose, rhs_N
+from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
 

@@ -8,7 +8,7 @@ import numpy as np
 from ..model.params import ParamError
 from ..model.states import LEFT, RIGHT
 from ..model.transitions import one_wheel_start
-from ..outcomes import RUNNING, STATE_B, STATE_L, STATE_R
+from ..outcomes import RUNNING, STATE_B, STATE_L
 from .events import Disc, observe
 from .stepper import Carry
 from ..model.states import evaluate

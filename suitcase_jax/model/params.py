@@ -167,7 +167,7 @@ def validate(p: Params) -> None:
     _first_bad("c", a["c"], a["c"] < 0, "damping must not be negative")
     _first_bad("c", a["c"], np.isinf(a["c"]), "must be finite (or NaN to use zeta)")
     l, h = np.broadcast_arrays(a["l"], a["h"])
-    _first_bad("h", h, h >= l, f"the towing height must be below the length l (need 0 < h < l)")
+    _first_bad("h", h, h >= l, "the towing height must be below the length l (need 0 < h < l)")
     _first_bad("alpha_over", a["alpha_over"], a["alpha_over"] >= math.pi / 2, "must be below pi/2")
     dt, t_end = np.broadcast_arrays(a["dt"], a["t_end"])
     _first_bad("dt", dt, dt > t_end, "the step must not exceed t_end")

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .integrate.initial import check_initial, initial_carry
-from .integrate.stepper import run_chunk
+from .integrate.stepper import initial_record, run_chunk
 from .model.derived import derive
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import RUNNING, state_code
@@ -54,6 +54,12 @@ def _derive_fn():
 @functools.lru_cache(maxsize=None)
 def _init_fn(mode: int):
     return jax.jit(jax.vmap(lambda p, d, b, o, s: initial_carry(p, d, mode, b, o, s)))
+
+
+@functools.lru_cache(maxsize=None)
+def record_fn():
+    """The compiled, vmapped record of a carry as it stands (histories' first sample)."""
+    return jax.jit(jax.vmap(initial_record))
 
 
 @functools.lru_cache(maxsize=None)

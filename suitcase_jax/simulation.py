@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .batch import chunk_fn, prepare, results_from_carry
+from .batch import chunk_fn, prepare, record_fn, results_from_carry
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import OUTCOMES, RUNNING, SIDES, STATES, STATE_L, STATE_R
 
@@ -79,7 +79,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     p, der, carry, _ = prepare(params, mode, beta0, omega0, psi0)
     fn = chunk_fn(int(chunk_steps), bool(record))
     n_max = 4 * int(math.ceil(float(params.t_end) / float(params.dt))) + chunk_steps
-    recs = []
+    recs = [record_fn()(p, der, carry)] if record else []
     steps = 0
     while True:
         out = fn(p, der, carry)
@@ -107,7 +107,10 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
 
 
 def _history(recs, carry, v_capture):
-    cat = {f: np.concatenate([np.asarray(getattr(r, f))[0] for r in recs]) for f in recs[0]._fields}
+    first, rest = recs[0], recs[1:]
+    cat = {f: np.concatenate([np.asarray(getattr(first, f))[:1]]
+                             + [np.asarray(getattr(r, f))[0] for r in rest])
+           for f in first._fields}
     t = cat["t"]
     # records after the lane was decided repeat its final time: keep up to the first of them
     n = min(int(np.searchsorted(t, float(np.asarray(carry.t)[0]), side="left")) + 1, t.size)

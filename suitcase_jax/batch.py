@@ -26,8 +26,10 @@ RESULT_KEYS = ("outcome", "overturn_side", "t_outcome", "impacts_L", "impacts_R"
                "final_state")
 # Lanes are computed in batches of at least MIN_BATCH: XLA:CPU vectorises the lane axis, and a
 # lane computed on the SIMD path can differ in the last bits from one on the scalar path (and a
-# rocking trajectory amplifies that).  With every batch >= 8, a point gives the same numbers in
-# any batch, and `simulate` (which pads its one lane to MIN_BATCH copies) equals the sweeps.
+# rocking trajectory amplifies that).  With every batch a multiple of 8, a point gives the same
+# numbers in any lane of a batch of the same shape whatever the other lanes hold, and `simulate`
+# (which pads its one lane to MIN_BATCH copies) equals a sweep run with batch_size = 8.  Other
+# batch shapes compile differently and agree only to rounding (docs/model.md, choice 9).
 MIN_BATCH = 8
 SHRINK = 4
 

@@ -225,9 +225,9 @@ def _simulate():
 
 
 def test_sweep_equals_simulate(tmp_path):
-    """Each cell of a tiny real sweep equals `simulate` of that point to rounding: the engine
-    pads every batch to a multiple of 8 lanes, so a point gives the same numbers in any batch
-    (tile_size 3 here against simulate's single point)."""
+    """Each cell of a tiny real sweep equals `simulate` of that point to the last bit: both run
+    batches of 8 lanes (tile_size 3 is padded to 8), and a point's numbers do not depend on its
+    lane or on the other lanes of a batch of the same shape."""
     simulate = _simulate()
     from suitcase_jax import Params
 

@@ -42,10 +42,3 @@ def free_wheel_moment(p, der, Q, omega, rho_ref, active):
     force = F * EZ + lateral * Q[:, 1]
     return jnp.cross(w.rho, force), w
 
-
-def contact_power(p, der, w: WheelKinematics, active):
-    """Dissipated power of an active contact: damper c zdot^2 and friction mu F |slip| sat."""
-    F = jnp.where(active, w.F_raw, 0.0)
-    damper = jnp.where(active, der.c * w.zdot**2, 0.0)
-    friction = p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0) * w.slip
-    return damper, friction

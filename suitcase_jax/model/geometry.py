@@ -64,11 +64,6 @@ def heading(Q):
     return jnp.arctan2(-y[0], y[1])
 
 
-def wheel_heights(Q, h, der):
-    """(z_L, z_R) of the two wheel points."""
-    return h + (Q @ der.rho_L)[2], h + (Q @ der.rho_R)[2]
-
-
 def roll_angle(z_L, z_R, b):
     """alpha = asin((z_L - z_R)/(2b)), positive when the left wheel is higher."""
     return jnp.arcsin(jnp.clip((z_L - z_R) / (2 * b), -1.0, 1.0))

@@ -6,24 +6,27 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model.params import ParamError
-from ..model.states import LEFT, RIGHT
+from ..model.states import LEFT, RIGHT, pose
 from ..model.transitions import one_wheel_start
 from ..outcomes import RUNNING, STATE_B, STATE_L
 from .events import Disc, observe
 from .stepper import Carry
-from ..model.states import evaluate
 
 NEVER = 1.0e9  # "time since lift-off" of a wheel that never lifted
 
 
 def _start(p, der, mode, beta0, omega0, psi0):
-    """Coordinates, StateEval, and the free wheel index of a start in `mode` (static int)."""
+    """Coordinates of a start in `mode` (static int) and its free wheel's index (None in B)."""
     if mode == STATE_B:
-        x = jnp.zeros(6).at[1].set(psi0)
-        return x, None
+        return jnp.zeros(6).at[1].set(psi0), None
     side = LEFT if mode == STATE_L else RIGHT
-    x = one_wheel_start(p, der, side, beta0, omega0, psi0)
-    return x, 1 - side
+    return one_wheel_start(p, der, side, beta0, omega0, psi0), 1 - side
+
+
+def _free_wheel_obs(p, der, mode, x, free):
+    """(z, zdot, F_raw) of the free wheel at coordinates x (pose only, no dynamics)."""
+    ob = observe(p, der, *pose(mode, p, der, x))
+    return ob.z[free], ob.zdot[free], ob.F_raw[free]
 
 
 def free_wheel_state(p, der, mode, beta0, omega0, psi0):
@@ -31,9 +34,7 @@ def free_wheel_state(p, der, mode, beta0, omega0, psi0):
     x, free = _start(p, der, mode, beta0, omega0, psi0)
     if free is None:
         return jnp.zeros(()), jnp.zeros(())
-    ev = evaluate(mode, p, der, x, jnp.zeros(2, dtype=bool))
-    ob = observe(p, der, ev.Q, ev.omega)
-    return ob.z[free], ob.zdot[free]
+    return _free_wheel_obs(p, der, mode, x, free)[:2]
 
 
 def initial_carry(p, der, mode, beta0, omega0, psi0) -> Carry:
@@ -42,11 +43,10 @@ def initial_carry(p, der, mode, beta0, omega0, psi0) -> Carry:
     flags = jnp.zeros(2, dtype=bool)
     m = jnp.asarray(mode, dtype=jnp.int32)
     if free is not None:
-        ev = evaluate(mode, p, der, x, flags)
-        ob = observe(p, der, ev.Q, ev.omega)
-        z, zd, F = ob.z[free], ob.zdot[free], ob.F_raw[free]
+        z, zd, F = _free_wheel_obs(p, der, mode, x, free)
+        # a free wheel resting on the ground at the start: a state-B start (MODEL.md §7)
         near = (jnp.abs(z) <= p.z_capture) & (jnp.abs(zd) < p.v_capture)
-        x = jnp.where(near, jnp.zeros(6).at[1].set(psi0), x)
+        x = jnp.where(near, _start(p, der, STATE_B, beta0, omega0, psi0)[0], x)
         m = jnp.where(near, STATE_B, m).astype(jnp.int32)
         flags = flags.at[free].set(~near & (z < 0) & (F > 0))
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the

@@ -137,9 +137,8 @@ def rhs_one_wheel(p, der, x, flags, side):
     # psi_dot = G(beta, psi) and its time derivative G_beta Omega + G_psi psi_dot
     psid, G_b, G_p = _psi_rate_terms(p, der, side, beta, psi)
     psidd = G_b * Omega + G_p * psid
-    Rz = rotz(psi)
-    Q = Rz @ rot(a, beta)
-    a_w = Rz @ a
+    Q = one_wheel_pose(der, side, beta, psi)
+    a_w = rotz(psi) @ a                              # the rotation axis in the world
     omega = psid * EZ + Omega * a_w
     kappa = Omega * psid * jnp.cross(EZ, a_w)     # d(a_w)/dt * Omega
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)

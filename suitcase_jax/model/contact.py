@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .geometry import EX, EZ
+from . import vec as V
 
 
 class WheelKinematics(NamedTuple):
@@ -22,23 +22,35 @@ class WheelKinematics(NamedTuple):
     F_raw: jnp.ndarray   # -k z - c zdot, the spring-damper law before clipping
 
 
-def wheel_kinematics(p, der, Q, omega, rho_ref) -> WheelKinematics:
-    rho = Q @ rho_ref
-    vel = p.v * EX + jnp.cross(omega, rho)     # ground-frame velocity of the wheel point
+def wheel_kinematics_t(p, der, Q, omega, rho_ref) -> WheelKinematics:
+    """As `wheel_kinematics`, with tuple Q, omega, rho_ref (and a tuple `rho`)."""
+    rho = V.mv(Q, rho_ref)
+    vel = V.cross(omega, rho)                  # ground-frame velocity of the wheel point:
+    vel = (vel[0] + p.v, vel[1], vel[2])       # v e_x + omega x rho
     z = p.h + rho[2]
     zdot = vel[2]
-    slip = vel @ Q[:, 1]
+    slip = V.dot(vel, V.col(Q, 1))
     return WheelKinematics(rho, z, zdot, slip, -p.k * z - der.c * zdot)
 
 
-def free_wheel_moment(p, der, Q, omega, rho_ref, active):
-    """Moment about A of a free wheel's contact force, and the wheel's kinematics.
+def wheel_kinematics(p, der, Q, omega, rho_ref) -> WheelKinematics:
+    w = wheel_kinematics_t(p, der, V.m3(Q), V.v3(omega), V.v3(rho_ref))
+    return w._replace(rho=V.arr(w.rho))
+
+
+def free_wheel_moment_t(p, der, Q, omega, rho_ref, active):
+    """Moment about A of a free wheel's contact force, and the wheel's kinematics (tuples).
 
     Force = F e_z - mu F sat(slip / v_slip) y with F = -k z - c zdot while `active`, else 0.
     """
-    w = wheel_kinematics(p, der, Q, omega, rho_ref)
+    w = wheel_kinematics_t(p, der, Q, omega, rho_ref)
     F = jnp.where(active, w.F_raw, 0.0)
     lateral = -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)
-    force = F * EZ + lateral * Q[:, 1]
-    return jnp.cross(w.rho, force), w
+    y = V.col(Q, 1)
+    force = (lateral * y[0], lateral * y[1], F + lateral * y[2])
+    return V.cross(w.rho, force), w
 
+
+def free_wheel_moment(p, der, Q, omega, rho_ref, active):
+    m, w = free_wheel_moment_t(p, der, V.m3(Q), V.v3(omega), V.v3(rho_ref), active)
+    return V.arr(m), w._replace(rho=V.arr(w.rho))

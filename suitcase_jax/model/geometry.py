@@ -1,11 +1,44 @@
-"""Rotations, frames and the pose-derived quantities of MODEL.md §1 (heading, roll, heights)."""
+"""Rotations, frames and the pose-derived quantities of MODEL.md §1 (heading, roll, heights).
+
+Small linear algebra is written out element by element (`mv`, `mm`, `vdot`, ...): under `vmap`
+a 3 x 3 `@` becomes a batched `dot` that XLA:CPU runs as one tiny matrix product per lane and
+that no fusion can cross, while sums of products fuse with the rest of the arithmetic into a
+few loops over the lanes.
+"""
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from . import vec as V
+
 EX = jnp.array([1.0, 0.0, 0.0])
 EY = jnp.array([0.0, 1.0, 0.0])
 EZ = jnp.array([0.0, 0.0, 1.0])
+
+
+def vdot(a, b):
+    """a . b of 3-vectors."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def mv(A, x):
+    """A @ x for a 3 x 3 matrix and a 3-vector."""
+    return A[:, 0] * x[0] + A[:, 1] * x[1] + A[:, 2] * x[2]
+
+
+def mtv(A, x):
+    """A.T @ x."""
+    return A[0] * x[0] + A[1] * x[1] + A[2] * x[2]
+
+
+def mm(A, B):
+    """A @ B of 3 x 3 matrices."""
+    return jnp.stack([mv(A, B[:, j]) for j in range(3)], axis=1)
+
+
+def cross(a, b):
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                      a[0] * b[1] - a[1] * b[0]])
 
 
 def skew(w):
@@ -13,16 +46,35 @@ def skew(w):
     return jnp.array([[z, -w[2], w[1]], [w[2], z, -w[0]], [-w[1], w[0], z]])
 
 
+def rot_t(axis, angle):
+    """Rotation by `angle` about the unit vector `axis` (Rodrigues), as a tuple matrix.
+
+    R = I + sin K + (1 - cos) K^2 with K^2 = a a^T - I.
+    """
+    s, c1 = jnp.sin(angle), 1 - jnp.cos(angle)
+    x, y, z = axis
+    return ((1 + c1 * (x * x - 1), c1 * x * y - s * z, c1 * x * z + s * y),
+            (c1 * y * x + s * z, 1 + c1 * (y * y - 1), c1 * y * z - s * x),
+            (c1 * z * x - s * y, c1 * z * y + s * x, 1 + c1 * (z * z - 1)))
+
+
 def rot(axis, angle):
     """Rotation by `angle` about the unit vector `axis` (Rodrigues)."""
-    K = skew(axis)
-    return jnp.eye(3) + jnp.sin(angle) * K + (1 - jnp.cos(angle)) * (K @ K)
+    return V.marr(rot_t(V.v3(axis), angle))
+
+
+def rotz_cs(c, s):
+    """Rz from its cosine and sine, as a tuple matrix."""
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return ((c, -s, z), (s, c, z), (z, z, o))
+
+
+def rotz_t(a):
+    return rotz_cs(jnp.cos(a), jnp.sin(a))
 
 
 def rotz(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    z, o = jnp.zeros_like(a), jnp.ones_like(a)
-    return jnp.array([[c, -s, z], [s, c, z], [z, z, o]])
+    return V.marr(rotz_t(a))
 
 
 def roty(a):
@@ -37,9 +89,18 @@ def rotx(a):
     return jnp.array([[o, z, z], [z, c, -s], [z, s, c]])
 
 
+def zyx_t(yaw, pitch, roll):
+    """Q = Rz(yaw) Ry(pitch) Rx(roll) as a tuple matrix (written out)."""
+    cz, sz, cy, sy, cx, sx = (jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch),
+                              jnp.cos(roll), jnp.sin(roll))
+    return ((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
+            (sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx),
+            (-sy, cy * sx, cy * cx))
+
+
 def zyx_to_matrix(ang):
     """Q = Rz(ang[0]) Ry(ang[1]) Rx(ang[2]) (yaw, pitch, roll) — the flight-state coordinates."""
-    return rotz(ang[0]) @ roty(ang[1]) @ rotx(ang[2])
+    return V.marr(zyx_t(ang[0], ang[1], ang[2]))
 
 
 def matrix_to_zyx(Q):
@@ -50,12 +111,22 @@ def matrix_to_zyx(Q):
     return jnp.stack([yaw, pitch, roll])
 
 
+def zyx_rates_t(yaw, pitch, omega):
+    """Z-Y-X angle rates (tuple) from the inertial angular velocity omega (tuple)."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    w0 = c * omega[0] + s * omega[1]          # Rz(yaw)^T omega
+    w1 = -s * omega[0] + c * omega[1]
+    return (omega[2] + w0 * jnp.tan(pitch), w1, w0 / jnp.cos(pitch))
+
+
 def zyx_rates(ang, omega):
     """Z-Y-X angle rates from the inertial angular velocity omega."""
-    w = rotz(ang[0]).T @ omega
-    cp = jnp.cos(ang[1])
-    roll_dot = w[0] / cp
-    return jnp.stack([w[2] + w[0] * jnp.tan(ang[1]), w[1], roll_dot])
+    return V.arr(zyx_rates_t(ang[0], ang[1], V.v3(omega)))
+
+
+def heading_t(Q):
+    """chi = atan2(-y_x, y_y) of the axle direction y = Q e_y (MODEL.md §1), tuple Q."""
+    return jnp.arctan2(-Q[0][1], Q[1][1])
 
 
 def heading(Q):
@@ -77,5 +148,6 @@ def solve2(A, r):
 
 def solve3_columns(c1, c2, c3, r):
     """Solution x of [c1 c2 c3] x = r by Cramer's rule with triple products."""
-    det = c1 @ jnp.cross(c2, c3)
-    return jnp.stack([r @ jnp.cross(c2, c3), c1 @ jnp.cross(r, c3), c1 @ jnp.cross(c2, r)]) / det
+    c23 = cross(c2, c3)
+    det = vdot(c1, c23)
+    return jnp.stack([vdot(r, c23), vdot(c1, cross(r, c3)), vdot(c1, cross(c2, r))]) / det

@@ -16,6 +16,9 @@ guards and diagnostics need no second evaluation.
 
 The equation of motion about A (MODEL.md §2) is written once, in `_moment_terms`:
     I_A omega_dot + omega x (I_A omega) = m rho_C x g + M_wheels.
+
+Inside, vectors and matrices are tuples of scalars (`vec.py`: elementwise arithmetic that XLA
+fuses across lanes); the returned `StateEval` holds arrays.
 """
 from __future__ import annotations
 
@@ -24,8 +27,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .contact import free_wheel_moment
-from .geometry import EZ, rot, rotz, solve2, solve3_columns, zyx_rates, zyx_to_matrix
+from . import vec as V
+from .contact import free_wheel_moment_t
+from .geometry import rot_t, rotz_cs, rotz_t, solve3_columns, zyx_rates_t, zyx_t
 
 LEFT, RIGHT = 0, 1
 
@@ -38,20 +42,33 @@ class StateEval(NamedTuple):
     omega: jnp.ndarray    # (3,)
 
 
+EZ = (0.0, 0.0, 1.0)
+
+
+def as_arrays(ev: StateEval) -> StateEval:
+    """A StateEval of tuples (the `*_t` right-hand sides) as arrays."""
+    return StateEval(jnp.stack([jnp.asarray(a, dtype=jnp.float64) for a in ev.dx]),
+                     jnp.stack(ev.N), ev.Lam, V.marr(ev.Q), V.arr(ev.omega))
+
+
+def _state_eval(dx, N, Lam, Q, omega) -> StateEval:
+    return StateEval(dx, N, Lam, Q, omega)
+
+
 def _moment_terms(p, der, Q, omega):
-    """World inertia about A, gravity moment and gyroscopic term at pose (Q, omega)."""
-    I_A = Q @ der.I_A @ Q.T
-    rho_C = Q @ der.rho_C
-    M_g = p.m * jnp.cross(rho_C, der.gvec)
-    gyro = jnp.cross(omega, I_A @ omega)
+    """World inertia about A, gravity moment and gyroscopic term at pose (Q, omega) (tuples)."""
+    I_A = V.sandwich(Q, V.m3(der.I_A))
+    rho_C = V.mv(Q, V.v3(der.rho_C))
+    M_g = V.scale(p.m, V.cross(rho_C, V.v3(der.gvec)))
+    gyro = V.cross(omega, V.mv(I_A, omega))
     return I_A, M_g, gyro
 
 
 def _free_moments(p, der, Q, omega, flags, free):
     """Sum of the contact moments of the wheels marked free (flags: contact on/off)."""
-    m_L, _ = free_wheel_moment(p, der, Q, omega, der.rho_L, flags[LEFT] & free[LEFT])
-    m_R, _ = free_wheel_moment(p, der, Q, omega, der.rho_R, flags[RIGHT] & free[RIGHT])
-    return m_L + m_R
+    m_L, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_L), flags[LEFT] & free[LEFT])
+    m_R, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_R), flags[RIGHT] & free[RIGHT])
+    return V.add(m_L, m_R)
 
 
 # ---------------------------------------------------------------- state B (both wheels)
@@ -65,23 +82,30 @@ def b_exact(p, der, psi0, t):
     return 2 * jnp.arctan(jnp.tan(psi0 / 2) * jnp.exp(-p.v * t / der.d))
 
 
-def b_forces(p, der, psi):
-    """(N_L, N_R, Lambda) in state B at heading psi: functions of psi alone."""
-    psid = b_heading_rate(p, der, psi)
-    psidd = -(p.v / der.d) * jnp.cos(psi) * psid
-    Q = rotz(psi)
-    omega = psid * EZ
+def _b_forces_t(p, der, psi):
+    c, s = jnp.cos(psi), jnp.sin(psi)
+    psid = -(p.v / der.d) * s
+    psidd = -(p.v / der.d) * c * psid
+    Q = rotz_cs(c, s)
+    omega = V.scale(psid, EZ)
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
-    Mc = I_A @ (psidd * EZ) + gyro - M_g          # = sum of constraint moments
-    rL, rR, y = Q @ der.rho_L, Q @ der.rho_R, Q[:, 1]
-    sol = solve3_columns(jnp.cross(rL, EZ), jnp.cross(rR, EZ), jnp.cross(rL, y), Mc)
+    Mc = V.sub(V.add(V.mv(I_A, V.scale(psidd, EZ)), gyro), M_g)   # = sum of constraint moments
+    rL, rR, y = V.mv(Q, V.v3(der.rho_L)), V.mv(Q, V.v3(der.rho_R)), V.col(Q, 1)
+    sol = solve3_columns(V.arr(V.cross(rL, EZ)), V.arr(V.cross(rR, EZ)),
+                         V.arr(V.cross(rL, y)), V.arr(Mc))
     return sol, Q, omega, psid
 
 
+def b_forces(p, der, psi):
+    """(N_L, N_R, Lambda) in state B at heading psi: functions of psi alone."""
+    sol, Q, omega, psid = _b_forces_t(p, der, psi)
+    return sol, V.marr(Q), V.arr(omega), psid
+
+
 def rhs_B(p, der, x, flags):
-    sol, Q, omega, psid = b_forces(p, der, x[1])
-    dx = jnp.zeros(6).at[1].set(psid)
-    return StateEval(dx, sol[:2], sol[2], Q, omega)
+    sol, Q, omega, psid = _b_forces_t(p, der, x[1])
+    z = jnp.zeros_like(psid)
+    return as_arrays(_state_eval((z, psid, z, z, z, z), (sol[0], sol[1]), sol[2], Q, omega))
 
 
 # ---------------------------------------------------------------- states L and R (one wheel)
@@ -94,68 +118,86 @@ def one_wheel_axis(der, side):
     return jnp.where(left, der.rho_L, der.rho_R), jnp.where(left, der.a_L, der.a_R)
 
 
-def one_wheel_pose(der, side, beta, psi):
-    _, a = one_wheel_axis(der, side)
-    return rotz(psi) @ rot(a, beta)
+def _axis_t(der, side):
+    rho, a = one_wheel_axis(der, side)
+    return V.v3(rho), V.v3(a)
 
 
-def _psi_rate_terms(p, der, side, beta, psi):
-    """psi_dot = G(beta, psi) of the no-slip constraint and its partial derivatives.
+def _one_wheel_frame(p, der, side, beta, psi):
+    """Everything the one-wheel state derives from (beta, psi), tuples.
 
+    Returns (Q, a_w, G, G_beta, G_psi): the pose Rz(psi) Rot(a, beta), the rotation axis in the
+    world, and psi_dot = G(beta, psi) of the no-slip constraint with its partial derivatives.
     With u(beta) = Rot(a, beta) e_y and n = e_z x rho_roll, the constraint
     (v e_x + omega x r_P) . y = 0 reads G = -v (cos psi u_x - sin psi u_y) / (n . u): the
     denominator does not depend on psi (Rz leaves e_z alone), and du/dbeta = a x u.
     """
-    rho_roll, a = one_wheel_axis(der, side)
-    u = rot(a, beta)[:, 1]
-    du = jnp.cross(a, u)
-    n = jnp.cross(EZ, rho_roll)
-    D, dD = n @ u, n @ du
+    rho_roll, a = _axis_t(der, side)
+    R = rot_t(a, beta)
     c, s = jnp.cos(psi), jnp.sin(psi)
+    Rz = rotz_cs(c, s)
+    Q = V.mm(Rz, R)
+    a_w = V.mv(Rz, a)
+    u = V.col(R, 1)
+    du = V.cross(a, u)
+    n = V.cross(EZ, rho_roll)
+    D, dD = V.dot(n, u), V.dot(n, du)
     yx = c * u[0] - s * u[1]
     G = -p.v * yx / D
     G_psi = -p.v * (-s * u[0] - c * u[1]) / D
     G_beta = -p.v * ((c * du[0] - s * du[1]) * D - yx * dD) / D**2
-    return G, G_beta, G_psi
+    return Q, a_w, G, G_beta, G_psi
+
+
+def one_wheel_pose(der, side, beta, psi):
+    _, a = _axis_t(der, side)
+    return V.marr(V.mm(rotz_t(psi), rot_t(a, beta)))
 
 
 def one_wheel_psi_rate(p, der, side, beta, psi):
     """No-slip of the rolling wheel: psi_dot(beta, psi) (the beta_dot term vanishes)."""
-    return _psi_rate_terms(p, der, side, beta, psi)[0]
+    return _one_wheel_frame(p, der, side, beta, psi)[2]
 
 
 def one_wheel_omega(p, der, side, beta, psi, Omega):
-    _, a = one_wheel_axis(der, side)
-    psid = one_wheel_psi_rate(p, der, side, beta, psi)
-    return psid * EZ + Omega * (rotz(psi) @ a), psid
+    _, a_w, psid, _, _ = _one_wheel_frame(p, der, side, beta, psi)
+    return V.arr(V.add(V.scale(psid, EZ), V.scale(Omega, a_w))), psid
 
 
 def rhs_one_wheel(p, der, x, flags, side):
     """State L (side 0) or R (side 1)."""
+    return as_arrays(rhs_one_wheel_t(p, der, x, flags, side))
+
+
+def rhs_one_wheel_t(p, der, x, flags, side):
+    """State L (side 0) or R (side 1); x indexable, result of tuples (see `as_arrays`)."""
     beta, psi, Omega = x[0], x[1], x[3]
-    rho_roll, a = one_wheel_axis(der, side)
+    rho_roll, _ = _axis_t(der, side)
+    Q, a_w, psid, G_b, G_p = _one_wheel_frame(p, der, side, beta, psi)
     # psi_dot = G(beta, psi) and its time derivative G_beta Omega + G_psi psi_dot
-    psid, G_b, G_p = _psi_rate_terms(p, der, side, beta, psi)
     psidd = G_b * Omega + G_p * psid
-    Q = one_wheel_pose(der, side, beta, psi)
-    a_w = rotz(psi) @ a                              # the rotation axis in the world
-    omega = psid * EZ + Omega * a_w
-    kappa = Omega * psid * jnp.cross(EZ, a_w)     # d(a_w)/dt * Omega
+    omega = V.add(V.scale(psid, EZ), V.scale(Omega, a_w))
+    kappa = V.scale(Omega * psid, V.cross(EZ, a_w))     # d(a_w)/dt * Omega
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
-    free = jnp.stack([side != LEFT, side == LEFT])
+    free = (side != LEFT, side == LEFT)
     M_w = _free_moments(p, der, Q, omega, flags, free)
-    rhs = M_g + M_w - gyro - I_A @ (kappa + psidd * EZ)
+    rhs = V.sub(V.sub(V.add(M_g, M_w), gyro), V.mv(I_A, V.add(kappa, V.scale(psidd, EZ))))
     # the axis component decouples: the rolling wheel lies on the axis, its forces have no moment
-    Omegad = (a_w @ rhs) / (a_w @ I_A @ a_w)
-    omegad = psidd * EZ + Omegad * a_w + kappa
-    Mc = I_A @ omegad + gyro - M_g - M_w           # = N (r_P x e_z) + Lam (r_P x y)
-    r_P = Q @ rho_roll
-    u1, u2 = jnp.cross(r_P, EZ), jnp.cross(r_P, Q[:, 1])
-    G2 = jnp.array([[u1 @ u1, u1 @ u2], [u1 @ u2, u2 @ u2]])
-    N, Lam = solve2(G2, jnp.stack([u1 @ Mc, u2 @ Mc]))
-    dx = jnp.zeros(6).at[0].set(Omega).at[1].set(psid).at[3].set(Omegad)
-    Nv = jnp.where(jnp.arange(2) == side, N, 0.0)
-    return StateEval(dx, Nv, Lam, Q, omega)
+    Omegad = V.dot(a_w, rhs) / V.dot(a_w, V.mv(I_A, a_w))
+    omegad = V.add(V.add(V.scale(psidd, EZ), V.scale(Omegad, a_w)), kappa)
+    # = N (r_P x e_z) + Lam (r_P x y)
+    Mc = V.sub(V.sub(V.add(V.mv(I_A, omegad), gyro), M_g), M_w)
+    r_P = V.mv(Q, rho_roll)
+    u1, u2 = V.cross(r_P, EZ), V.cross(r_P, V.col(Q, 1))
+    g11, g12, g22 = V.dot(u1, u1), V.dot(u1, u2), V.dot(u2, u2)
+    r1, r2 = V.dot(u1, Mc), V.dot(u2, Mc)
+    det = g11 * g22 - g12 * g12
+    N = (r1 * g22 - g12 * r2) / det
+    Lam = (g11 * r2 - r1 * g12) / det
+    z = jnp.zeros_like(psid)
+    left = side == LEFT
+    return _state_eval((Omega, psid, z, Omegad, z, z),
+                       (jnp.where(left, N, 0.0), jnp.where(left, 0.0, N)), Lam, Q, omega)
 
 
 def rhs_L(p, der, x, flags):
@@ -168,13 +210,23 @@ def rhs_R(p, der, x, flags):
 
 # ---------------------------------------------------------------- state N (flight)
 def rhs_N(p, der, x, flags):
-    ang, omega = x[:3], x[3:]
-    Q = zyx_to_matrix(ang)
+    return as_arrays(rhs_N_t(p, der, x, flags))
+
+
+def rhs_N_t(p, der, x, flags):
+    """State N; x indexable, result of tuples (see `as_arrays`)."""
+    omega = (x[3], x[4], x[5])
+    # The barrier makes XLA:CPU compute the pose's trigonometry and the moments once, instead
+    # of once in every fusion that uses them (fast flight step 13.5 -> 9.3 us per lane)
+    Q = zyx_t(x[0], x[1], x[2])
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
-    M_w = _free_moments(p, der, Q, omega, flags, jnp.ones(2, dtype=bool))
-    omegad = Q @ (der.I_A_inv @ (Q.T @ (M_g + M_w - gyro)))   # I_A^-1 = Q I_A0^-1 Q^T
-    dx = jnp.concatenate([zyx_rates(ang, omega), omegad])
-    return StateEval(dx, jnp.zeros(2), jnp.zeros(()), Q, omega)
+    M_w = _free_moments(p, der, Q, omega, flags, (True, True))
+    Q, M_w, M_g, gyro = jax.lax.optimization_barrier((Q, M_w, M_g, gyro))
+    # I_A^-1 = Q I_A0^-1 Q^T
+    omegad = V.mv(Q, V.mv(V.m3(der.I_A_inv), V.mtv(Q, V.sub(V.add(M_g, M_w), gyro))))
+    rates = zyx_rates_t(x[0], x[1], omega)
+    z = jnp.zeros_like(x[0])
+    return _state_eval(tuple(rates) + tuple(omegad), (z, z), z, Q, omega)
 
 
 RHS = (rhs_B, rhs_L, rhs_R, rhs_N)   # state order = outcomes.STATES
@@ -194,13 +246,13 @@ def evaluate(mode, p, der, x, flags) -> StateEval:
 def pose(mode, p, der, x):
     """(Q, omega) of padded state x in `mode` — the cheap kinematic part only."""
     def b(x, side):
-        return rotz(x[1]), b_heading_rate(p, der, x[1]) * EZ
+        return V.marr(rotz_t(x[1])), V.arr(V.scale(b_heading_rate(p, der, x[1]), EZ))
 
     def one(x, side):
-        om, _ = one_wheel_omega(p, der, side, x[0], x[1], x[3])
-        return one_wheel_pose(der, side, x[0], x[1]), om
+        Q, a_w, psid, _, _ = _one_wheel_frame(p, der, side, x[0], x[1])
+        return V.marr(Q), V.arr(V.add(V.scale(psid, EZ), V.scale(x[3], a_w)))
 
     def n(x, side):
-        return zyx_to_matrix(x[:3]), x[3:]
+        return V.marr(zyx_t(x[0], x[1], x[2])), x[3:]
 
     return jax.lax.switch(BRANCH[mode], (b, one, n), x, jnp.clip(mode - 1, 0, 1))

@@ -5,7 +5,13 @@ every output file records it.
 """
 from __future__ import annotations
 
-import jax
+import os
+
+from ._xla import configure_xla
+
+configure_xla(os.environ)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -7,9 +7,19 @@ from typing import Any
 
 import numpy as np
 
-from .batch import chunk_fn, prepare, record_fn, results_from_carry
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from .batch import (BLOCK, MIN_BATCH, SLOW_BLOCK, chunk_program, lane_columns, prepare_rows,
+                    results_from_rows)
+from .integrate.events import ROLLING, ground_force, observe
+from .integrate.lanes import unpack_const, unpack_lane
 from .model.params import FIELD_NAMES, Params, ParamError
-from .outcomes import OUTCOMES, RUNNING, SIDES, STATES, STATE_L, STATE_R
+from .model.states import evaluate
+from .outcomes import (JACKKNIFED, OUTCOMES, OVERTURNED, RUNNING, SIDES, STATES, STATE_L,
+                       STATE_R, UNDECIDED)
 
 HISTORY_KEYS = ("t", "state", "beta", "omega", "psi", "chi", "z_L", "z_R", "N_L", "N_R", "alpha")
 
@@ -63,7 +73,10 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     """Simulate one trajectory from (beta0, omega0, heading psi0) in state `mode`.
 
     Extra keyword arguments override fields of `params` (e.g. ``simulate(v=1.5)``).
-    Uses exactly the compiled chunk of the batch engine (one lane).
+    Runs the batch engine's compiled step on a batch of MIN_BATCH lanes of which one is used
+    (the others are finished lanes and cost nothing), so its numbers equal a sweep run with
+    batch_size = MIN_BATCH.  With `record`, the lane's state after every step is kept and the
+    histories and the event log are derived from it.
     """
     params = Params() if params is None else params
     if overrides:
@@ -75,23 +88,14 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         if np.ndim(getattr(params, name)) != 0:
             raise ParamError(f"simulate takes scalar parameters; {name} has shape "
                              f"{np.shape(getattr(params, name))} (use run_batch for batches)")
-    # prepare pads the one lane to MIN_BATCH copies: the same SIMD path as in the sweeps
-    p, der, carry, _ = prepare(params, mode, beta0, omega0, psi0)
-    fn = chunk_fn(int(chunk_steps), bool(record))
-    n_max = 4 * int(math.ceil(float(params.t_end) / float(params.dt))) + chunk_steps
-    recs = [record_fn()(p, der, carry)] if record else []
-    steps = 0
-    while True:
-        out = fn(p, der, carry)
-        carry, rec = out if record else (out, None)
-        if record:
-            recs.append(rec)
-        steps += chunk_steps
-        if int(np.asarray(carry.d.status)[0]) != RUNNING or steps >= n_max:
-            break
-    res = results_from_carry(carry)
-    history, events = (_history(recs, carry, float(params.v_capture)) if record
-                       else (None, None))
+    if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
+        raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
+    consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, MIN_BATCH)
+    final, recs = run_lane(consts[0], rows[0], float(params.t_end), float(params.dt),
+                           int(chunk_steps), bool(record))
+    res = results_from_rows(final)
+    history, events = (_history(consts[0], recs, float(params.v_capture))
+                       if record else (None, None))
     code = int(res["outcome"][0])
     return SimResult(
         outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
@@ -106,55 +110,106 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         history=history, events=events)
 
 
-def _history(recs, carry, v_capture):
-    first, rest = recs[0], recs[1:]
-    cat = {f: np.concatenate([np.asarray(getattr(first, f))[:1]]
-                             + [np.asarray(getattr(r, f))[0] for r in rest])
-           for f in first._fields}
-    t = cat["t"]
-    # records after the lane was decided repeat its final time: keep up to the first of them
-    n = min(int(np.searchsorted(t, float(np.asarray(carry.t)[0]), side="left")) + 1, t.size)
-    state = cat["state"][:n].astype(np.int8)
-    x = cat["x"][:n]
+def run_lane(crow, row, t_end: float, dt: float, chunk_steps: int = 500, record: bool = True):
+    """Integrate one prepared lane row to its outcome: (final row (1, width), rows after each
+    step (steps + 1, width) with the start first, or None).
+
+    The lane runs in a batch of MIN_BATCH lanes whose others are finished and cost nothing.
+    """
+    status = lane_columns()["status"]
+    lane = np.repeat(row[None], MIN_BATCH, axis=0)
+    lane[1:, status] = UNDECIDED              # the other lanes: finished, never computed
+    dev_c = jnp.asarray(np.repeat(crow[None], MIN_BATCH, axis=0))
+    dev_r = jnp.asarray(lane)
+    # always the recording program: one compilation whether or not histories are wanted
+    fn = chunk_program(chunk_steps, min(BLOCK, MIN_BATCH), SLOW_BLOCK, True)
+    n_max = 4 * int(math.ceil(t_end / dt)) + chunk_steps
+    recs = [row[None]] if record else []
+    steps = 0
+    while True:
+        out = fn(dev_c, dev_r)
+        dev_r = out[0]
+        if record:
+            recs.append(np.asarray(out[2]))
+        steps += chunk_steps
+        if int(np.asarray(dev_r[0, status])) != RUNNING or steps >= n_max:
+            break
+    return np.asarray(dev_r)[:1], (np.vstack(recs) if record else None)
+
+
+def _observe_row(crow, row):
+    """What a history shows of one lane row: heading, roll, heights, vertical speeds, forces."""
+    p, der = unpack_const(crow)
+    c = unpack_lane(row).c
+    ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
+    ob = observe(p, der, ev.Q, ev.omega)
+    return ob.chi, ob.alpha, ob.z, ob.zdot, ground_force(c.d.mode, c.d.flags, ev, ob)
+
+
+@functools.lru_cache(maxsize=None)
+def _observe_rows():
+    return jax.jit(jax.vmap(_observe_row, in_axes=(None, 0)))
+
+
+def _history(crow, rows, v_capture):
+    col = lane_columns()
+    t = rows[:, col["t"]]
+    # rows after the lane was decided repeat its final time: keep up to the first of them
+    n = min(int(np.searchsorted(t, t[-1], side="left")) + 1, t.size)
+    rows = rows[:n]
+    pad = -(-n // 512) * 512                 # observe in fixed-size pieces: one compilation
+    padded = np.concatenate([rows, np.repeat(rows[-1:], pad - n, axis=0)])
+    obs = [np.concatenate([np.asarray(a) for a in parts])[:n] for parts in zip(*(
+        _observe_rows()(jnp.asarray(crow), jnp.asarray(padded[i:i + 512]))
+        for i in range(0, pad, 512)))]
+    chi, alpha, z, zdot, force = obs
+    state = rows[:, col["mode"]].astype(np.int8)
+    x = rows[:, col["x"]]
+    flags = rows[:, col["flags"]] > 0.5
     one = (state == STATE_L) | (state == STATE_R)
     hist = {
         "t": t[:n], "state": state,
         "beta": np.where(one, x[:, 0], np.nan), "omega": np.where(one, x[:, 3], np.nan),
         "psi": np.where(one | (state == 0), x[:, 1], np.nan),
-        "chi": cat["chi"][:n], "z_L": cat["z"][:n, 0], "z_R": cat["z"][:n, 1],
-        "N_L": cat["force"][:n, 0], "N_R": cat["force"][:n, 1], "alpha": cat["alpha"][:n],
-        "contact_L": cat["flags"][:n, 0], "contact_R": cat["flags"][:n, 1],
+        "chi": chi, "z_L": z[:, 0], "z_R": z[:, 1],
+        "N_L": force[:, 0], "N_R": force[:, 1], "alpha": alpha,
+        "contact_L": flags[:, 0], "contact_R": flags[:, 1],
     }
-    return hist, _events(cat, n, v_capture)
+    return hist, _events(rows, zdot, v_capture)
 
 
-def _events(cat, n, v_capture) -> list[dict[str, Any]]:
-    """The event log: touch-downs (impacts), releases, lift-offs, captures, outcomes."""
+def _events(rows, zdot, v_capture) -> list[dict[str, Any]]:
+    """The event log from successive lane rows: touch-downs (impacts), releases, lift-offs,
+    captures, outcomes.  A step that meets an event ends at it, so a row's time is the event's.
+    """
+    col = lane_columns()
+    rolling = np.asarray(ROLLING)
     out: list[dict[str, Any]] = []
     wheels = "LR"
-    for i in range(n):
-        for j in range(cat["ev_t"].shape[1]):
-            mask = cat["ev_mask"][i, j]
-            if not mask.any():
-                continue
-            t = float(cat["ev_t"][i, j])
-            before, after = (STATES[int(m)] for m in cat["ev_mode"][i, j])
-            for w in range(2):
-                if mask[w]:
-                    if cat["ev_flags"][i, j, w]:
-                        out.append({"t": t, "event": "release", "wheel": wheels[w]})
-                    else:
-                        zd = float(cat["ev_zdot"][i, j, w])
-                        out.append({"t": t, "event": "touchdown", "wheel": wheels[w],
-                                    "zdot": zd, "impact": bool(abs(zd) > v_capture)})
-                if mask[2 + w]:
-                    out.append({"t": t, "event": "liftoff", "wheel": wheels[w],
-                                "from": before, "to": after})
-            if mask[4]:
+    mode = rows[:, col["mode"]].astype(int)
+    flags = rows[:, col["flags"]] > 0.5
+    impacts = rows[:, col["impacts"]]
+    status = rows[:, col["status"]].astype(int)
+    for i in range(1, rows.shape[0]):
+        t = float(rows[i, col["t"]])
+        before, after = mode[i - 1], mode[i]
+        for w in range(2):
+            free_both = not rolling[before, w] and not rolling[after, w]
+            if free_both and flags[i, w] != flags[i - 1, w]:
+                if flags[i, w]:
+                    zd = float(zdot[i, w])
+                    out.append({"t": t, "event": "touchdown", "wheel": wheels[w], "zdot": zd,
+                                "impact": bool(impacts[i, w] > impacts[i - 1, w])})
+                else:
+                    out.append({"t": t, "event": "release", "wheel": wheels[w]})
+            if rolling[before, w] and not rolling[after, w]:
+                out.append({"t": t, "event": "liftoff", "wheel": wheels[w],
+                            "from": STATES[before], "to": STATES[after]})
+        if rows[i, col["captures"]] > rows[i - 1, col["captures"]]:
+            out.append({"t": t, "event": "capture", "to": STATES[after]})
+        if status[i] != status[i - 1]:
+            if status[i] == OVERTURNED:
                 out.append({"t": t, "event": "overturn"})
-            if mask[5]:
+            elif status[i] == JACKKNIFED:
                 out.append({"t": t, "event": "jackknife"})
-        cap = int(cat["capture"][i])
-        if cap >= 0:
-            out.append({"t": float(cat["t"][i]), "event": "capture", "to": STATES[cap]})
     return out

@@ -20,9 +20,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..model.contact import wheel_kinematics
+from ..model import vec as V
+from ..model.contact import wheel_kinematics_t
 from ..model.energy import mechanical
-from ..model.geometry import heading, roll_angle
+from ..model.geometry import heading_t, roll_angle
 from ..model.states import BRANCH, LEFT, RIGHT, evaluate
 from ..model.transitions import to_B, to_N, to_one_wheel
 from ..outcomes import (FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B, STATE_L,
@@ -59,18 +60,34 @@ class Observed(NamedTuple):
     alpha: jnp.ndarray
 
 
+def observe_t(p, der, Q, omega) -> Observed:
+    """`observe` of a tuple pose; the wheel fields are (L, R) tuples."""
+    wl = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_L))
+    wr = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_R))
+    return Observed((wl.z, wr.z), (wl.zdot, wr.zdot), (wl.F_raw, wr.F_raw), heading_t(Q),
+                    roll_angle(wl.z, wr.z, p.b))
+
+
 def observe(p, der, Q, omega) -> Observed:
-    wl = wheel_kinematics(p, der, Q, omega, der.rho_L)
-    wr = wheel_kinematics(p, der, Q, omega, der.rho_R)
-    z = jnp.stack([wl.z, wr.z])
-    return Observed(z, jnp.stack([wl.zdot, wr.zdot]), jnp.stack([wl.F_raw, wr.F_raw]),
-                    heading(Q), roll_angle(wl.z, wr.z, p.b))
+    ob = observe_t(p, der, V.m3(Q), V.v3(omega))
+    return ob._replace(z=jnp.stack(ob.z), zdot=jnp.stack(ob.zdot), F_raw=jnp.stack(ob.F_raw))
 
 
 def ground_force(mode, flags, ev, ob):
     """Vertical ground force on each wheel: N if rolling, the spring–damper force if free."""
     rolling = ROLLING[mode]
     return jnp.where(rolling, ev.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
+
+
+def guards_t(p, rolling, flags, N, ob):
+    """`guards` on tuples: rolling, flags, N and the wheel fields of `ob` are (L, R) pairs."""
+    def wheel(i):
+        g_on = jnp.maximum(p.k * (ob.z[i] + EPS_Z), EPS_F - ob.F_raw[i])
+        g_off = jnp.minimum(-p.k * ob.z[i], ob.F_raw[i])
+        return jnp.where(rolling[i], 1.0, jnp.where(flags[i], g_off, g_on))
+
+    return (wheel(0), wheel(1), jnp.where(rolling[0], N[0], 1.0), jnp.where(rolling[1], N[1], 1.0),
+            p.alpha_over - jnp.abs(ob.alpha), p.psi_max - jnp.abs(ob.chi))
 
 
 def guards(p, mode, flags, N, ob):
@@ -131,9 +148,10 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     target = jnp.where(lo_any, t_lo, jnp.where(cap_any, t_cap, mode))
     # wheels that become rolling: captured ones, or the other wheel of an instant switch
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
-    # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi)
+    # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
+    #    B -> N (both wheels lifting at once) maps the pose like any entry into N
     mapped = map_state(p, der, target, ev.Q, ev.omega)
-    x_new = jnp.where(target == mode, x, jnp.where(mode == STATE_B, x, mapped))
+    x_new = jnp.where((target == mode) | ((mode == STATE_B) & (target != STATE_N)), x, mapped)
     flags_new = flags & ~ROLLING[target]
     ev_new = evaluate(target, p, der, x_new, flags_new)
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)

@@ -80,6 +80,15 @@ def check_initial(p, der, mode, beta0, omega0, psi0) -> None:
             f"z_capture={zc[i]:g} m); use the opposite sign of beta0 or the other state")
 
 
+def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:
+    """The message refusing a start whose free wheel is `depth` m below the ground."""
+    wheel = "right" if mode == STATE_L else "left"
+    at = f" (trajectory {index} of {n})" if n > 1 and index is not None else ""
+    return (f"invalid initial condition beta0={beta0:g}{at}: in state {'LR'[mode - 1]} the "
+            f"{wheel} wheel starts {depth * 1e3:.3g} mm below the ground (more than "
+            f"z_capture={z_capture:g} m); use the opposite sign of beta0 or the other state")
+
+
 def _free_heights(p, der, mode, b, o, s):
     """Free-wheel heights of lane-batched params/derived (leading axis = lane)."""
     f = jax.vmap(lambda pp, dd, bb, oo, ss: free_wheel_state(pp, dd, mode, bb, oo, ss))

@@ -202,6 +202,16 @@ def step(p, der, c: Carry):
     return out, rec
 
 
+def lane_cache(p, der, c: Carry):
+    """(f0, g0): the derivative and the guard vector at the carry's current point.
+
+    Exactly the first RK4 stage and the start guards that `step` computes from the carry, kept
+    with the lane so that a step needs no evaluation at its start (see `fast`).
+    """
+    ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
+    return ev.dx, guards(p, c.d.mode, c.d.flags, ev.N, observe(p, der, ev.Q, ev.omega))
+
+
 def initial_record(p, der, c: Carry) -> Record:
     """The record of the carry as it stands (the t = 0 sample of a history)."""
     ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)

@@ -1,0 +1,97 @@
+"""The no-event step of one motion-state class: what almost every lane-step needs.
+
+`step` (stepper.py) is the complete hybrid step: RK4 under `lax.switch`, the event locator,
+transitions, captures and the stability test.  Under `vmap` every one of those runs for every
+lane, although in a Fig. 9 map an event happens in under 1 % of the steps.  `fast_step` is the
+same step for a lane that meets nothing: a trial RK4 step with its own state's RHS only (no
+switch), the guards at its end and the dwell clocks.  It returns the committed lane, or
+`slow = True` when anything happens in the step (a guard fired or was already violated, a
+capture is due, the lane reaches t_end or the step cap, a non-finite value): then the caller
+discards the trial and runs `step` on the lane instead, so the result is always exactly what
+`step` gives.
+
+The step's first RK4 stage and start guards come from the lane's cache (`Lane.f0`, `Lane.g0`);
+the end-point evaluation becomes the next step's cache, so each step evaluates its RHS four
+times instead of the complete step's six-plus (under vmap: times every branch).
+"""
+from __future__ import annotations
+
+import functools
+import operator
+
+import jax.numpy as jnp
+
+from ..model.states import rhs_N_t, rhs_one_wheel_t
+from ..outcomes import STATE_L, STATE_R
+from .events import guards_t, observe_t
+from .lanes import Lane
+from .stepper import STEP_CAP, Carry
+
+W = (1.0 / 6.0, 2.0 / 6.0, 2.0 / 6.0, 1.0 / 6.0)   # the RK4 weights of rk4.py, same values
+
+
+def _axpy(x, a, k):
+    return tuple(xi + a * ki for xi, ki in zip(x, k))
+
+
+def _rk4_cached(rhs, x, k1, h):
+    """rk4.rk4's arithmetic (same operations, same order) on tuples, first stage given."""
+    k2 = rhs(_axpy(x, 0.5 * h, k1)).dx
+    k3 = rhs(_axpy(x, 0.5 * h, k2)).dx
+    k4 = rhs(_axpy(x, 1.0 * h, k3)).dx
+    acc = tuple(W[0] * a for a in k1)
+    for w, k in zip(W[1:], (k2, k3, k4)):
+        acc = tuple(a + w * b for a, b in zip(acc, k))
+    return _axpy(x, h, acc)
+
+
+def _any(bools):
+    return functools.reduce(operator.or_, bools)
+
+
+def fast_step(p, der, lane: Lane, flight: bool):
+    """(new lane, slow) for a running lane in state L/R (`flight=False`) or N (`flight=True`).
+
+    The arithmetic is on tuples of scalars (elementwise, fused across lanes by XLA); the
+    results are stacked into the lane's arrays at the end.
+    """
+    c = lane.c
+    d = c.d
+    mode = d.mode
+    flags = (d.flags[0], d.flags[1])
+    if flight:
+        rhs = lambda x: rhs_N_t(p, der, x, flags)  # noqa: E731
+        rolling = (False, False)
+    else:
+        side = jnp.clip(mode - 1, 0, 1)
+        rhs = lambda x: rhs_one_wheel_t(p, der, x, flags, side)  # noqa: E731
+        rolling = (mode == STATE_L, mode == STATE_R)
+    dt = jnp.asarray(p.dt, dtype=jnp.float64)
+    t_stop = jnp.minimum(c.t + dt, p.t_end)
+    h = jnp.maximum(t_stop - c.t, 0.0)
+    x = tuple(c.x[i] for i in range(6))
+    x1 = _rk4_cached(rhs, x, tuple(lane.f0[i] for i in range(6)), h)
+    e1 = rhs(x1)
+    ob1 = observe_t(p, der, e1.Q, e1.omega)
+    g1 = guards_t(p, rolling, flags, e1.N, ob1)
+    t2 = c.t + h
+    elapsed = t2 - c.t
+    clock, since_lo, ready = [], [], []
+    for i in range(2):
+        resting = (~rolling[i] & flags[i] & (ob1.F_raw[i] > 0)
+                   & (jnp.abs(ob1.zdot[i]) < p.v_capture))
+        clock.append(jnp.where(resting, d.clock[i] + elapsed, 0.0))
+        since_lo.append(d.since_lo[i] + elapsed)
+        ready.append(resting & (clock[i] >= p.t_dwell - 1e-9)
+                     & (since_lo[i] >= p.t_dwell - 1e-9))
+    n_steps = c.n_steps + 1
+    late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
+    slow = (_any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])
+            | _any([g <= 0 for g in g1]) | _any(ready) | late
+            | _any([~jnp.isfinite(a) for a in x1]))
+    st = jnp.stack
+    tis = st([c.time_in_state[i] + jnp.where(mode == i, h, 0.0) for i in range(4)])
+    new = Carry(t2, st(x1), d._replace(clock=st(clock), since_lo=st(since_lo)),
+                jnp.maximum(c.max_roll, jnp.abs(ob1.alpha)),
+                jnp.maximum(c.max_heading, jnp.abs(ob1.chi)), tis, n_steps)
+    return Lane(new, st([jnp.asarray(a, dtype=jnp.float64) for a in e1.dx]), st(g1)), slow

@@ -1,0 +1,122 @@
+"""Lane rows: each lane's carry and constants packed into one float64 row.
+
+The batch engine moves lanes around (the lanes of one motion state gathered into a block, the
+rare lanes that need an event into another, finished lanes replaced by waiting trajectories).
+With the per-lane carry packed into a single row of a (lanes, width) array, each such move is
+one gather or one scatter instead of one per field.  Integer and boolean fields travel as
+float64 (small integers and 0/1 are exact) and are cast back by the unravel functions.
+
+- `Lane`: the integrator's `Carry` plus the state's derivative `f0` and guard vector `g0` at the
+  current point (the next step's first RK4 stage and start guards, so the step-end RHS is
+  evaluated once per step, not three times).
+- constants: `(Params, Derived)` of the lane.
+"""
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..model.derived import derive
+from ..model.params import Params
+from .stepper import Carry
+
+
+class Lane(NamedTuple):
+    c: Carry
+    f0: jnp.ndarray   # (6,) derivative of the state at the current point
+    g0: jnp.ndarray   # (N_GUARDS,) guards at the current point
+
+
+def _zeros_like_shapes(tree):
+    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), tree)
+
+
+@functools.lru_cache(maxsize=None)
+def _lane_unravel():
+    from .initial import initial_carry
+    from .stepper import lane_cache
+
+    def example():
+        p = Params()
+        der = derive(p)
+        c = initial_carry(p, der, 1, 0.0, 0.0, 0.0)
+        return Lane(c, *lane_cache(p, der, c))
+
+    flat, unravel = ravel_pytree(_zeros_like_shapes(jax.eval_shape(example)))
+    return flat.size, unravel
+
+
+@functools.lru_cache(maxsize=None)
+def _const_unravel():
+    def example():
+        p = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=bool if isinstance(a, bool)
+                                                         else jnp.float64), Params())
+        return p, derive(p)
+
+    flat, unravel = ravel_pytree(_zeros_like_shapes(jax.eval_shape(example)))
+    return flat.size, unravel
+
+
+@functools.lru_cache(maxsize=None)
+def lane_columns() -> dict[str, int | slice]:
+    """Column (scalar field) or slice (vector field) of every named field of a lane row.
+
+    Names are the fields of `Carry`, of its discrete part `Disc` (e.g. "status", "mode") and
+    the cache ("f0", "g0"); numpy code reads results straight from the rows with them.
+    """
+    from .initial import initial_carry
+    from .stepper import lane_cache
+
+    def example():
+        p = Params()
+        der = derive(p)
+        c = initial_carry(p, der, 1, 0.0, 0.0, 0.0)
+        return Lane(c, *lane_cache(p, der, c))
+
+    shapes = jax.eval_shape(example)
+    out: dict[str, int | slice] = {}
+    start = 0
+
+    def add(name, s):
+        nonlocal start
+        size = int(np.prod(s.shape, dtype=int))
+        out[name] = start if s.shape == () else slice(start, start + size)
+        start += size
+
+    for name, s in zip(Carry._fields, shapes.c):
+        if name == "d":
+            for dname, ds in zip(s._fields, s):
+                add(dname, ds)
+        else:
+            add(name, s)
+    add("f0", shapes.f0)
+    add("g0", shapes.g0)
+    assert start == lane_width(), "lane layout and ravel_pytree disagree"
+    return out
+
+
+def lane_width() -> int:
+    return _lane_unravel()[0]
+
+
+def const_width() -> int:
+    return _const_unravel()[0]
+
+
+def pack(tree) -> jnp.ndarray:
+    """One lane's pytree (Lane, or (Params, Derived)) -> its float64 row."""
+    return ravel_pytree(tree)[0].astype(jnp.float64)
+
+
+def unpack_lane(row) -> Lane:
+    return _lane_unravel()[1](row)
+
+
+def unpack_const(row):
+    """Row -> (Params, Derived)."""
+    return _const_unravel()[1](row)

@@ -1,0 +1,149 @@
+"""One step of a whole batch of lanes, paying for each lane only what it needs.
+
+Under `vmap`, `lax.switch` is a select that evaluates every branch for every lane, and the rare
+parts of the hybrid step (event location, transitions, captures, stability test) run for every
+lane at every step.  This module schedules the work of one step over the batch instead:
+
+1. the running lanes of each motion-state class (one wheel: L/R; flight: N) are gathered, a
+   block of `block` lanes at a time, and advanced by that class's no-event step (`fast_step`:
+   one RHS, no switch);
+2. the lanes that need more — an event, a capture, state B, the end of their time — and only
+   they are gathered, `slow_block` at a time, and run through the complete step (`step`), from
+   the same starting point (the trial of phase 1 is discarded for them).
+
+Each gather/scatter moves whole lane rows (`lanes.py`).  The blocks are a `lax.while_loop`
+over the compacted lane indices (`jnp.nonzero(..., size=B)`), so a finished lane costs nothing
+and a class with no lanes costs nothing.  A lane's numbers depend only on its own row: every
+block has the same static shape, and which other lanes share it does not matter.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..outcomes import RUNNING, STATE_L, STATE_N, STATE_R
+from .fast import fast_step
+from .lanes import Lane, pack, unpack_const, unpack_lane
+from .stepper import lane_cache, step
+
+
+def _over_blocks(mask, size, body, carry, tail=None):
+    """carry = body(indices, carry) for the lanes where `mask`, `size` at a time.
+
+    `indices` has static length `size`; past the last selected lane it holds B (out of range:
+    gathers must clamp it, scatters drop it).  With `tail`, the lanes left over after the full
+    blocks go in blocks of `tail` lanes instead (`body` then sees both lengths): a nearly empty
+    batch at the end of a run costs a few small blocks per step, not a large one.
+    """
+    n_lanes = mask.shape[0]
+    idx = jnp.nonzero(mask, size=n_lanes, fill_value=n_lanes)[0]
+    idx = jnp.concatenate([idx, jnp.full(size, n_lanes, dtype=idx.dtype)])
+    count = jnp.sum(mask)
+    full = count // size if tail else -(-count // size)
+
+    def loop(width, start):
+        def cond(st):
+            return st[0] < st[1]
+
+        def step(st):
+            i, stop, c = st
+            return i + 1, stop, body(jax.lax.dynamic_slice(idx, (start + i * width,), (width,)),
+                                     c)
+        return step, cond
+
+    step, cond = loop(size, 0)
+    zero = jnp.asarray(0, dtype=idx.dtype)
+    carry = jax.lax.while_loop(cond, step, (zero, full, carry))[2]
+    if tail:
+        step, cond = loop(tail, full * size)
+        rest = -(-(count - full * size) // tail)
+        carry = jax.lax.while_loop(cond, step, (zero, rest, carry))[2]
+    return carry
+
+
+def _fast_rows(consts, rows, flight):
+    def one(crow, row):
+        p, der = unpack_const(crow)
+        new, slow = fast_step(p, der, unpack_lane(row), flight)
+        return pack(new), slow
+
+    return jax.vmap(one)(consts, rows)
+
+
+def _slow_row(crow, row):
+    p, der = unpack_const(crow)
+    c, _ = step(p, der, unpack_lane(row).c)
+    return pack(Lane(c, *lane_cache(p, der, c)))
+
+
+def _slow_rows(consts, rows):
+    """The complete step of a block of lanes.  A block of one lane is not vmapped: its
+    `lax.switch` and `lax.cond` then run one branch, not all of them."""
+    if rows.shape[0] == 1:
+        return _slow_row(consts[0], rows[0])[None]
+    return jax.vmap(_slow_row)(consts, rows)
+
+
+def lane_fields(rows):
+    """(mode, status) of every lane (the rest of the unpacked rows is dead code to XLA)."""
+    lanes = jax.vmap(unpack_lane)(rows)
+    return lanes.c.d.mode, lanes.c.d.status
+
+
+def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = None):
+    """Advance every running lane of `rows` (B, width) by one step; `consts` (B, const width).
+
+    Returns the new rows and the step's counts (fast lane slots computed, fast lane-steps
+    committed, complete-step slots computed, complete-step lanes), for the idle fraction.
+    """
+    n_lanes = rows.shape[0]
+    mode, status = lane_fields(rows)
+    running = status == RUNNING
+    one_wheel = running & ((mode == STATE_L) | (mode == STATE_R))
+    flying = running & (mode == STATE_N)
+
+    def fast_body(flight):
+        def body(idx, carry):
+            rows, need = carry
+            safe = jnp.minimum(idx, n_lanes - 1)
+            new, slow = _fast_rows(consts[safe], rows[safe], flight)
+            rows = rows.at[jnp.where(slow, n_lanes, idx)].set(new, mode="drop")
+            need = need.at[jnp.where(slow, idx, n_lanes)].set(True, mode="drop")
+            return rows, need
+        return body
+
+    need = ~(one_wheel | flying) & running           # state B: always the complete step
+    tail = tail if tail and tail < block else None
+    rows, need = _over_blocks(one_wheel, block, fast_body(False), (rows, need), tail)
+    rows, need = _over_blocks(flying, block, fast_body(True), (rows, need), tail)
+
+    def slow_body(idx, rows):
+        safe = jnp.minimum(idx, n_lanes - 1)
+        return rows.at[idx].set(_slow_rows(consts[safe], rows[safe]), mode="drop")
+
+    rows = _over_blocks(need, slow_block, slow_body, rows)
+    n_one, n_fly, n_slow = (jnp.sum(m).astype(jnp.int64) for m in (one_wheel, flying, need))
+    blocks = lambda k, size: -(-k // size) * size  # noqa: E731
+    def fast_slots(k):
+        if not tail:
+            return blocks(k, block)
+        return k // block * block + blocks(k % block, tail)
+
+    counts = jnp.stack([fast_slots(n_one) + fast_slots(n_fly),
+                        n_one + n_fly - jnp.sum(need & (one_wheel | flying)),
+                        blocks(n_slow, slow_block), n_slow])
+    return rows, counts
+
+
+def run_steps(consts, rows, n_steps: int, block: int, slow_block: int, record: bool = False,
+              tail: int | None = None):
+    """`n_steps` batch steps (a `lax.scan`): (rows, counts summed over the steps[, lane 0's
+    row after each step when `record`])."""
+    def body(carry, _):
+        r, counts = carry
+        r, c = batch_step(consts, r, block, slow_block, tail)
+        return (r, counts + c), (r[0] if record else None)
+
+    (rows, counts), rec = jax.lax.scan(body, (rows, jnp.zeros(4, jnp.int64)), None,
+                                       length=n_steps)
+    return (rows, counts, rec) if record else (rows, counts)

@@ -8,13 +8,15 @@ import pytest
 
 import suitcase_jax as sj
 from suitcase_jax import Params, ParamError
-from suitcase_jax.batch import chunk_fn, prepare, run_batch
+from suitcase_jax.batch import prepare_rows, run_batch, set_state
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.energy import mechanical
 from suitcase_jax.model.geometry import EX, zyx_to_matrix
 from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
+from suitcase_jax.simulation import run_lane
+from suitcase_jax.batch import lane_columns
 
 FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
 P = Params()
@@ -72,17 +74,22 @@ def test_rolling_wheel_residuals_along_trajectory(which, request):
 
 
 def _flight_run(params, x0, t_end):
-    """Run the full stepper from a flight-state x0 (lane batch of one)."""
-    p, der, c, _ = prepare(params, "B", 0.0, 0.0, 0.0)
-    c = c._replace(x=c.x.at[0].set(x0), d=c.d._replace(mode=c.d.mode.at[0].set(STATE_N)))
-    fn = chunk_fn(500, True)
-    recs = []
-    while int(c.d.status[0]) == -1:
-        c, rec = fn(p, der, c)
-        recs.append(rec)
-    assert float(c.t[0]) == pytest.approx(t_end)
-    cat = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x)[0] for x in a]), *recs)
-    return der, c, cat
+    """Run the engine from a flight-state x0 (one lane); the rows after every step."""
+    consts, rows = prepare_rows(params, "B", 0.0, 0.0, 0.0, 8)
+    row = set_state(consts[0], rows[0], x0, STATE_N)
+    final, recs = run_lane(consts[0], row, t_end, float(params.dt), 500, True)
+    col = lane_columns()
+    assert float(final[0, col["t"]]) == pytest.approx(t_end)
+    t = recs[:, col["t"]]
+    n = min(int(np.searchsorted(t, t[-1], side="left")) + 1, t.size)
+    recs = recs[:n]
+    der = derive(params)
+    x = recs[:, col["x"]]
+    z = np.array([[float(params.h + (zyx_to_matrix(jnp.asarray(xi[:3])) @ rho)[2])
+                   for rho in (der.rho_L, der.rho_R)] for xi in x])
+    cat = type("Rec", (), dict(t=recs[:, col["t"]], state=recs[:, col["mode"]].astype(int),
+                               x=x, flags=recs[:, col["flags"]] > 0.5, z=z))
+    return der, final, cat
 
 
 def _energies(params, cat):

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 # MODEL.md §6: small integer codes stored in results (flag_values / flag_meanings)
+# (v4 appended `chatter` and `unresolved`: existing codes never change, files stay readable)
 OUTCOMES: tuple[str, ...] = ("stable", "overturned", "jackknifed", "undecided", "nonfinite",
-                             "flight_excluded")
-STABLE, OVERTURNED, JACKKNIFED, UNDECIDED, NONFINITE, FLIGHT_EXCLUDED = range(len(OUTCOMES))
+                             "flight_excluded", "chatter", "unresolved")
+(STABLE, OVERTURNED, JACKKNIFED, UNDECIDED, NONFINITE, FLIGHT_EXCLUDED, CHATTER,
+ UNRESOLVED) = range(len(OUTCOMES))
 RUNNING = -1  # internal: trajectory not decided yet
 
 # MODEL.md §4: the four motion states, in lax.switch branch order

@@ -23,6 +23,8 @@ def _rule(v, beta0):
     out[0, 9] = 3    # undecided
     out[3, 8] = 4    # nonfinite
     out[5, 7] = 5    # flight_excluded
+    out[4, 5] = 6    # chatter
+    out[6, 4] = 7    # unresolved
     out[2, 6] = -1   # not computed
     return out
 

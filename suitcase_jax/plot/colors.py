@@ -22,6 +22,8 @@ OUTCOME_COLORS: dict[str, str] = {
     "undecided": "#bdbdbd",        # grey
     "nonfinite": "#c51b7d",        # magenta: must never pass unnoticed
     "flight_excluded": "#92c5de",  # light blue: three-state variant left the ground
+    "chatter": "#b2abd2",          # lavender: three-state variant switched L <-> R too often
+    "unresolved": "#4d4d4d",       # dark grey: the integrator could not resolve the lane
 }
 #: colour of cells not computed yet (fill value -1 of a partial file, or NaN after decoding)
 FILL_COLOR: str = "#ffffff"

@@ -64,8 +64,10 @@ def test_defaults_and_derived_match_model_md():
     fig9 = derive(Params(e=0.135, f=0.06, m=7.2))
     assert float(fig3.m_eff) == pytest.approx(16.6, abs=0.05)
     assert float(fig9.m_eff) == pytest.approx(23.9, abs=0.05)
-    # c = 2 zeta sqrt(k m_eff) unless given
-    assert float(fig3.c) == pytest.approx(2 * 0.5 * math.sqrt(2e4 * float(fig3.m_eff)))
+    # c = 2 zeta sqrt(k m_eff) unless given; MODEL.md v4 default zeta = 0.2
+    assert float(fig3.c) == pytest.approx(2 * 0.2 * math.sqrt(2e4 * float(fig3.m_eff)))
+    assert float(derive(Params(zeta=0.5)).c) == pytest.approx(
+        2 * 0.5 * math.sqrt(2e4 * float(fig3.m_eff)))
     assert float(derive(Params(c=100.0)).c) == 100.0
     # the wheel load of the Fig. 3 suitcase: slightly more than m g (MODEL.md §1: 50.4 N)
     from suitcase_jax.model.states import b_forces

@@ -35,7 +35,7 @@ FIELDS: dict[str, tuple[Any, str, str]] = {
     "g": (9.81, "m/s2", "gravitational acceleration"),
     # contact element
     "k": (2.0e4, "N/m", "contact spring stiffness"),
-    "zeta": (0.5, "1", "contact damping ratio (used when c is NaN)"),
+    "zeta": (0.2, "1", "contact damping ratio (used when c is NaN; MODEL.md v4)"),
     "c": (math.nan, "N s/m", "contact damping coefficient (NaN: from zeta)"),
     "mu": (0.8, "1", "side friction coefficient of a free wheel in compliant contact"),
     "v_slip": (0.1, "m/s", "regularisation speed of the side friction"),

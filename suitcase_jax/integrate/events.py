@@ -21,16 +21,20 @@ import jax
 import jax.numpy as jnp
 
 from ..model.contact import wheel_kinematics
-from ..model.energy import mechanical
+from ..model.energy import kinetic, mechanical, potential
 from ..model.geometry import heading, roll_angle
-from ..model.states import BRANCH, LEFT, RIGHT, evaluate
+from ..model.states import BRANCH, LEFT, RIGHT, b_forces, evaluate, pose
 from ..model.transitions import to_B, to_N, to_one_wheel
-from ..outcomes import (FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B, STATE_L,
-                        STATE_N, STATE_R)
+from ..outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B,
+                        STATE_L, STATE_N, STATE_R)
 
 N_GUARDS = 6
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
 EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
+# three-state variant (MODEL.md §5 v4): an instant switch may not raise E = kinetic + gravity by
+# more than SWITCH_GAIN_TOL; the (MAX_SWITCHES + 1)-th instant switch ends the run as `chatter`
+SWITCH_GAIN_TOL = 1e-9  # J
+MAX_SWITCHES = 50
 
 # rolling wheels (L, R) of each state, in STATES order B, L, R, N
 ROLLING = jnp.array([[True, True], [True, False], [False, True], [False, False]])
@@ -49,6 +53,7 @@ class Disc(NamedTuple):
     liftoffs: jnp.ndarray      # int32
     captures: jnp.ndarray      # int32
     energy_jumps: jnp.ndarray  # J, signed sum of energy changes at captures / instant switches
+    switches: jnp.ndarray      # int32 instant switches of the three-state variant (incl. -> B)
 
 
 class Observed(NamedTuple):
@@ -93,6 +98,23 @@ def map_state(p, der, target, Q, omega):
         lambda side: to_N(Q, omega)), jnp.clip(target - 1, 0, 1))
 
 
+def _no_gain_switch(p, der, instant, target, mapped, ev):
+    """MODEL.md §5 v4: an instant L <-> R switch must not add energy.
+
+    If the mapped one-wheel state has E = kinetic + gravitational energy larger than now by
+    more than SWITCH_GAIN_TOL, the suitcase goes to B instead (B's map keeps the heading),
+    provided both of B's normal forces are positive there; otherwise the switch stays as it was.
+    Returns the (target, coordinates) to use; unchanged unless `instant`.
+    """
+    energy = lambda Q, om: kinetic(der, Q, om) + potential(p, der, Q)  # noqa: E731
+    e_now = energy(ev.Q, ev.omega)
+    e_one = energy(*pose(target, p, der, mapped))
+    x_B = to_B(p, der, ev.Q, ev.omega)
+    N_B = b_forces(p, der, x_B[1])[0][:2]
+    to_b = instant & (e_one > e_now + SWITCH_GAIN_TOL) & jnp.all(N_B > 0)
+    return jnp.where(to_b, STATE_B, target), jnp.where(to_b, x_B, mapped)
+
+
 def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     """Apply the events in `mask` (guards that fired) and the captures in `ready`.
 
@@ -133,6 +155,8 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi)
     mapped = map_state(p, der, target, ev.Q, ev.omega)
+    target, mapped = _no_gain_switch(p, der, instant, target, mapped, ev)
+    becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], becomes_rolling)
     x_new = jnp.where(target == mode, x, jnp.where(mode == STATE_B, x, mapped))
     flags_new = flags & ~ROLLING[target]
     ev_new = evaluate(target, p, der, x_new, flags_new)
@@ -152,15 +176,17 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     energy_jumps = d.energy_jumps + jnp.where(accepted, e_new - e_old, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
     since_lo = jnp.where(lo, 0.0, d.since_lo)
+    switches = d.switches + (instant & ~excluded).astype(jnp.int32)
     # 5. outcomes
     over, jack = mask[4], mask[5]
-    status = jnp.select([d.status != RUNNING, over, jack, excluded],
-                        [d.status, OVERTURNED, JACKKNIFED, FLIGHT_EXCLUDED], RUNNING)
+    chatter = switches > MAX_SWITCHES
+    status = jnp.select([d.status != RUNNING, over, jack, excluded, chatter],
+                        [d.status, OVERTURNED, JACKKNIFED, FLIGHT_EXCLUDED, CHATTER], RUNNING)
     decided_now = (d.status == RUNNING) & (status != RUNNING)
     side = jnp.where(decided_now & over, jnp.where(ob.alpha > 0, 1, -1), d.side)
     t_out = jnp.where(decided_now, t_now, d.t_out)
     new = Disc(target.astype(jnp.int32), flags_new, clock, since_lo, status.astype(jnp.int32),
                t_out, side.astype(jnp.int32), impacts,
                d.liftoffs + jnp.sum(lo).astype(jnp.int32),
-               d.captures + accepted.astype(jnp.int32), energy_jumps)
+               d.captures + accepted.astype(jnp.int32), energy_jumps, switches)
     return new, x_new

@@ -52,7 +52,7 @@ def initial_carry(p, der, mode, beta0, omega0, psi0) -> Carry:
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the
     i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731  chunk's output matches)
     d = Disc(m, flags, jnp.zeros(2), jnp.full(2, NEVER, dtype=jnp.float64), i32(RUNNING),
-             f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0), f64(0.0))
+             f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0), f64(0.0), i32(0))
     return Carry(f64(0.0), x, d, f64(0.0), f64(0.0), jnp.zeros(4), i32(0))
 
 

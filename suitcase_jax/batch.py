@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .integrate.initial import check_initial, initial_carry
+from .integrate.initial import check_initial, initial_carry, resolve_angle
 from .integrate.stepper import initial_record, run_chunk
 from .model.derived import derive
 from .model.params import FIELD_NAMES, Params, ParamError
@@ -54,8 +54,9 @@ def _derive_fn():
 
 
 @functools.lru_cache(maxsize=None)
-def _init_fn(mode: int):
-    return jax.jit(jax.vmap(lambda p, d, b, o, s: initial_carry(p, d, mode, b, o, s)))
+def _init_fn(mode: int, angle_given: str = "psi0"):
+    return jax.jit(jax.vmap(lambda p, d, b, o, s: initial_carry(p, d, mode, b, o, s,
+                                                                angle_given)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -74,16 +75,19 @@ def chunk_fn(n_steps: int, record: bool):
     return jax.jit(jax.vmap(f))
 
 
-def prepare(params: Params, mode: str, beta0, omega0, psi0):
+def prepare(params: Params, mode: str, beta0, omega0, psi0=None, *, chi0=None):
     """Validate and build the lane-batched inputs: (params, derived, initial carry, n).
 
-    The arrays have n_pad >= n lanes (a multiple of MIN_BATCH); lanes n.. repeat the last point.
+    psi0 is the paper's L/R coordinate, chi0 the heading: give one of them (psi0 = 0 if
+    neither).  The arrays have n_pad >= n lanes (a multiple of MIN_BATCH); lanes n.. repeat the
+    last point.
     """
     code = state_code(mode)
     if code not in (1, 2, 0):
         raise ParamError(f"invalid start state {mode!r}: use L, R or B")
+    given, angle0 = resolve_angle(psi0, chi0)
     b, o, s = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=np.float64))
-                                    for a in (beta0, omega0, psi0)))
+                                    for a in (beta0, omega0, angle0)))
     n = b.size
     # pad to a multiple of MIN_BATCH lanes (repeating the last point) so that even the derived
     # quantities and initial states are computed on the SIMD path (see MIN_BATCH)
@@ -92,8 +96,8 @@ def prepare(params: Params, mode: str, beta0, omega0, psi0):
     b, o, s = pad(b), pad(o), pad(s)
     p = jax.tree_util.tree_map(lambda a: jnp.asarray(pad(np.asarray(a))), lane_params(params, n))
     der = _derive_fn()(p)
-    check_initial(p, der, code, b, o, s)
-    carry = _init_fn(code)(p, der, jnp.asarray(b), jnp.asarray(o), jnp.asarray(s))
+    check_initial(p, der, code, b, o, s, given)
+    carry = _init_fn(code, given)(p, der, jnp.asarray(b), jnp.asarray(o), jnp.asarray(s))
     return p, der, carry, n
 
 
@@ -120,15 +124,17 @@ def _next_pow2(k: int) -> int:
     return 1 << max(0, (k - 1).bit_length())
 
 
-def run_batch(params: Params, beta0, omega0, psi0, mode="L", *, batch_size=1024,
+def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None, batch_size=1024,
               chunk_steps=256, progress=None) -> dict[str, np.ndarray]:
-    """Integrate every (params[i], beta0[i], omega0[i], psi0[i]) to its outcome.
+    """Integrate every (params[i], beta0[i], omega0[i], psi0[i] or chi0[i]) to its outcome.
+
+    psi0: the paper's L/R coordinate (MODEL.md §4 v4); chi0: the heading instead; not both.
 
     Returns numpy arrays keyed by `RESULT_KEYS` (see the sweep file schema for meanings).
     """
     if int(batch_size) < 1 or int(chunk_steps) < 1:
         raise ParamError(f"batch_size={batch_size} and chunk_steps={chunk_steps} must be >= 1")
-    p, der, carry, n = prepare(params, mode, beta0, omega0, psi0)
+    p, der, carry, n = prepare(params, mode, beta0, omega0, psi0, chi0=chi0)
     step_fn = chunk_fn(int(chunk_steps), False)
     active = np.arange(n)   # the padding lanes are never run
     B = max(MIN_BATCH, min(_next_pow2(int(batch_size)), _next_pow2(n)))

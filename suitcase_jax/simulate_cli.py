@@ -8,7 +8,7 @@ import os
 
 from .errors import UserError, parse_assignments
 
-INITIAL = ("beta0", "omega0", "psi0", "mode")
+INITIAL = ("beta0", "omega0", "psi0", "chi0", "mode")
 
 
 def register(subparsers) -> None:
@@ -16,7 +16,8 @@ def register(subparsers) -> None:
         "simulate", help="simulate one trajectory and summarise it",
         description="Simulate one trajectory of the towed suitcase.  Parameters and initial "
                     "conditions are given as --set NAME=VALUE (any Params field, and beta0, "
-                    "omega0, psi0, mode).  Defaults: the paper's Fig. 3 suitcase, state L.")
+                    "omega0, mode and psi0 = the paper's L/R coordinate or chi0 = the heading, "
+                    "not both).  Defaults: the paper's Fig. 3 suitcase, state L.")
     p.add_argument("--set", dest="assignments", action="append", default=[],
                    metavar="NAME=VALUE", help="e.g. --set v=1.5 --set beta0=-0.2 (repeatable)")
     p.add_argument("--json", metavar="PATH", help="write the result summary as JSON")
@@ -39,7 +40,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     values = parse_assignments(args.assignments)
     unknown = sorted(set(values) - set(FIELD_NAMES) - set(INITIAL))
     if unknown:
-        raise UserError(f"unknown name {unknown[0]!r} in --set; known: beta0, omega0, psi0, "
+        raise UserError(f"unknown name {unknown[0]!r} in --set; known: beta0, omega0, psi0, chi0, "
                         f"mode and the parameters {', '.join(FIELD_NAMES)}")
     ic = {k: values.pop(k) for k in INITIAL if k in values}
     mode = str(ic.pop("mode", "L"))
@@ -56,8 +57,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = Params(**values)
     ic.setdefault("beta0", -0.2 if mode.upper() == "L" else (0.2 if mode.upper() == "R" else 0.0))
     res = simulate(params, mode=mode, record=bool(args.plot or args.events), **ic)
+    angle = res.initial["angle_given"]
     print(f"state {mode.upper()}, beta0={ic.get('beta0', 0.0):g}, omega0={ic.get('omega0', 0.0):g}, "
-          f"psi0={ic.get('psi0', 0.0):g}, v={float(params.v):g} m/s, dt={float(params.dt):g} s")
+          f"{angle}={res.initial[angle]:g}, v={float(params.v):g} m/s, dt={float(params.dt):g} s")
     print(res)
     if args.events and res.events is not None:
         for e in res.events:
@@ -77,7 +79,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
         fig = plot_history(res, title=f"{res.outcome}{t_out} — β0={ic['beta0']:g}, "
-                                      f"ψ0={ic.get('psi0', 0.0):g}, v={float(params.v):g} m/s")
+                                      f"{'ψ0' if angle == 'psi0' else 'χ0'}="
+                                      f"{res.initial[angle]:g}, v={float(params.v):g} m/s")
         fig.savefig(args.plot, dpi=130)
         print(f"wrote {args.plot}")
     return 0

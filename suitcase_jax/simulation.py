@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from .batch import chunk_fn, prepare, record_fn, results_from_carry
+from .integrate.initial import resolve_angle
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import OUTCOMES, RUNNING, SIDES, STATES, STATE_L, STATE_R
 
@@ -58,17 +59,22 @@ class SimResult:
 
 
 def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
-             omega0: float = 0.0, psi0: float = 0.0, record: bool = True,
-             chunk_steps: int = 500, **overrides: Any) -> SimResult:
-    """Simulate one trajectory from (beta0, omega0, heading psi0) in state `mode`.
+             omega0: float = 0.0, psi0: float | None = None, record: bool = True,
+             chunk_steps: int = 500, *, chi0: float | None = None,
+             **overrides: Any) -> SimResult:
+    """Simulate one trajectory from (beta0, omega0, psi0) in state `mode`.
 
-    Extra keyword arguments override fields of `params` (e.g. ``simulate(v=1.5)``).
+    psi0 is the paper's L/R coordinate (Q = Rz(psi0) Rot(a, beta0), MODEL.md §4 v4; 0 if
+    neither angle is given); give the heading chi0 instead to fix the axle's direction — one of
+    the two, not both.  Extra keyword arguments override fields of `params` (e.g.
+    ``simulate(v=1.5)``).
     Uses exactly the compiled chunk of the batch engine (one lane).
     """
     params = Params() if params is None else params
     if overrides:
         params = params.replace(**overrides)
-    for name, val in (("beta0", beta0), ("omega0", omega0), ("psi0", psi0)):
+    given, angle0 = resolve_angle(psi0, chi0)
+    for name, val in (("beta0", beta0), ("omega0", omega0), (given, angle0)):
         if np.ndim(val) != 0:
             raise ParamError(f"initial condition {name} must be a scalar, got shape {np.shape(val)}")
     for name in FIELD_NAMES:
@@ -76,7 +82,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
             raise ParamError(f"simulate takes scalar parameters; {name} has shape "
                              f"{np.shape(getattr(params, name))} (use run_batch for batches)")
     # prepare pads the one lane to MIN_BATCH copies: the same SIMD path as in the sweeps
-    p, der, carry, _ = prepare(params, mode, beta0, omega0, psi0)
+    p, der, carry, _ = prepare(params, mode, beta0, omega0, **{given: angle0})
     fn = chunk_fn(int(chunk_steps), bool(record))
     n_max = 4 * int(math.ceil(float(params.t_end) / float(params.dt))) + chunk_steps
     recs = [record_fn()(p, der, carry)] if record else []
@@ -102,7 +108,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         time_in_state={s: float(v) for s, v in zip(STATES, res["time_in_state"][0])},
         final_state=STATES[int(res["final_state"][0])], params=params.resolved(),
         initial={"mode": mode, "beta0": float(beta0), "omega0": float(omega0),
-                 "psi0": float(psi0)},
+                 given: float(angle0), "angle_given": given},
         history=history, events=events)
 
 

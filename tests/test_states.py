@@ -18,7 +18,8 @@ from suitcase_jax.model.derived import derive
 from suitcase_jax.model.geometry import EX, EY, EZ, heading, zyx_to_matrix
 from suitcase_jax.model.states import (LEFT, RIGHT, b_exact, b_forces, one_wheel_omega,
                                        one_wheel_pose, rhs_B, rhs_L, rhs_N, rhs_R)
-from suitcase_jax.model.transitions import (one_wheel_start, to_B, to_N, to_one_wheel)
+from suitcase_jax.model.transitions import (one_wheel_start, one_wheel_start_heading, to_B, to_N,
+                                            to_one_wheel)
 from suitcase_jax.integrate.rk4 import rk4
 
 P = Params()                                     # the Fig. 3 suitcase
@@ -191,14 +192,29 @@ def test_capture_projection_is_the_energy_projection():
 def test_heading_input_is_the_heading():
     der = derive(P)
     for side, beta in ((LEFT, -0.2), (RIGHT, 0.2)):
-        x = one_wheel_start(P, der, side, beta, 0.0, 0.1)
+        x = one_wheel_start_heading(P, der, side, beta, 0.0, 0.1)
         assert float(heading(one_wheel_pose(der, side, x[0], x[1]))) == pytest.approx(0.1)
-        # psi0 = 0: axle perpendicular to the towing direction, psi_dot(0) = 0
-        x0 = one_wheel_start(P, der, side, beta, 0.0, 0.0)
+        # chi0 = 0: axle perpendicular to the towing direction, psi_dot(0) = 0
+        x0 = one_wheel_start_heading(P, der, side, beta, 0.0, 0.0)
         _, psid = one_wheel_omega(P, der, side, x0[0], x0[1], 0.0)
         assert abs(float(psid)) < 1e-14
         # and the coordinate psi differs from the heading (MODEL.md §4: about 0.9 beta)
         assert abs(float(x[1]) - 0.1) > 0.5 * abs(beta)
+
+
+def test_psi0_input_is_the_coordinate():
+    """MODEL.md §4 v4: psi0 is the L/R coordinate, Q = Rz(psi0) Rot(a, beta0)."""
+    der = derive(P)
+    for side, beta in ((LEFT, -0.2), (RIGHT, 0.2)):
+        x = one_wheel_start(P, der, side, beta, 0.3, 0.1)
+        assert (float(x[0]), float(x[1]), float(x[3])) == pytest.approx((beta, 0.1, 0.3),
+                                                                       abs=1e-15)
+        # psi0 = 0 is not a zero heading: the tilt about the steep axis A-L is partly a yaw,
+        # and the no-slip constraint gives a yaw rate from the start
+        x0 = one_wheel_start(P, der, side, beta, 0.0, 0.0)
+        assert abs(float(heading(one_wheel_pose(der, side, x0[0], x0[1])))) > 0.5 * abs(beta)
+        _, psid = one_wheel_omega(P, der, side, x0[0], x0[1], 0.0)
+        assert abs(float(psid)) > 0.1 * float(P.v) * abs(beta)
 
 
 def test_state_B_exact_solution_and_rk4_order():

@@ -1,4 +1,10 @@
-"""Initial conditions (MODEL.md §7): (beta0, Omega0, heading psi0) in state L or R, or psi0 in B."""
+"""Initial conditions (MODEL.md §4 v4, §7): (beta0, Omega0, psi0) in state L or R, or a heading.
+
+The paper's initial condition is given in the L (or R) phase space: psi0 is the coordinate
+psi of Q = Rz(psi0) Rot(a, beta0).  Instead of psi0 the heading chi0 of that pose may be given
+(psi0 is then solved for); exactly one of the two.  `angle_given` names which one an angle is
+("psi0" or "chi0"; a static argument of the compiled start).  In state B both are the same.
+"""
 from __future__ import annotations
 
 import jax
@@ -7,20 +13,45 @@ import numpy as np
 
 from ..model.params import ParamError
 from ..model.states import LEFT, RIGHT, pose
-from ..model.transitions import one_wheel_start
+from ..model.transitions import one_wheel_heading, one_wheel_start, one_wheel_start_heading
 from ..outcomes import RUNNING, STATE_B, STATE_L
 from .events import Disc, observe
 from .stepper import Carry
 
 NEVER = 1.0e9  # "time since lift-off" of a wheel that never lifted
+ANGLES = ("psi0", "chi0")  # the paper's L/R coordinate psi0, or the heading chi0
 
 
-def _start(p, der, mode, beta0, omega0, psi0):
+def resolve_angle(psi0=None, chi0=None):
+    """(name, value) of the one angle given: psi0 (default 0 if neither) or chi0, never both."""
+    if psi0 is not None and chi0 is not None:
+        raise ParamError(f"give either psi0 (the paper's L/R coordinate) or chi0 (the heading), "
+                         f"not both: got psi0={np.asarray(psi0).ravel()[:1].tolist()} and "
+                         f"chi0={np.asarray(chi0).ravel()[:1].tolist()}")
+    return ("chi0", chi0) if chi0 is not None else ("psi0", 0.0 if psi0 is None else psi0)
+
+
+def _check_given(angle_given):
+    if angle_given not in ANGLES:
+        raise ParamError(f"invalid angle_given={angle_given!r}: use 'psi0' or 'chi0'")
+
+
+def _start(p, der, mode, beta0, omega0, angle0, angle_given="psi0"):
     """Coordinates of a start in `mode` (static int) and its free wheel's index (None in B)."""
+    _check_given(angle_given)
     if mode == STATE_B:
-        return jnp.zeros(6).at[1].set(psi0), None
+        return jnp.zeros(6).at[1].set(angle0), None   # in B, psi = chi
     side = LEFT if mode == STATE_L else RIGHT
-    return one_wheel_start(p, der, side, beta0, omega0, psi0), 1 - side
+    make = one_wheel_start if angle_given == "psi0" else one_wheel_start_heading
+    return make(p, der, side, beta0, omega0, angle0), 1 - side
+
+
+def start_heading(p, der, mode, beta0, angle0, angle_given="psi0"):
+    """Heading chi0 of a start (the pose's heading; = angle0 if chi0 was given or in B)."""
+    if mode == STATE_B or angle_given == "chi0":
+        return jnp.asarray(angle0, dtype=jnp.float64)
+    side = LEFT if mode == STATE_L else RIGHT
+    return one_wheel_heading(der, side, beta0, angle0)
 
 
 def _free_wheel_obs(p, der, mode, x, free):
@@ -29,24 +60,27 @@ def _free_wheel_obs(p, der, mode, x, free):
     return ob.z[free], ob.zdot[free], ob.F_raw[free]
 
 
-def free_wheel_state(p, der, mode, beta0, omega0, psi0):
+def free_wheel_state(p, der, mode, beta0, omega0, angle0, angle_given="psi0"):
     """(z, zdot) of the free wheel of a one-wheel start (zeros for B)."""
-    x, free = _start(p, der, mode, beta0, omega0, psi0)
+    x, free = _start(p, der, mode, beta0, omega0, angle0, angle_given)
     if free is None:
         return jnp.zeros(()), jnp.zeros(())
     return _free_wheel_obs(p, der, mode, x, free)[:2]
 
 
-def initial_carry(p, der, mode, beta0, omega0, psi0) -> Carry:
-    beta0, omega0, psi0 = (jnp.asarray(a, dtype=jnp.float64) for a in (beta0, omega0, psi0))
-    x, free = _start(p, der, mode, beta0, omega0, psi0)
+def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Carry:
+    """The carry at t = 0; `angle0` is psi0 or chi0 as `angle_given` (static) says."""
+    beta0, omega0, angle0 = (jnp.asarray(a, dtype=jnp.float64) for a in (beta0, omega0, angle0))
+    x, free = _start(p, der, mode, beta0, omega0, angle0, angle_given)
     flags = jnp.zeros(2, dtype=bool)
     m = jnp.asarray(mode, dtype=jnp.int32)
     if free is not None:
         z, zd, F = _free_wheel_obs(p, der, mode, x, free)
-        # a free wheel resting on the ground at the start: a state-B start (MODEL.md §7)
+        # a free wheel resting on the ground at the start: a state-B start (MODEL.md §7) with
+        # the heading of that pose
         near = (jnp.abs(z) <= p.z_capture) & (jnp.abs(zd) < p.v_capture)
-        x = jnp.where(near, _start(p, der, STATE_B, beta0, omega0, psi0)[0], x)
+        chi0 = start_heading(p, der, mode, beta0, angle0, angle_given)
+        x = jnp.where(near, _start(p, der, STATE_B, beta0, omega0, chi0)[0], x)
         m = jnp.where(near, STATE_B, m).astype(jnp.int32)
         flags = flags.at[free].set(~near & (z < 0) & (F > 0))
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the
@@ -56,19 +90,20 @@ def initial_carry(p, der, mode, beta0, omega0, psi0) -> Carry:
     return Carry(f64(0.0), x, d, f64(0.0), f64(0.0), jnp.zeros(4), i32(0))
 
 
-def check_initial(p, der, mode, beta0, omega0, psi0) -> None:
+def check_initial(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> None:
     """Refuse starts with a wheel below the ground by more than z_capture (names the value).
 
     `p` and `der` are lane-batched (leading axis = lane, as in the batch engine).
     """
-    b, o, s = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (beta0, omega0, psi0))
-    for name, a in (("beta0", b), ("omega0", o), ("psi0", s)):
+    _check_given(angle_given)
+    b, o, s = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (beta0, omega0, angle0))
+    for name, a in (("beta0", b), ("omega0", o), (angle_given, s)):
         if not np.all(np.isfinite(a)):
             bad = a[~np.isfinite(a)][0]
             raise ParamError(f"invalid initial condition {name}={bad}: must be finite")
     if mode == STATE_B:
         return
-    z, _ = _free_heights(p, der, mode, b, o, s)
+    z, _ = _free_heights(p, der, mode, b, o, s, angle_given)
     zc = np.broadcast_to(np.asarray(p.z_capture, dtype=float), z.shape)
     bad = z < -zc
     if np.any(bad):
@@ -80,8 +115,9 @@ def check_initial(p, der, mode, beta0, omega0, psi0) -> None:
             f"z_capture={zc[i]:g} m); use the opposite sign of beta0 or the other state")
 
 
-def _free_heights(p, der, mode, b, o, s):
+def _free_heights(p, der, mode, b, o, s, angle_given="psi0"):
     """Free-wheel heights of lane-batched params/derived (leading axis = lane)."""
-    f = jax.vmap(lambda pp, dd, bb, oo, ss: free_wheel_state(pp, dd, mode, bb, oo, ss))
+    f = jax.vmap(lambda pp, dd, bb, oo, ss: free_wheel_state(pp, dd, mode, bb, oo, ss,
+                                                             angle_given))
     z, zd = f(p, der, jnp.asarray(b), jnp.asarray(o), jnp.asarray(s))
     return np.asarray(z), np.asarray(zd)

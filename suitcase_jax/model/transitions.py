@@ -6,7 +6,9 @@
   largest trace of Q_new^T Q), and the angular velocity projected onto the admissible line
   {psi_dot(beta, psi) e_z + Omega a_w} in the I_A metric (kinetic-energy projection).
 - `to_B`: capture into B keeps the heading; omega is then the single admissible point.
-- `one_wheel_start`: the initial condition (beta0, Omega0, heading chi0) of state L or R.
+- `one_wheel_start`: the paper's initial condition (beta0, Omega0, psi0) of state L or R, with
+  psi0 the coordinate (MODEL.md §4 v4); `one_wheel_start_heading`: the same with the heading chi0
+  given instead (psi0 solved for).
 """
 from __future__ import annotations
 
@@ -37,9 +39,21 @@ def one_wheel_psi_from_heading(der, side, beta, chi):
     return wrap(chi - heading(rot(a, beta)))
 
 
-def one_wheel_start(p, der, side, beta0, Omega0, chi0):
+def one_wheel_heading(der, side, beta, psi):
+    """Heading chi of the state-L/R pose Rz(psi) Rot(a, beta) (the inverse of the above)."""
+    _, a = one_wheel_axis(der, side)
+    return wrap(psi + heading(rot(a, beta)))
+
+
+def one_wheel_start(p, der, side, beta0, Omega0, psi0):
+    """x of the paper's initial condition (beta0, Omega0, psi0): Q = Rz(psi0) Rot(a, beta0)."""
+    return jnp.zeros(6).at[0].set(beta0).at[1].set(wrap(psi0)).at[3].set(Omega0)
+
+
+def one_wheel_start_heading(p, der, side, beta0, Omega0, chi0):
+    """x of the start (beta0, Omega0, heading chi0): psi0 solved from the heading."""
     psi = one_wheel_psi_from_heading(der, side, beta0, chi0)
-    return jnp.zeros(6).at[0].set(beta0).at[1].set(psi).at[3].set(Omega0)
+    return one_wheel_start(p, der, side, beta0, Omega0, psi)
 
 
 def _free_wheel(der, side):

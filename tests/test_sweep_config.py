@@ -109,7 +109,7 @@ def test_fig4_config_effective_wheel_mass():
     """fig4.toml: e = 0.5 reproduces MODEL.md's effective wheel mass 2.8 kg at f = 0.05."""
     from suitcase_jax.sweep.runner import derived_tables
 
-    cfg = load_config(REPO / "sweeps" / "fig4.toml")
+    cfg = load_config(REPO / "sweeps" / "fig4.toml", ["axes.f.values=[0.05, 0.2]"])
     assert cfg.axis_names[0] == "f" and cfg.fixed["flight"] is False
     assert {k: cfg.fixed[k] for k in "lhbme"} == {"l": 1.0, "h": 0.6, "b": 0.3, "m": 10.0,
                                                    "e": 0.5}
@@ -192,8 +192,10 @@ BAD = [
     ("missing beta0", BASE.replace("[axes.beta0]\nvalues = [-0.1, -0.2]\n", ""), [],
      ["initial.beta0"]),
     ("no axes", BASE.split("[axes.v]")[0], [], ["[axes"]),
-    ("unknown initial key", BASE.replace("psi0 = 0.0", "psi0 = 0.0\nchi0 = 0.1"), [],
-     ["initial.chi0", "0.1"]),
+    ("unknown initial key", BASE.replace("psi0 = 0.0", "psi0 = 0.0\ngamma0 = 0.1"), [],
+     ["initial.gamma0", "0.1"]),
+    ("both psi0 and chi0", BASE.replace("psi0 = 0.0", "psi0 = 0.0\nchi0 = 0.1"), [],
+     ["initial.psi0", "initial.chi0"]),
     ("physically invalid", BASE.replace("l = 0.58", "l = 0.58\nh = 0.7"), [], ["h=0.7"]),
     ("negative t_end", BASE.replace("t_end = 1.0", "t_end = -1.0"), [], ["t_end=-1"]),
     ("invalid grid point", BASE + "[axes.h]\nvalues = [0.5, 0.6]\n", [],

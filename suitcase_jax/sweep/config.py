@@ -25,14 +25,18 @@ import numpy as np
 from ..errors import UserError, parse_assignments
 from ..model.params import FIELDS, Params, ParamError
 
-FORMAT = 1  # version of the resolved-config layout recorded in files
+# version of the resolved-config layout recorded in files.  2 (model v4): psi0 is the paper's
+# L/R coordinate (it was the heading in 1), chi0 the heading, and `initial_angle` says which
+FORMAT = 2
 
-INITIAL_NAMES = ("beta0", "omega0", "psi0")
-INITIAL_UNITS = {"beta0": "rad", "omega0": "rad/s", "psi0": "rad"}
+INITIAL_NAMES = ("beta0", "omega0", "psi0", "chi0")
+ANGLE_NAMES = ("psi0", "chi0")  # exactly one of them (psi0 = 0 if neither is given)
+INITIAL_UNITS = {"beta0": "rad", "omega0": "rad/s", "psi0": "rad", "chi0": "rad"}
 INITIAL_LONG = {
     "beta0": "initial tilt angle beta0",
     "omega0": "initial tilt rate Omega0",
-    "psi0": "initial heading psi0",
+    "psi0": "initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
+    "chi0": "initial heading chi0",
 }
 INTEGRATION_FIELDS = ("dt", "t_end")  # Params fields that live in [integration]
 PARAM_FIELDS = tuple(n for n in FIELDS if n not in INTEGRATION_FIELDS)
@@ -91,6 +95,11 @@ class SweepConfig:
     @property
     def shape(self) -> tuple[int, ...]:
         return tuple(a.size for a in self.axes)
+
+    @property
+    def angle_given(self) -> str:
+        """Which initial angle the sweep gives: "psi0" (the paper's coordinate) or "chi0"."""
+        return "chi0" if ("chi0" in self.initial or "chi0" in self.axis_names) else "psi0"
 
     @property
     def n_points(self) -> int:
@@ -152,7 +161,8 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] |
     """Return a copy of ``raw`` with the overrides applied.
 
     A dotted key sets that path (``axes.v.num=8``); a bare parameter name goes to [params],
-    [integration] (dt, t_end) or [initial] (beta0, omega0, psi0).  An override wins over the file:
+    [integration] (dt, t_end) or [initial] (beta0, omega0, psi0, chi0).  Giving one of
+    psi0/chi0 drops the other from [initial] and [axes] (they are alternatives).  An override wins over the file:
     fixing a value that the file sweeps drops that axis, sweeping (``axes.X...``) a value the file
     fixes drops the fixed value, and setting ``values`` of an axis drops its start/stop/num (and
     vice versa).  Conflicts among the overrides themselves are reported by validation.
@@ -170,6 +180,13 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] |
         if len(parts) == 1:
             parts = [_section_of_bare(parts[0]), parts[0]]
         section = parts[0]
+        if section in ("initial", "axes") and len(parts) >= 2 and parts[1] in ANGLE_NAMES:
+            # psi0 and chi0 are alternatives: the override's one replaces the file's other one
+            other = ANGLE_NAMES[1 - ANGLE_NAMES.index(parts[1])]
+            if other not in set_fixed and other not in set_axis_keys:
+                for sec in ("initial", "axes"):
+                    if isinstance(cfg.get(sec), dict):
+                        cfg[sec].pop(other, None)
         if section not in SECTIONS:
             raise UserError(f"unknown config section {section!r} in override {key!r}; "
                             f"known: {', '.join(SECTIONS)}")
@@ -373,7 +390,13 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
 
     fixed = {n: FIELDS[n][0] for n in FIELDS if n not in axis_set}
     fixed.update({k: v for k, (_, v) in given.items() if k in FIELDS})
-    initial = {n: 0.0 for n in ("omega0", "psi0") if n not in axis_set}
+    angles = [f"initial.{n}" if n in initial_t else f"axes.{n}" for n in ANGLE_NAMES
+              if n in initial_t or n in axis_set]
+    if len(angles) == 2:
+        raise UserError(f"config: {angles[0]} and {angles[1]} are both given: give either psi0 "
+                        "(the paper's L/R coordinate) or chi0 (the heading), not both")
+    defaults = ("omega0", "psi0") if not angles else ("omega0",)
+    initial = {n: 0.0 for n in defaults if n not in axis_set}
     initial.update({k: v for k, (_, v) in given.items() if k in INITIAL_NAMES})
     if "beta0" not in axis_set and "beta0" not in initial:
         raise UserError("config: initial.beta0 is missing: give [initial] beta0 = ... or sweep "
@@ -448,6 +471,7 @@ def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[
                   "tile_size": cfg.tile_size},
         "params": params,
         "initial": {k: float(v) for k, v in cfg.initial.items()},
+        "initial_angle": cfg.angle_given,
         "integration": integration,
         "axes": axes,
         "derived_on_axes": derived_on_axes,

@@ -28,7 +28,9 @@ def point_values(cfg: SweepConfig, start: int, stop: int) -> dict[str, np.ndarra
 
 
 def tile_inputs(cfg: SweepConfig, t: int) -> tuple[Params, np.ndarray, np.ndarray, np.ndarray]:
-    """The `run_batch` inputs of tile ``t``: (params, beta0, omega0, psi0).
+    """The `run_batch` inputs of tile ``t``: (params, beta0, omega0, angle0).
+
+    angle0 is psi0 or chi0 as ``cfg.angle_given`` says (pass it to `run_batch` by that name).
 
     Fixed parameters stay scalars (broadcast by the engine); swept ones are arrays of the tile's
     length.  Raises `ParamError` when a grid point is invalid.
@@ -42,7 +44,7 @@ def tile_inputs(cfg: SweepConfig, t: int) -> tuple[Params, np.ndarray, np.ndarra
             fields[name] = vals
     params = Params(**fields)
     ic = []
-    for name in INITIAL_NAMES:
+    for name in ("beta0", "omega0", cfg.angle_given):
         if name in pts:
             ic.append(np.asarray(pts[name], dtype=np.float64))
         else:

@@ -105,10 +105,10 @@ def precheck(cfg: SweepConfig) -> None:
     derive_fn = jax.jit(jax.vmap(derive))
     code = state_code(cfg.mode)
     for t in range(cfg.n_tiles):
-        params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+        params, beta0, omega0, angle0 = tile_inputs(cfg, t)
         lanes = lane_params(params, beta0.size)
         try:
-            check_initial(lanes, derive_fn(lanes), code, beta0, omega0, psi0)
+            check_initial(lanes, derive_fn(lanes), code, beta0, omega0, angle0, cfg.angle_given)
         except ParamError as exc:
             raise UserError(f"config: {' '.join(str(exc).split())}") from None
 
@@ -200,7 +200,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                         interrupted = True
                         break
                     a, b = tile_range(cfg, t)
-                    params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+                    params, beta0, omega0, angle0 = tile_inputs(cfg, t)
                     seen = [0]
 
                     def _tick(k, _n=b - a, _seen=seen):
@@ -208,7 +208,8 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                         _seen[0] += k
                         bar.update(k)
 
-                    res = batch.run_batch(params, beta0, omega0, psi0, cfg.mode,
+                    res = batch.run_batch(params, beta0, omega0, mode=cfg.mode,
+                                          **{cfg.angle_given: angle0},
                                           batch_size=cfg.batch_size,
                                           chunk_steps=cfg.chunk_steps, progress=_tick)
                     missing = [k for k in batch.RESULT_KEYS if k not in res]

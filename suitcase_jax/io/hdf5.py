@@ -272,6 +272,37 @@ def read_config(f: h5py.File) -> dict[str, Any]:
     return json.loads(f.attrs["config"])
 
 
+def _static_lines(cfg) -> list[str]:
+    """The static tipping angle and the overturn limit in beta (state L/R starts only)."""
+    import itertools
+
+    from ..model.statics import beta_overturn, beta_tip
+
+    if cfg["sweep"]["mode"] not in ("L", "R"):
+        return []
+    names = ("l", "h", "b", "e", "f", "alpha_over")
+    axes = {ax["name"]: ax["values"] for ax in cfg["axes"] if ax["name"] in names}
+    fixed = {n: cfg["params"].get(n) for n in names if n not in axes}
+    if any(v is None for v in fixed.values()):
+        return []
+    sign = -1.0 if cfg["sweep"]["mode"] == "L" else 1.0
+    combos = list(itertools.product(*axes.values()))
+    out = [f"  static limits in beta (state {cfg['sweep']['mode']}; beta_tip: C highest, "
+           "beta_over: |roll| = alpha_over):"]
+    for vals in combos[:12]:
+        g = {**fixed, **dict(zip(axes, vals))}
+        alpha = float(g.pop("alpha_over"))
+        g = {k: float(v) for k, v in g.items()}
+        tip, over = sign * abs(beta_tip(**g)), sign * abs(beta_overturn(**g, alpha_over=alpha))
+        where = ", ".join(f"{k}={v:g}" for k, v in zip(axes, vals))
+        over_s = f"{over:.4f} rad" if np.isfinite(over) else "not reached"
+        out.append(f"    {where + ': ' if where else ''}beta_tip = {tip:.4f} rad "
+                   f"({np.degrees(tip):.1f} deg), beta_over = {over_s}")
+    if len(combos) > 12:
+        out.append(f"    ... ({len(combos) - 12} more geometries)")
+    return out
+
+
 def describe(path: str | Path) -> str:
     """A human-readable description of a results file (for ``suitcase-jax info``)."""
     from ..errors import UserError
@@ -310,6 +341,12 @@ def describe(path: str | Path) -> str:
                if k in cfg["params"]}
         lines.append("  params: " + ", ".join(f"{k}={v}" for k, v in geo.items())
                      + " (all in the recorded config)")
+        angle = cfg.get("initial_angle")
+        lines.append("  initial angle: " + (
+            "psi0 given (the paper's L/R coordinate, Q = Rz(psi0) Rot(a, beta0))"
+            if angle == "psi0" else "chi0 given (the heading)" if angle == "chi0" else
+            "psi0 = the heading (a file of model v2-v3, config format 1)"))
+        lines += _static_lines(cfg)
         counts = outcome_counts(f)
         total = sum(counts.values())
         lines.append(f"  outcomes ({total} trajectories done):")

@@ -70,7 +70,7 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
                sel: Mapping[str, Any] | None = None, abs_y: bool | str = False, ax=None,
                var: str = "outcome", legend: bool | str = True, boundary: bool = True,
                stable: tuple[str, ...] = ("stable",), boundary_kw: Mapping[str, Any] | None = None,
-               title: str | None = None, **sel_kwargs):
+               title: str | None = None, statics: bool = True, **sel_kwargs):
     """Draw the categorical basin map of ``var`` (default ``outcome``) over axes ``x`` and ``y``.
 
     ``data``: an `xarray.Dataset` or a results-file path.  ``x``/``y`` default to ``v``/``beta0``
@@ -79,7 +79,10 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
     the y axis as a magnitude (True for a one-signed axis, ``"neg"``/``"pos"`` to keep one half
     of a two-signed one) — the paper's maps show |β0| against v.  ``legend``: True (outcomes
     present), ``"all"`` or False.  ``boundary``: also draw the stable/unstable boundary (contour of
-    the stable indicator at 0.5, see `suitcase_jax.plot.boundary`).
+    the stable indicator at 0.5, see `suitcase_jax.plot.boundary`).  ``statics``: where one axis
+    is ``beta0`` of a state-L/R start, also draw the static tipping angle beta_tip(e, f) and the
+    overturn limit in beta (`suitcase_jax.model.statics`) as dashed/dotted lines, if the
+    slice's geometry is known (a results file's recorded config and coordinates).
 
     Returns the Axes; the cell image is ``ax.images[-1]`` (``get_array()[iy, ix]`` is the RGBA of
     cell (ix, iy) with x and y ascending).
@@ -108,6 +111,8 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
 
             handles.append(Line2D([], [], color=kw["colors"], lw=kw["linewidths"],
                                   label="stability boundary"))
+    if statics:
+        handles += draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=bool(legend))
     if handles:
         ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.01),
                   ncol=min(len(handles), 4), fontsize="small", frameon=False,
@@ -118,6 +123,71 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
     if title:
         ax.set_title(title, fontsize="small", loc="right", pad=2 if handles else 6)
     return ax
+
+
+STATIC_STYLE = {"beta_tip": dict(color="0.15", ls="--", lw=1.2, label="static tipping angle β_tip"),
+                "beta_overturn": dict(color="0.15", ls=":", lw=1.4,
+                                      label="overturn limit (|α| = α_over)")}
+
+
+def slice_geometry(ds, da) -> dict[str, float] | None:
+    """l, h, b, e, f, alpha_over of a 2-D slice (its scalar coordinates, else the recorded
+    config); None when a value is unknown or varies over the slice's axes."""
+    import json
+
+    try:
+        cfg = json.loads(ds.attrs["config"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    out = {}
+    for n in ("l", "h", "b", "e", "f", "alpha_over"):
+        if n in da.dims:
+            return None
+        if n in da.coords and np.ndim(da.coords[n].values) == 0:
+            out[n] = float(da.coords[n].values)
+        elif cfg.get("params", {}).get(n) is not None:
+            out[n] = float(cfg["params"][n])
+        else:
+            return None
+    out["mode"] = cfg.get("sweep", {}).get("mode", "L")
+    return out
+
+
+def draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=True):
+    """beta_tip and the overturn limit as lines across a map with a beta0 axis (see plot_basin).
+
+    Returns legend handles (empty if nothing was drawn).
+    """
+    from ..model.statics import beta_overturn, beta_tip
+
+    if "beta0" not in (yname, xname):
+        return []
+    geo = slice_geometry(ds, da)
+    if geo is None:
+        return []
+    mode = geo.pop("mode")
+    if mode not in ("L", "R"):
+        return []
+    alpha = geo.pop("alpha_over")
+    sign = -1.0 if mode == "L" else 1.0   # state R mirrors state L
+    vals = {"beta_tip": abs(beta_tip(**geo)),
+            "beta_overturn": abs(beta_overturn(**geo, alpha_over=alpha))}
+    lim = ax.get_ylim() if yname == "beta0" else ax.get_xlim()
+    handles = []
+    from matplotlib.lines import Line2D
+
+    for key, val in vals.items():
+        if not np.isfinite(val):
+            continue
+        pos = val if (yname == "beta0" and abs_y) else sign * val
+        if not (min(lim) <= pos <= max(lim)):
+            continue
+        line = (ax.axhline if yname == "beta0" else ax.axvline)(pos, **{
+            k: v for k, v in STATIC_STYLE[key].items() if k != "label"})
+        line.set_gid(key)
+        if legend:
+            handles.append(Line2D([], [], **STATIC_STYLE[key]))
+    return handles
 
 
 def _fixed_text(name, coord) -> str:

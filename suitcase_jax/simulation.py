@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -98,6 +99,8 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     res = results_from_carry(carry)
     history, events = (_history(recs, carry, float(params.v_capture)) if record
                        else (None, None))
+    if record:
+        _flight_tilt(history, p, der)
     code = int(res["outcome"][0])
     return SimResult(
         outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
@@ -130,8 +133,37 @@ def _history(recs, carry, v_capture):
         "chi": cat["chi"][:n], "z_L": cat["z"][:n, 0], "z_R": cat["z"][:n, 1],
         "N_L": cat["force"][:n, 0], "N_R": cat["force"][:n, 1], "alpha": cat["alpha"][:n],
         "contact_L": cat["flags"][:n, 0], "contact_R": cat["flags"][:n, 1],
+        "x": x,   # removed again by _flight_tilt
     }
     return hist, _events(cat, n, v_capture)
+
+
+def _flight_tilt(hist, p, der):
+    """History keys beta_flight, omega_flight: the tilt and its rate in state N (NaN elsewhere),
+    from the pose (model.transitions.flight_tilt), for the Fig. 3 plot."""
+    import jax
+
+    from .outcomes import STATE_N
+
+    hist["beta_flight"] = np.full(hist["t"].size, np.nan)
+    hist["omega_flight"] = np.full(hist["t"].size, np.nan)
+    idx = np.flatnonzero(hist["state"] == STATE_N)
+    if idx.size:
+        p0, d0 = (jax.tree_util.tree_map(lambda a: a[0], tree) for tree in (p, der))
+        pad = np.resize(idx, 1 << (idx.size - 1).bit_length())  # few shapes: few compiles
+        b, o = _flight_tilt_fn()(p0, d0, hist["x"][pad], hist["z_L"][pad], hist["z_R"][pad])
+        hist["beta_flight"][idx] = np.asarray(b)[:idx.size]
+        hist["omega_flight"][idx] = np.asarray(o)[:idx.size]
+    del hist["x"]
+
+
+@functools.lru_cache(maxsize=None)
+def _flight_tilt_fn():
+    import jax
+
+    from .model.transitions import flight_tilt
+
+    return jax.jit(jax.vmap(flight_tilt, in_axes=(None, None, 0, 0, 0)))
 
 
 def _events(cat, n, v_capture) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .geometry import EZ, heading, matrix_to_zyx, rot, rotz, skew, solve2
+from .geometry import EZ, heading, matrix_to_zyx, rot, rotz, skew, solve2, zyx_to_matrix
 from .states import LEFT, one_wheel_axis, one_wheel_omega, one_wheel_pose
 
 NEWTON_ITERATIONS = 3
@@ -112,3 +112,13 @@ def to_one_wheel(p, der, side, Q, omega):
     Omega = (a_w @ I_A @ (omega - psid * EZ)) / (a_w @ I_A @ a_w)
     return jnp.zeros(6).at[0].set(beta).at[1].set(psi).at[3].set(Omega)
 
+
+def flight_tilt(p, der, x_N, z_L, z_R):
+    """(beta, Omega) of a flight pose, for plots: the capture map's coordinates.
+
+    The one-wheel family of the lower wheel (L if z_L <= z_R) nearest to the pose, and the
+    tilt rate projected as `to_one_wheel` does — what a capture of that wheel would give.
+    """
+    side = jnp.where(z_L <= z_R, LEFT, RIGHT)
+    x = to_one_wheel(p, der, side, zyx_to_matrix(x_N[:3]), x_N[3:6])
+    return x[0], x[3]

@@ -2,7 +2,9 @@
 
 Row 1: tilt β, tilt rate Ω and heading χ (three panels); row 2: wheel heights z_L and z_R in mm
 (two panels, negative = spring compression); row 3: the motion state over time, shaded by the
-fixed state colour.  ``history`` is the dict of `suitcase_jax.simulate(...).history` (keys ``t,
+fixed state colour.  β and Ω are drawn through every state: the coordinates in L and R, 0 in B,
+and dashed in flight (N), where they are the tilt of the nearest one-wheel pose computed from
+the pose (see `tilt_through_states`).  ``history`` is the dict of `suitcase_jax.simulate(...).history` (keys ``t,
 state, beta, omega, psi, chi, z_L, z_R, N_L, N_R, alpha``) or the result object itself.
 """
 from __future__ import annotations
@@ -66,6 +68,29 @@ def shade_states(ax, t, state, alpha: float = 1.0, label: bool = True):
     return patches
 
 
+def tilt_through_states(h, key: str = "beta") -> tuple[np.ndarray, np.ndarray]:
+    """β (or Ω) through every state: (solid, dashed) arrays for drawing, NaN where not drawn.
+
+    Solid: the coordinate of states L and R, and 0 in B (the pose Rz(ψ) has β = 0, Ω = 0).
+    Dashed: state N, where the history's ``beta_flight``/``omega_flight`` give the tilt of the
+    nearest one-wheel pose (the capture map's coordinates, `model.transitions.flight_tilt`);
+    the dashed line is joined to the solid samples next to it.
+    """
+    state = np.asarray(h["state"]).astype(int)
+    val = np.asarray(h[key], float).copy()
+    val[state == STATES.index("B")] = 0.0
+    flight = state == STATES.index("N")
+    alt = h.get(f"{key}_flight")
+    dashed = np.full(val.shape, np.nan)
+    if alt is not None:
+        alt = np.asarray(alt, float)
+        near = flight.copy()
+        near[1:] |= flight[:-1]
+        near[:-1] |= flight[1:]
+        dashed = np.where(near, np.where(flight, alt, val), np.nan)
+    return np.where(flight, np.nan, val), dashed
+
+
 def plot_history(history, *, fig=None, title: str | None = None, shade_all: bool = False,
                  figsize=(10.0, 7.0)):
     """The Fig. 3 layout of one trajectory; returns the Figure.
@@ -90,7 +115,12 @@ def plot_history(history, *, fig=None, title: str | None = None, shade_all: bool
         ax = fig.add_subplot(slot, sharex=share, label=name)
         share = share or ax
         key, ylabel, scale = PANELS[name]
-        if key in h:
+        if key in ("beta", "omega") and key in h:
+            solid, dashed = tilt_through_states(h, key)
+            ax.plot(t, solid * scale, color="k", lw=1.0)
+            if np.isfinite(dashed).any():
+                ax.plot(t, dashed * scale, color="k", lw=1.0, ls="--", gid=f"{key}_flight")
+        elif key in h:
             ax.plot(t, np.asarray(h[key], float) * scale, color="k", lw=1.0)
         else:
             ax.text(0.5, 0.5, f"no {key!r} in history", transform=ax.transAxes, ha="center")

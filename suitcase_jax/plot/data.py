@@ -17,14 +17,15 @@ from .colors import code_names
 
 #: symbols of the usual sweep axes, for axis labels
 SYMBOLS: dict[str, str] = {
-    "v": "v", "beta0": "β₀", "omega0": "Ω₀", "psi0": "ψ₀", "f": "f", "e": "e", "h": "h",
+    "v": "v", "beta0": "β₀", "omega0": "Ω₀", "psi0": "ψ₀", "chi0": "χ₀", "f": "f", "e": "e", "h": "h",
     "l": "l", "b": "b", "m": "m", "k": "k", "zeta": "ζ", "mu": "μ",
 }
 
 #: short axis names for figures (a file's long_name is a full sentence)
 SHORT_NAMES: dict[str, str] = {
     "v": "towing speed", "beta0": "initial tilt", "omega0": "initial tilt rate",
-    "psi0": "initial heading", "e": "centre of mass along the length",
+    "psi0": "initial L/R coordinate", "chi0": "initial heading",
+    "e": "centre of mass along the length",
     "f": "centre of mass off the wheel plane", "h": "towing height", "l": "length",
     "b": "half track", "m": "mass",
 }

@@ -14,7 +14,8 @@ AXIS_ATTRS: dict[str, dict[str, str]] = {
     "v": {"units": "m/s", "long_name": "towing speed"},
     "beta0": {"units": "rad", "long_name": "initial tilt"},
     "omega0": {"units": "rad/s", "long_name": "initial tilt rate"},
-    "psi0": {"units": "rad", "long_name": "initial heading"},
+    "psi0": {"units": "rad", "long_name": "initial L/R coordinate psi0"},
+    "chi0": {"units": "rad", "long_name": "initial heading chi0"},
     "f": {"units": "m", "long_name": "centre of mass offset normal to the A-L-R plane"},
     "e": {"units": "m", "long_name": "centre of mass distance from the axle"},
 }

@@ -65,9 +65,11 @@ def test_history_layout_three_rows_and_state_shading():
     # z in mm
     np.testing.assert_allclose(axes["z_R"].lines[0].get_ydata(), h["z_R"] * 1e3)
     assert "mm" in axes["z_L"].get_ylabel()
-    # beta keeps its NaN gaps outside L/R
+    # beta: the coordinate in L/R, 0 in B (pose Rz(psi)); in N a gap here, because this
+    # synthetic history has no beta_flight (simulate's histories draw it dashed there)
     yb = axes["beta"].lines[0].get_ydata()
-    assert np.isnan(yb[h["state"] == 0]).all() and np.isfinite(yb[h["state"] == 1]).all()
+    assert (yb[h["state"] == 0] == 0).all() and np.isfinite(yb[h["state"] == 1]).all()
+    assert np.isnan(yb[h["state"] == 3]).all() and len(axes["beta"].lines) == 1
     # shading: one span per run, starting/ending at the switch times, in the state colour
     spans = [p for p in axes["state"].patches if p.get_gid() in STATES]
     switches = h["t"][np.flatnonzero(np.diff(h["state"])) + 1]

@@ -19,10 +19,12 @@
 #
 # One trajectory of the paper's Fig. 3 suitcase (l = 0.58 m, h = 0.553 m, b = 0.16 m,
 # e = 0.3 m, f = 0.1 m, m = 5 kg, towed at v = 1 m/s), started in state L (left wheel
-# rolling, right wheel lifted) with tilt β0 = −0.2 rad, tilt rate Ω0 = 0 and heading
-# ψ0 = 0.1 rad. These are the defaults of `suitcase_jax.Params`; they are written out below
-# so that the notebook does not depend on them. No sweep config is involved: this is a single
-# `simulate` call.
+# rolling, right wheel lifted) with tilt β0 = −0.2 rad, tilt rate Ω0 = 0 and ψ0 = 0.1 rad —
+# the paper's initial condition in its L-state coordinates (MODEL.md §4 v4: the pose is
+# Rz(ψ0)·Rot(a_L, β0), so the heading starts at about 0.1 − 0.92·0.2 ≈ −0.08 rad). The
+# geometry is that of `suitcase_jax.Params`' defaults, written out below so that the notebook
+# does not depend on them; the contact damping is the model's default (MODEL.md v4: ζ = 0.2).
+# No sweep config is involved: this is a single `simulate` call.
 #
 # `SIZE` (environment variable `SUITCASE_NOTEBOOK_SIZE`) only changes the simulated time
 # limit: `"tiny"` stops at 2 s (for the tests), `"full"` uses the model's default 20 s. The
@@ -57,11 +59,14 @@ params = sj.Params(**FIG3, t_end=2.0 if SIZE == "tiny" else sj.Params().t_end)
 
 res = sj.simulate(params, **INITIAL, record=True)
 print(res)
+print(f"contact damping zeta = {float(params.zeta):g} (c = {res.params['c']:.1f} N s/m)")
 
 # %% [markdown]
 # ## Time histories (the Fig. 3 layout)
 #
-# Row 1: tilt β, tilt rate Ω (defined in the one-wheel states L and R only) and heading χ;
+# Row 1: tilt β, tilt rate Ω and heading χ. β and Ω are the coordinates of the one-wheel
+# states L and R (solid), 0 in B, and drawn dashed in flight (N), where they are computed from
+# the pose: the tilt of the one-wheel pose that a capture of the lower wheel would give;
 # row 2: the wheel heights z_L, z_R in mm (negative: the contact spring is compressed);
 # row 3: the motion state (B both wheels, L / R one wheel rolling, N no wheel rolling — a wheel
 # may still be pressed into its contact spring in N).

@@ -66,7 +66,8 @@ print(f"contact damping zeta = {float(params.zeta):g} (c = {res.params['c']:.1f}
 #
 # Row 1: tilt β, tilt rate Ω and heading χ. β and Ω are the coordinates of the one-wheel
 # states L and R (solid), 0 in B, and drawn dashed in flight (N), where they are computed from
-# the pose: the tilt of the one-wheel pose that a capture of the lower wheel would give;
+# the pose: the tilt, in the coordinates of the state the flight started from (here L), of
+# the one-wheel pose that a capture into that state would give;
 # row 2: the wheel heights z_L, z_R in mm (negative: the contact spring is compressed);
 # row 3: the motion state (B both wheels, L / R one wheel rolling, N no wheel rolling — a wheel
 # may still be pressed into its contact spring in N).

@@ -140,18 +140,27 @@ def _history(recs, carry, v_capture):
 
 def _flight_tilt(hist, p, der):
     """History keys beta_flight, omega_flight: the tilt and its rate in state N (NaN elsewhere),
-    from the pose (model.transitions.flight_tilt), for the Fig. 3 plot."""
+    from the pose (model.transitions.flight_tilt), for the Fig. 3 plot.  Each flight phase is
+    shown in the coordinates of the one-wheel state it started from (continuous there); after
+    B or at the start, in those of the lower wheel."""
     import jax
 
     from .outcomes import STATE_N
 
     hist["beta_flight"] = np.full(hist["t"].size, np.nan)
     hist["omega_flight"] = np.full(hist["t"].size, np.nan)
-    idx = np.flatnonzero(hist["state"] == STATE_N)
+    state = hist["state"]
+    idx = np.flatnonzero(state == STATE_N)
     if idx.size:
+        # the last state before each flight sample that is not N (-1 at the start)
+        last = np.where(state != STATE_N, state, -1).astype(int)
+        pos = np.maximum.accumulate(np.where(state != STATE_N, np.arange(state.size), -1))
+        before = np.where(pos >= 0, last[np.maximum(pos, 0)], -1)
+        lower = np.where(hist["z_L"] <= hist["z_R"], 0, 1)
+        side = np.where(before == STATE_L, 0, np.where(before == STATE_R, 1, lower))
         p0, d0 = (jax.tree_util.tree_map(lambda a: a[0], tree) for tree in (p, der))
         pad = np.resize(idx, 1 << (idx.size - 1).bit_length())  # few shapes: few compiles
-        b, o = _flight_tilt_fn()(p0, d0, hist["x"][pad], hist["z_L"][pad], hist["z_R"][pad])
+        b, o = _flight_tilt_fn()(p0, d0, hist["x"][pad], side[pad])
         hist["beta_flight"][idx] = np.asarray(b)[:idx.size]
         hist["omega_flight"][idx] = np.asarray(o)[:idx.size]
     del hist["x"]
@@ -163,7 +172,7 @@ def _flight_tilt_fn():
 
     from .model.transitions import flight_tilt
 
-    return jax.jit(jax.vmap(flight_tilt, in_axes=(None, None, 0, 0, 0)))
+    return jax.jit(jax.vmap(flight_tilt, in_axes=(None, None, 0, 0)))
 
 
 def _events(cat, n, v_capture) -> list[dict[str, Any]]:

@@ -287,6 +287,7 @@ def test_tilt_through_flight_is_continuous_and_drawn_dashed():
     # entering flight from L: the flight tilt continues the L coordinate (same pose)
     i = int(np.flatnonzero(flight & np.roll(h["state"] == sj.STATES.index("L"), 1))[0])
     assert h["beta_flight"][i] == pytest.approx(h["beta"][i - 1], abs=0.02)
+    assert h["omega_flight"][i] == pytest.approx(h["omega"][i - 1], abs=0.2)
     solid, dashed = tilt_through_states(h, "beta")
     assert np.all(np.isnan(solid[flight])) and np.all(np.isfinite(dashed[flight]))
     assert np.all(solid[h["state"] == 0] == 0.0)

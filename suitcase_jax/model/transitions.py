@@ -113,12 +113,11 @@ def to_one_wheel(p, der, side, Q, omega):
     return jnp.zeros(6).at[0].set(beta).at[1].set(psi).at[3].set(Omega)
 
 
-def flight_tilt(p, der, x_N, z_L, z_R):
-    """(beta, Omega) of a flight pose, for plots: the capture map's coordinates.
-
-    The one-wheel family of the lower wheel (L if z_L <= z_R) nearest to the pose, and the
-    tilt rate projected as `to_one_wheel` does — what a capture of that wheel would give.
+def flight_tilt(p, der, x_N, side):
+    """(beta, Omega) of a flight pose in the coordinates of state L (side 0) or R (side 1), for
+    plots: the nearest pose of that one-wheel family and the tilt rate projected as
+    `to_one_wheel` does (what a capture of that wheel would give).  Exact, hence continuous,
+    at a lift-off from that state.
     """
-    side = jnp.where(z_L <= z_R, LEFT, RIGHT)
     x = to_one_wheel(p, der, side, zyx_to_matrix(x_N[:3]), x_N[3:6])
     return x[0], x[3]

@@ -73,8 +73,9 @@ def tilt_through_states(h, key: str = "beta") -> tuple[np.ndarray, np.ndarray]:
 
     Solid: the coordinate of states L and R, and 0 in B (the pose Rz(ψ) has β = 0, Ω = 0).
     Dashed: state N, where the history's ``beta_flight``/``omega_flight`` give the tilt of the
-    nearest one-wheel pose (the capture map's coordinates, `model.transitions.flight_tilt`);
-    the dashed line is joined to the solid samples next to it.
+    nearest pose of the one-wheel state the flight started from (the capture map's
+    coordinates, `model.transitions.flight_tilt`); the dashed line is joined to the solid
+    samples next to it.
     """
     state = np.asarray(h["state"]).astype(int)
     val = np.asarray(h[key], float).copy()

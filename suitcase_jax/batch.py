@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .integrate.initial import free_wheel_state, initial_carry, start_error
+from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import Lane, lane_columns, pack, unpack_const, unpack_lane
 from .integrate.schedule import run_steps
 from .integrate.stepper import lane_cache
@@ -56,12 +56,15 @@ def lane_params(params: Params, n: int) -> Params:
 
 
 @functools.lru_cache(maxsize=None)
-def init_program(mode: int):
-    """(params, beta0, omega0, psi0) of a batch -> (constant rows, lane rows, free-wheel z)."""
+def init_program(mode: int, angle_given: str = "psi0"):
+    """(params, beta0, omega0, angle0) of a batch -> (constant rows, lane rows, free-wheel z).
+
+    angle0 is psi0 (the L/R coordinate) or chi0 (the heading), as `angle_given` says.
+    """
     def one(p, b, o, s):
         der = derive(p)
-        c = initial_carry(p, der, mode, b, o, s)
-        z, _ = free_wheel_state(p, der, mode, b, o, s)
+        c = initial_carry(p, der, mode, b, o, s, angle_given)
+        z, _ = free_wheel_state(p, der, mode, b, o, s, angle_given)
         return pack((p, der)), pack(Lane(c, *lane_cache(p, der, c))), z
 
     return jax.jit(jax.vmap(one))
@@ -105,12 +108,16 @@ def batch_lanes(batch_size) -> int:
     return -(-int(batch_size) // MIN_BATCH) * MIN_BATCH
 
 
-def _inputs(params: Params, mode: str, beta0, omega0, psi0):
-    code = state_code(mode) if isinstance(mode, str) else -1
+def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
+    try:
+        code = state_code(mode) if isinstance(mode, str) else -1
+    except ValueError:
+        code = -1
     if code not in (1, 2, 0):
         raise ParamError(f"invalid start state {mode!r}: use L, R or B")
+    given, angle0 = resolve_angle(psi0, chi0)
     arrs = []
-    for name, a in (("beta0", beta0), ("omega0", omega0), ("psi0", psi0)):
+    for name, a in (("beta0", beta0), ("omega0", omega0), (given, angle0)):
         try:
             a = np.atleast_1d(np.asarray(a, dtype=np.float64))
         except (TypeError, ValueError):
@@ -128,22 +135,24 @@ def _inputs(params: Params, mode: str, beta0, omega0, psi0):
     try:
         b, o, s = np.broadcast_arrays(*arrs)
     except ValueError:
-        raise ParamError("initial conditions beta0, omega0, psi0 have shapes "
+        raise ParamError(f"initial conditions beta0, omega0, {given} have shapes "
                          f"{[a.shape for a in arrs]} that do not broadcast") from None
-    return code, b, o, s
+    return code, given, b, o, s
 
 
-def prepare_rows(params: Params, mode: str, beta0, omega0, psi0, batch_size=1024):
+def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size=1024, *,
+                 chi0=None):
     """Validate every start and build its rows: (constant rows, lane rows) as numpy, (n, .).
 
+    psi0 is the paper's L/R coordinate, chi0 the heading: one of them (psi0 = 0 if neither).
     Runs the compiled initial-state program `batch_size` lanes at a time (one shape, compiled
     once); raises `ParamError` naming the first refused start before anything is integrated.
     """
-    code, b, o, s = _inputs(params, mode, beta0, omega0, psi0)
+    code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
     n = b.size
     lanes = lane_params(params, n)
     B = batch_lanes(batch_size)
-    fn = init_program(code)
+    fn = init_program(code, given)
     consts, rows = [], []
     for lo in range(0, n, B):
         sel = np.minimum(np.arange(lo, lo + B), n - 1)   # the last group repeats its last lane
@@ -235,16 +244,19 @@ def run_rows(consts: np.ndarray, rows: np.ndarray, *, batch_size=1024, chunk_ste
     return out
 
 
-def run_batch(params: Params, beta0, omega0, psi0, mode="L", *, batch_size=1024,
-              chunk_steps=256, progress=None, stats=None) -> dict[str, np.ndarray]:
-    """Integrate every (params[i], beta0[i], omega0[i], psi0[i]) to its outcome.
+def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
+              batch_size=1024, chunk_steps=256, progress=None,
+              stats=None) -> dict[str, np.ndarray]:
+    """Integrate every (params[i], beta0[i], omega0[i], psi0[i] or chi0[i]) to its outcome.
+
+    psi0: the paper's L/R coordinate (MODEL.md §4 v4); chi0: the heading instead; not both.
 
     Returns numpy arrays keyed by `RESULT_KEYS` (see the sweep file schema for meanings).
     `batch_size` is the number of lanes computed side by side (the compiled shape, rounded up
     to a multiple of MIN_BATCH): keep it fixed across calls to reuse the compiled programs.
     """
     batch_lanes(batch_size)
-    consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size)
+    consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size, chi0=chi0)
     final = run_rows(consts, rows, batch_size=batch_size, chunk_steps=chunk_steps,
                      progress=progress, stats=stats)
     return results_from_rows(final)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from .batch import (BLOCK, MIN_BATCH, SLOW_BLOCK, chunk_program, lane_columns, prepare_rows,
                     results_from_rows)
 from .integrate.events import ROLLING, ground_force, observe
+from .integrate.initial import resolve_angle
 from .integrate.lanes import unpack_const, unpack_lane
 from .model.params import FIELD_NAMES, Params, ParamError
 from .model.states import evaluate
@@ -68,11 +69,15 @@ class SimResult:
 
 
 def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
-             omega0: float = 0.0, psi0: float = 0.0, record: bool = True,
-             chunk_steps: int = 500, **overrides: Any) -> SimResult:
-    """Simulate one trajectory from (beta0, omega0, heading psi0) in state `mode`.
+             omega0: float = 0.0, psi0: float | None = None, record: bool = True,
+             chunk_steps: int = 500, *, chi0: float | None = None,
+             **overrides: Any) -> SimResult:
+    """Simulate one trajectory from (beta0, omega0, psi0) in state `mode`.
 
-    Extra keyword arguments override fields of `params` (e.g. ``simulate(v=1.5)``).
+    psi0 is the paper's L/R coordinate (Q = Rz(psi0) Rot(a, beta0), MODEL.md §4 v4; 0 if
+    neither angle is given); give the heading chi0 instead to fix the axle's direction — one of
+    the two, not both.  Extra keyword arguments override fields of `params` (e.g.
+    ``simulate(v=1.5)``).
     Runs the batch engine's compiled step on a batch of MIN_BATCH lanes of which one is used
     (the others are finished lanes and cost nothing), so its numbers equal a sweep run with
     batch_size = MIN_BATCH.  With `record`, the lane's state after every step is kept and the
@@ -81,7 +86,8 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     params = Params() if params is None else params
     if overrides:
         params = params.replace(**overrides)
-    for name, val in (("beta0", beta0), ("omega0", omega0), ("psi0", psi0)):
+    given, angle0 = resolve_angle(psi0, chi0)
+    for name, val in (("beta0", beta0), ("omega0", omega0), (given, angle0)):
         if np.ndim(val) != 0:
             raise ParamError(f"initial condition {name} must be a scalar, got shape {np.shape(val)}")
     for name in FIELD_NAMES:
@@ -90,12 +96,15 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
                              f"{np.shape(getattr(params, name))} (use run_batch for batches)")
     if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
         raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
-    consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, MIN_BATCH)
+    consts, rows = prepare_rows(params, mode, beta0, omega0, batch_size=MIN_BATCH,
+                                **{given: angle0})
     final, recs = run_lane(consts[0], rows[0], float(params.t_end), float(params.dt),
                            int(chunk_steps), bool(record))
     res = results_from_rows(final)
     history, events = (_history(consts[0], recs, float(params.v_capture))
                        if record else (None, None))
+    if record:
+        _flight_tilt(history, *unpack_const(jnp.asarray(consts[0])))
     code = int(res["outcome"][0])
     return SimResult(
         outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
@@ -106,7 +115,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
         time_in_state={s: float(v) for s, v in zip(STATES, res["time_in_state"][0])},
         final_state=STATES[int(res["final_state"][0])], params=params.resolved(),
         initial={"mode": mode, "beta0": float(beta0), "omega0": float(omega0),
-                 "psi0": float(psi0)},
+                 given: float(angle0), "angle_given": given},
         history=history, events=events)
 
 
@@ -174,8 +183,46 @@ def _history(crow, rows, v_capture):
         "chi": chi, "z_L": z[:, 0], "z_R": z[:, 1],
         "N_L": force[:, 0], "N_R": force[:, 1], "alpha": alpha,
         "contact_L": flags[:, 0], "contact_R": flags[:, 1],
+        "x": x,   # removed again by _flight_tilt
     }
     return hist, _events(rows, zdot, v_capture)
+
+
+def _flight_tilt(hist, p, der):
+    """History keys beta_flight, omega_flight: the tilt and its rate in state N (NaN elsewhere),
+    from the pose (model.transitions.flight_tilt), for the Fig. 3 plot.  Each flight phase is
+    shown in the coordinates of the one-wheel state it started from (continuous there); after
+    B or at the start, in those of the lower wheel."""
+    import jax
+
+    from .outcomes import STATE_N
+
+    hist["beta_flight"] = np.full(hist["t"].size, np.nan)
+    hist["omega_flight"] = np.full(hist["t"].size, np.nan)
+    state = hist["state"]
+    idx = np.flatnonzero(state == STATE_N)
+    if idx.size:
+        # the last state before each flight sample that is not N (-1 at the start)
+        last = np.where(state != STATE_N, state, -1).astype(int)
+        pos = np.maximum.accumulate(np.where(state != STATE_N, np.arange(state.size), -1))
+        before = np.where(pos >= 0, last[np.maximum(pos, 0)], -1)
+        lower = np.where(hist["z_L"] <= hist["z_R"], 0, 1)
+        side = np.where(before == STATE_L, 0, np.where(before == STATE_R, 1, lower))
+        p0, d0 = p, der
+        pad = np.resize(idx, 1 << (idx.size - 1).bit_length())  # few shapes: few compiles
+        b, o = _flight_tilt_fn()(p0, d0, hist["x"][pad], side[pad])
+        hist["beta_flight"][idx] = np.asarray(b)[:idx.size]
+        hist["omega_flight"][idx] = np.asarray(o)[:idx.size]
+    del hist["x"]
+
+
+@functools.lru_cache(maxsize=None)
+def _flight_tilt_fn():
+    import jax
+
+    from .model.transitions import flight_tilt
+
+    return jax.jit(jax.vmap(flight_tilt, in_axes=(None, None, 0, 0)))
 
 
 def _events(rows, zdot, v_capture) -> list[dict[str, Any]]:

@@ -71,14 +71,27 @@ def init_program(mode: int, angle_given: str = "psi0"):
 
 
 @functools.lru_cache(maxsize=None)
+def _chunk_program(block: int, slow_block: int, tail, record_steps):
+    if record_steps is None:
+        return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block,
+                                         tail=tail))
+    return jax.jit(functools.partial(run_steps, n_steps=record_steps, block=block,
+                                     slow_block=slow_block, record=True, tail=tail))
+
+
 def chunk_program(n_steps: int, block: int, slow_block: int, record: bool = False,
                   tail: int | None = TAIL_BLOCK):
-    """The compiled chunk: (constant rows, lane rows) -> lane rows after `n_steps` steps.
+    """The compiled chunk: (constant rows, lane rows) -> (lane rows, counts) after `n_steps`.
 
     With `record`, it also returns lane 0's row after every step (`simulate`'s histories).
+    The chunk length is a run-time argument of the non-recording program: one compilation per
+    batch shape whatever `chunk_steps`.
     """
-    return jax.jit(functools.partial(run_steps, n_steps=n_steps, block=block,
-                                     slow_block=slow_block, record=record, tail=tail))
+    if record:
+        return _chunk_program(block, slow_block, tail, int(n_steps))
+    fn = _chunk_program(block, slow_block, tail, None)
+    steps = jnp.asarray(int(n_steps), dtype=jnp.int32)
+    return lambda consts, rows: fn(consts, rows, steps)
 
 
 @functools.lru_cache(maxsize=None)
@@ -150,7 +163,8 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
     """
     code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
     n = b.size
-    lanes = lane_params(params, n)
+    # numpy leaves: picking a group's lanes must not compile a gather per group shape
+    lanes = jax.tree_util.tree_map(np.asarray, lane_params(params, n))
     B = batch_lanes(batch_size)
     fn = init_program(code, given)
     consts, rows = [], []

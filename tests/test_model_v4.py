@@ -234,40 +234,49 @@ CHATTER_CASE = dict(params=dict(**FIG4, f=0.3, zeta=0.1, v=0.0, flight=False, t_
                     beta0=-0.1)
 
 
-def _run_three_state(chunk=None, n_chunks=24):
-    from suitcase_jax.batch import chunk_fn, prepare
+def _run_three_state(old_rule=False):
+    """Final lane of the chatter case: the engine, or (old_rule) a fresh compilation of the
+    complete step alone, so that a patched events.SWITCH_GAIN_TOL takes effect."""
+    import jax
+    import jax.numpy as jnp
+
+    from suitcase_jax.batch import lane_columns, prepare_rows, run_rows
+    from suitcase_jax.integrate.lanes import unpack_const, unpack_lane
+    from suitcase_jax.integrate.stepper import step
 
     P = sj.Params(**CHATTER_CASE["params"])
-    p, der, c, _ = prepare(P, "L", CHATTER_CASE["beta0"], 0.0, psi0=0.0)
-    fn = chunk or chunk_fn(256, False)
-    for _ in range(n_chunks):
-        c = fn(p, der, c)
-        if int(c.d.status[0]) != -1:
-            break
-    return c
+    consts, rows = prepare_rows(P, "L", CHATTER_CASE["beta0"], 0.0, psi0=0.0, batch_size=8)
+    if old_rule:
+        def run(crow, row):
+            p, der = unpack_const(crow)
+            c = jax.lax.scan(lambda c, _: (step(p, der, c)[0], None), unpack_lane(row).c,
+                             None, length=6200)[0]
+            return c
+        c = jax.jit(run)(jnp.asarray(consts[0]), jnp.asarray(rows[0]))
+        return {k: float(getattr(c.d, k)) for k in ("status", "t_out", "switches",
+                                                    "energy_jumps")}
+    final = run_rows(consts, rows, batch_size=8, chunk_steps=256)[0]
+    col = lane_columns()
+    return {k: float(final[col[k]]) for k in ("status", "t_out", "switches", "energy_jumps")}
 
 
 def test_three_state_rule_ends_the_chatter(monkeypatch):
-    import jax
-
     from suitcase_jax.integrate import events
-    from suitcase_jax.integrate.stepper import run_chunk
 
     # with the v4 rule: the energy-raising switches go to B, the run ends stable early,
     # having lost energy at its switches
     c = _run_three_state()
-    assert sj.OUTCOMES[int(c.d.status[0])] == "stable"
-    assert float(c.d.t_out[0]) < 2.0
-    assert 1 <= int(c.d.switches[0]) < 10
-    assert float(c.d.energy_jumps[0]) < 0
+    assert sj.OUTCOMES[int(c["status"])] == "stable"
+    assert c["t_out"] < 2.0
+    assert 1 <= int(c["switches"]) < 10
+    assert c["energy_jumps"] < 0
     # the old rule (every instant switch allowed, here with the v4 bound): the run keeps
     # switching and is ended at the 51st switch as `chatter`, not left to run to `undecided`
     monkeypatch.setattr(events, "SWITCH_GAIN_TOL", math.inf)
-    old = jax.jit(jax.vmap(lambda p, d, c: run_chunk(p, d, c, 256, False)[0]))
-    c = _run_three_state(old)
-    assert sj.OUTCOMES[int(c.d.status[0])] == "chatter"
-    assert int(c.d.switches[0]) == events.MAX_SWITCHES + 1
-    assert 0 < float(c.d.t_out[0]) < CHATTER_CASE["params"]["t_end"]
+    c = _run_three_state(old_rule=True)
+    assert sj.OUTCOMES[int(c["status"])] == "chatter"
+    assert int(c["switches"]) == events.MAX_SWITCHES + 1
+    assert 0 < c["t_out"] < CHATTER_CASE["params"]["t_end"]
 
 
 # ----------------------------------------------------------------------------- Fig. 3 plot

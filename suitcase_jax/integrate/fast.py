@@ -61,7 +61,7 @@ def fast_step(p, der, lane: Lane, flight: bool):
     flags = (d.flags[0], d.flags[1])
     if flight:
         rhs = lambda x: rhs_N_t(p, der, x, flags)  # noqa: E731
-        rolling = (False, False)
+        rolling = (jnp.asarray(False), jnp.asarray(False))
     else:
         side = jnp.clip(mode - 1, 0, 1)
         rhs = lambda x: rhs_one_wheel_t(p, der, x, flags, side)  # noqa: E731

@@ -135,15 +135,26 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     return rows, counts
 
 
-def run_steps(consts, rows, n_steps: int, block: int, slow_block: int, record: bool = False,
+def run_steps(consts, rows, n_steps, block: int, slow_block: int, record: bool = False,
               tail: int | None = None):
-    """`n_steps` batch steps (a `lax.scan`): (rows, counts summed over the steps[, lane 0's
-    row after each step when `record`])."""
-    def body(carry, _):
+    """`n_steps` batch steps: (rows, counts summed over the steps[, lane 0's row after each
+    step when `record`]).
+
+    Without `record`, `n_steps` may be a traced integer (a `fori_loop`: one compiled program
+    for every chunk length); with it, a static one (a `lax.scan` stacking the rows).
+    """
+    def advance(carry):
         r, counts = carry
         r, c = batch_step(consts, r, block, slow_block, tail)
-        return (r, counts + c), (r[0] if record else None)
+        return r, counts + c
 
-    (rows, counts), rec = jax.lax.scan(body, (rows, jnp.zeros(4, jnp.int64)), None,
-                                       length=n_steps)
-    return (rows, counts, rec) if record else (rows, counts)
+    init = (rows, jnp.zeros(4, jnp.int64))
+    if not record:
+        return jax.lax.fori_loop(0, n_steps, lambda i, c: advance(c), init)
+
+    def body(carry, _):
+        carry = advance(carry)
+        return carry, carry[0][0]
+
+    (rows, counts), rec = jax.lax.scan(body, init, None, length=n_steps)
+    return rows, counts, rec

@@ -93,22 +93,14 @@ def precheck(cfg: SweepConfig) -> None:
     engine's refusal of starts with a wheel below the ground (MODEL.md §7), so that such a
     config also writes nothing.  Skipped if the engine does not provide the check.
     """
-    try:
-        import jax
+    from .. import batch
 
-        from ..batch import lane_params
-        from ..integrate.initial import check_initial
-        from ..model.derived import derive
-        from ..outcomes import state_code
-    except ImportError:  # pragma: no cover - engine without these helpers
-        return
-    derive_fn = jax.jit(jax.vmap(derive))
-    code = state_code(cfg.mode)
     for t in range(cfg.n_tiles):
         params, beta0, omega0, angle0 = tile_inputs(cfg, t)
-        lanes = lane_params(params, beta0.size)
         try:
-            check_initial(lanes, derive_fn(lanes), code, beta0, omega0, angle0, cfg.angle_given)
+            # the engine's compiled initial-state program, at the sweep's batch shape
+            batch.prepare_rows(params, cfg.mode, beta0, omega0, batch_size=cfg.batch_size,
+                               **{cfg.angle_given: angle0})
         except ParamError as exc:
             raise UserError(f"config: {' '.join(str(exc).split())}") from None
 

@@ -1,0 +1,161 @@
+"""The batch engine's scheduling (schedule.py, fast.py, batch.py): same numbers as the complete
+step, one batch shape, no recompilation, lanes independent of their neighbours."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import suitcase_jax as sj
+from suitcase_jax import batch
+from suitcase_jax.integrate.events import Disc, N_GUARDS, observe, transition
+from suitcase_jax.integrate.fast import fast_step
+from suitcase_jax.integrate.lanes import Lane, lane_columns, pack, unpack_const, unpack_lane
+from suitcase_jax.integrate.stepper import lane_cache, step
+from suitcase_jax.model.derived import derive
+from suitcase_jax.model.states import evaluate
+from suitcase_jax.model.transitions import to_N
+from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_L, STATE_N
+
+FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, zeta=0.5)
+
+
+def _rows(n=16, t_end=2.0, batch_size=16):
+    v = np.linspace(0.5, 3.0, n)
+    b0 = np.linspace(-0.4, -0.1, n)
+    return batch.prepare_rows(sj.Params(v=v, t_end=t_end, **FIG9), "L", b0, 0.0, 0.0,
+                              batch_size)
+
+
+def _advance(consts, rows, n_steps):
+    """Rows after n_steps complete steps (the reference route: stepper.step, vmapped)."""
+    def one(crow, row):
+        p, der = unpack_const(crow)
+        c = unpack_lane(row).c
+        for _ in range(n_steps):
+            c, _ = step(p, der, c)
+        return pack(Lane(c, *lane_cache(p, der, c)))
+    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(consts), jnp.asarray(rows)))
+
+
+@pytest.mark.parametrize("flight", [False, True])
+def test_fast_step_equals_complete_step_where_nothing_happens(flight):
+    consts, rows = _rows()
+    if flight:
+        rows = np.stack([batch.set_state(c, r, [0.02, 0.05, -0.03, 0.1, -0.2, 0.05], STATE_N)
+                         for c, r in zip(consts, rows)])
+
+    def both(crow, row):
+        p, der = unpack_const(crow)
+        lane = unpack_lane(row)
+        fast, slow = fast_step(p, der, lane, flight)
+        c, _ = step(p, der, lane.c)
+        return pack(fast), slow, pack(Lane(c, *lane_cache(p, der, c)))
+
+    fast, slow, full = (np.asarray(a) for a in jax.jit(jax.vmap(both))(jnp.asarray(consts),
+                                                                       jnp.asarray(rows)))
+    assert (~slow).sum() >= 8, "most lanes meet nothing in their first step"
+    # the committed fast lanes agree with the complete step (two routes, same arithmetic)
+    np.testing.assert_allclose(fast[~slow], full[~slow], rtol=1e-12, atol=1e-12)
+
+
+def test_fast_step_hands_every_event_to_the_complete_step():
+    """Along 8 trajectories of the complete step: wherever a step changes the discrete state
+    (contact flags, motion state, counters, outcome), the fast step refused to commit it."""
+    consts, rows = _rows(n=8, t_end=1.5, batch_size=8)
+
+    def run(crow, row):
+        p, der = unpack_const(crow)
+
+        def body(lane, _):
+            fast, slow = fast_step(p, der, lane, False)
+            fast_n, slow_n = fast_step(p, der, lane, True)
+            slow = jnp.where(lane.c.d.mode == STATE_N, slow_n, slow)
+            c, _ = step(p, der, lane.c)
+            new = Lane(c, *lane_cache(p, der, c))
+            d0, d1 = lane.c.d, c.d
+            changed = ((d0.mode != d1.mode) | jnp.any(d0.flags != d1.flags)
+                       | jnp.any(d0.impacts != d1.impacts) | (d0.liftoffs != d1.liftoffs)
+                       | (d0.captures != d1.captures) | (d0.status != d1.status))
+            applies = (d0.status == RUNNING) & (d0.mode != STATE_B)
+            return new, (applies & changed, slow)
+
+        return jax.lax.scan(body, unpack_lane(row), None, length=1500)[1]
+
+    changed, slow = jax.jit(jax.vmap(run))(jnp.asarray(consts), jnp.asarray(rows))
+    changed, slow = np.asarray(changed), np.asarray(slow)
+    assert changed.sum() >= 8, "the trajectories must contain events"
+    assert np.all(slow[changed])
+
+
+def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
+    shapes = []
+    real = batch.chunk_program
+
+    def spy(*a, **k):
+        fn = real(*a, **k)
+
+        def wrapped(c, r):
+            shapes.append(r.shape)
+            return fn(c, r)
+        return wrapped
+
+    monkeypatch.setattr(batch, "chunk_program", spy)
+    for n in (3, 16, 21):
+        consts, rows = _rows(n=n, t_end=0.5)
+        batch.run_rows(consts, rows, batch_size=16, chunk_steps=64)
+    # a batch never shrinks (the old engine went down to 4 lanes, below MIN_BATCH = 8)
+    assert set(shapes) == {(16, rows.shape[1])}
+    assert batch.batch_lanes(5) == 8 and batch.batch_lanes(1000) == 1000
+    assert batch.batch_lanes(1001) % batch.MIN_BATCH == 0
+
+
+def test_second_call_compiles_nothing():
+    compiles = []
+
+    def listen(name, secs, **kw):
+        if name == "/jax/core/compile/backend_compile_duration":
+            compiles.append(secs)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        args = dict(batch_size=16, chunk_steps=64)
+        params = sj.Params(v=np.linspace(1, 2, 5), t_end=0.3, **FIG9)
+        sj.run_batch(params, np.full(5, -0.2), 0.0, 0.0, **args)
+        compiles.clear()
+        sj.run_batch(params.replace(v=np.linspace(0.6, 2.5, 11)), np.full(11, -0.3), 0.1, 0.0,
+                     **args)
+        assert compiles == []
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
+
+def test_a_lane_does_not_depend_on_its_neighbours():
+    n = 24
+    v = np.linspace(0.5, 3.0, n)
+    b0 = np.linspace(-0.45, -0.05, n)
+    params = sj.Params(v=v, t_end=2.0, **FIG9)
+    allr = sj.run_batch(params, b0, 0.0, 0.0, batch_size=16, chunk_steps=64)
+    sub = [3, 17, 22]
+    some = sj.run_batch(params.replace(v=v[sub]), b0[sub], 0.0, 0.0, batch_size=16,
+                        chunk_steps=64)
+    for k in batch.RESULT_KEYS:
+        np.testing.assert_array_equal(np.asarray(allr[k])[sub], some[k], err_msg=k)
+
+
+def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
+    """B -> N keeps the orientation: yaw = heading psi, pitch = roll = 0 (before the fix the
+    B coordinates (0, psi, 0, ...) were read as yaw 0 and pitch psi)."""
+    p = sj.Params(**FIG9)
+    der = derive(p)
+    psi = 0.3
+    x = jnp.zeros(6).at[1].set(psi)
+    ev = evaluate(jnp.int32(STATE_B), p, der, x, jnp.zeros(2, bool))
+    ob = observe(p, der, ev.Q, ev.omega)
+    d = Disc(jnp.int32(STATE_B), jnp.zeros(2, bool), jnp.zeros(2), jnp.full(2, 1e9),
+             jnp.int32(RUNNING), jnp.nan, jnp.int32(0), jnp.zeros(2, jnp.int32), jnp.int32(0),
+             jnp.int32(0), jnp.float64(0.0), *([jnp.int32(0)] * (len(Disc._fields) - 11)))
+    mask = jnp.zeros(N_GUARDS, bool).at[2].set(True).at[3].set(True)
+    d2, x2 = transition(p, der, d, x, ev, ob, mask, jnp.zeros(2, bool), 0.0)
+    assert int(d2.mode) == STATE_N
+    np.testing.assert_allclose(np.asarray(x2), np.asarray(to_N(ev.Q, ev.omega)), atol=1e-15)
+    assert float(x2[0]) == pytest.approx(psi) and abs(float(x2[1])) < 1e-15

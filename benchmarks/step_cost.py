@@ -3,9 +3,10 @@
     python benchmarks/step_cost.py [--batch 8 64 256 1024]
 
 Prints microseconds per lane for: one RHS evaluation through lax.switch (all branches run under
-vmap), one RK4 step, and one full hybrid step (RK4 + guards + event location + transitions +
-captures + outcome tests), with the ratio step / RK4 — the overhead of the hybrid machinery over
-a plain fixed-step integrator.  Machine and JAX version are printed with the table.
+vmap), one RK4 step of the complete step's kind (switch), one no-event step of the one-wheel
+class (fast.py: one RHS, no switch), and one step of the engine's schedule (schedule.py, the
+Fig. 9 lanes from their start: blocks by state, the complete step where something happens),
+with the ratio engine step / RK4.  Machine and JAX version are printed with the table.
 """
 from __future__ import annotations
 
@@ -33,23 +34,33 @@ def _timed(fn, *args):
 
 
 def measure(B: int):
+    from suitcase_jax.integrate.lanes import unpack_const, unpack_lane
+    from suitcase_jax.integrate.schedule import _fast_rows
+
     P = sj.Params(e=0.135, f=0.06, m=7.2)       # the Fig. 9 suitcase, a v x beta0 spread
-    p, der, c, _ = batch.prepare(P.replace(v=np.linspace(0.5, 3, B)), "L",
-                                 -np.linspace(0.02, 0.35, B), np.zeros(B), np.zeros(B))
+    consts, rows = batch.prepare_rows(P.replace(v=np.linspace(0.5, 3, B)), "L",
+                                      -np.linspace(0.02, 0.35, B), 0.0, 0.0, batch_size=B)
+    C, R = jax.numpy.asarray(consts), jax.numpy.asarray(rows)
 
     def looped(f):
-        body = lambda p, d, c: jax.lax.fori_loop(  # noqa: E731
-            0, REPS, lambda i, x: x + 1e-12 * f(p, d, c._replace(x=x)), c.x)
+        def body(crow, row):
+            p, d = unpack_const(crow)
+            c = unpack_lane(row).c
+            return jax.lax.fori_loop(0, REPS, lambda i, x: x + 1e-12 * f(p, d, c._replace(x=x)),
+                                     c.x)
         return jax.jit(jax.vmap(body))
 
     per = lambda s: s / REPS / B * 1e6  # noqa: E731  microseconds per lane and call
     t_eval = per(_timed(looped(lambda p, d, c: evaluate(c.d.mode, p, d, c.x, c.d.flags).dx),
-                        p, der, c))
+                        C, R))
     t_rk4 = per(_timed(looped(lambda p, d, c: rk4(p, d, c.d.mode, c.d.flags, c.x, 1e-3)[0]),
-                       p, der, c))
-    chunk = batch.chunk_fn(REPS, False)
-    t_step = per(_timed(lambda p, d, c: chunk(p, d, c).t, p, der, c))
-    return t_eval, t_rk4, t_step
+                       C, R))
+    fast = jax.jit(lambda c, r: jax.lax.fori_loop(
+        0, REPS, lambda i, r: _fast_rows(c, r, False)[0] * 1.0, r))
+    t_fast = per(_timed(fast, C, R))
+    chunk = batch.chunk_program(REPS, min(batch.BLOCK, B), batch.SLOW_BLOCK)
+    t_step = per(_timed(lambda c, r: chunk(c, r)[0], C, R))
+    return t_eval, t_rk4, t_fast, t_step
 
 
 def main():
@@ -58,12 +69,13 @@ def main():
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs; JAX {jax.__version__} "
           f"({jax.devices()[0].platform}), x64 {jax.config.jax_enable_x64}")
-    print("| lanes | RHS eval [us/lane] | RK4 step [us/lane] | hybrid step [us/lane] | "
-          "step / RK4 | lane-steps/s |")
-    print("|---|---|---|---|---|---|")
+    print("| lanes | RHS eval (switch) [us/lane] | RK4 step (switch) [us/lane] | "
+          "fast one-wheel step [us/lane] | engine step [us/lane] | step / RK4 | lane-steps/s |")
+    print("|---|---|---|---|---|---|---|")
     for B in args.batch:
-        e, r, s = measure(B)
-        print(f"| {B} | {e:.2f} | {r:.2f} | {s:.2f} | {s / r:.1f} | {1e6 / s:,.0f} |")
+        e, r, f, s = measure(B)
+        print(f"| {B} | {e:.2f} | {r:.2f} | {f:.2f} | {s:.2f} | {s / r:.1f} | "
+              f"{1e6 / s:,.0f} |")
 
 
 if __name__ == "__main__":

@@ -193,8 +193,6 @@ def _flight_tilt(hist, p, der):
     from the pose (model.transitions.flight_tilt), for the Fig. 3 plot.  Each flight phase is
     shown in the coordinates of the one-wheel state it started from (continuous there); after
     B or at the start, in those of the lower wheel."""
-    import jax
-
     from .outcomes import STATE_N
 
     hist["beta_flight"] = np.full(hist["t"].size, np.nan)

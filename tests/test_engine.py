@@ -9,12 +9,12 @@ import suitcase_jax as sj
 from suitcase_jax import batch
 from suitcase_jax.integrate.events import Disc, N_GUARDS, observe, transition
 from suitcase_jax.integrate.fast import fast_step
-from suitcase_jax.integrate.lanes import Lane, lane_columns, pack, unpack_const, unpack_lane
+from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.states import evaluate
 from suitcase_jax.model.transitions import to_N
-from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_L, STATE_N
+from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
 
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, zeta=0.5)
 

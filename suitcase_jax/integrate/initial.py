@@ -7,7 +7,6 @@ psi of Q = Rz(psi0) Rot(a, beta0).  Instead of psi0 the heading chi0 of that pos
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -90,31 +89,6 @@ def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Ca
     return Carry(f64(0.0), x, d, f64(0.0), f64(0.0), jnp.zeros(4), i32(0))
 
 
-def check_initial(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> None:
-    """Refuse starts with a wheel below the ground by more than z_capture (names the value).
-
-    `p` and `der` are lane-batched (leading axis = lane, as in the batch engine).
-    """
-    _check_given(angle_given)
-    b, o, s = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (beta0, omega0, angle0))
-    for name, a in (("beta0", b), ("omega0", o), (angle_given, s)):
-        if not np.all(np.isfinite(a)):
-            bad = a[~np.isfinite(a)][0]
-            raise ParamError(f"invalid initial condition {name}={bad}: must be finite")
-    if mode == STATE_B:
-        return
-    z, _ = _free_heights(p, der, mode, b, o, s, angle_given)
-    zc = np.broadcast_to(np.asarray(p.z_capture, dtype=float), z.shape)
-    bad = z < -zc
-    if np.any(bad):
-        i = int(np.nonzero(bad)[0][0])
-        wheel = "right" if mode == STATE_L else "left"
-        raise ParamError(
-            f"invalid initial condition beta0={b[i % b.size]:g}: in state {'LR'[mode - 1]} the "
-            f"{wheel} wheel starts {(-z[i]) * 1e3:.3g} mm below the ground (more than "
-            f"z_capture={zc[i]:g} m); use the opposite sign of beta0 or the other state")
-
-
 def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:
     """The message refusing a start whose free wheel is `depth` m below the ground."""
     wheel = "right" if mode == STATE_L else "left"
@@ -122,11 +96,3 @@ def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:
     return (f"invalid initial condition beta0={beta0:g}{at}: in state {'LR'[mode - 1]} the "
             f"{wheel} wheel starts {depth * 1e3:.3g} mm below the ground (more than "
             f"z_capture={z_capture:g} m); use the opposite sign of beta0 or the other state")
-
-
-def _free_heights(p, der, mode, b, o, s, angle_given="psi0"):
-    """Free-wheel heights of lane-batched params/derived (leading axis = lane)."""
-    f = jax.vmap(lambda pp, dd, bb, oo, ss: free_wheel_state(pp, dd, mode, bb, oo, ss,
-                                                             angle_given))
-    z, zd = f(p, der, jnp.asarray(b), jnp.asarray(o), jnp.asarray(s))
-    return np.asarray(z), np.asarray(zd)

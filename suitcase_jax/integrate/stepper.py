@@ -210,24 +210,3 @@ def lane_cache(p, der, c: Carry):
     """
     ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
     return ev.dx, guards(p, c.d.mode, c.d.flags, ev.N, observe(p, der, ev.Q, ev.omega))
-
-
-def initial_record(p, der, c: Carry) -> Record:
-    """The record of the carry as it stands (the t = 0 sample of a history)."""
-    ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
-    ob = observe(p, der, ev.Q, ev.omega)
-    return Record(c.t, c.d.mode, c.x, ob.chi, ob.alpha, ob.z,
-                  ground_force(c.d.mode, c.d.flags, ev, ob), c.d.flags,
-                  jnp.full(SUBSTEPS, c.t), jnp.zeros((SUBSTEPS, N_GUARDS), dtype=bool),
-                  jnp.zeros((SUBSTEPS, 2), dtype=bool), jnp.zeros((SUBSTEPS, 2)),
-                  jnp.tile(c.d.mode, (SUBSTEPS, 2)), jnp.asarray(-1, dtype=c.d.mode.dtype))
-
-
-def run_chunk(p, der, c: Carry, n_steps: int, record: bool):
-    """`n_steps` steps with lax.scan; the records are returned only when `record`."""
-    def body(c, _):
-        c2, rec = step(p, der, c)
-        return c2, (rec if record else None)
-
-    return jax.lax.scan(body, c, None, length=n_steps)
-

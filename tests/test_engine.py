@@ -37,30 +37,10 @@ def _advance(consts, rows, n_steps):
     return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(consts), jnp.asarray(rows)))
 
 
-@pytest.mark.parametrize("flight", [False, True])
-def test_fast_step_equals_complete_step_where_nothing_happens(flight):
-    consts, rows = _rows()
-    if flight:
-        rows = np.stack([batch.set_state(c, r, [0.02, 0.05, -0.03, 0.1, -0.2, 0.05], STATE_N)
-                         for c, r in zip(consts, rows)])
-
-    def both(crow, row):
-        p, der = unpack_const(crow)
-        lane = unpack_lane(row)
-        fast, slow = fast_step(p, der, lane, flight)
-        c, _ = step(p, der, lane.c)
-        return pack(fast), slow, pack(Lane(c, *lane_cache(p, der, c)))
-
-    fast, slow, full = (np.asarray(a) for a in jax.jit(jax.vmap(both))(jnp.asarray(consts),
-                                                                       jnp.asarray(rows)))
-    assert (~slow).sum() >= 8, "most lanes meet nothing in their first step"
-    # the committed fast lanes agree with the complete step (two routes, same arithmetic)
-    np.testing.assert_allclose(fast[~slow], full[~slow], rtol=1e-12, atol=1e-12)
-
-
-def test_fast_step_hands_every_event_to_the_complete_step():
-    """Along 8 trajectories of the complete step: wherever a step changes the discrete state
-    (contact flags, motion state, counters, outcome), the fast step refused to commit it."""
+@pytest.fixture(scope="module")
+def both_routes():
+    """8 Fig. 9 trajectories (rocking, with flight phases) by the complete step, and at every
+    step the fast step of the lane's class from the same point (one compilation for both)."""
     consts, rows = _rows(n=8, t_end=1.5, batch_size=8)
 
     def run(crow, row):
@@ -69,7 +49,10 @@ def test_fast_step_hands_every_event_to_the_complete_step():
         def body(lane, _):
             fast, slow = fast_step(p, der, lane, False)
             fast_n, slow_n = fast_step(p, der, lane, True)
-            slow = jnp.where(lane.c.d.mode == STATE_N, slow_n, slow)
+            flying = lane.c.d.mode == STATE_N
+            slow = jnp.where(flying, slow_n, slow)
+            fast = pack(jax.tree_util.tree_map(lambda a, b: jnp.where(flying, b, a), fast,
+                                               fast_n))
             c, _ = step(p, der, lane.c)
             new = Lane(c, *lane_cache(p, der, c))
             d0, d1 = lane.c.d, c.d
@@ -77,14 +60,30 @@ def test_fast_step_hands_every_event_to_the_complete_step():
                        | jnp.any(d0.impacts != d1.impacts) | (d0.liftoffs != d1.liftoffs)
                        | (d0.captures != d1.captures) | (d0.status != d1.status))
             applies = (d0.status == RUNNING) & (d0.mode != STATE_B)
-            return new, (applies & changed, slow)
+            return new, (applies, changed, slow, flying, fast, pack(new))
 
         return jax.lax.scan(body, unpack_lane(row), None, length=1500)[1]
 
-    changed, slow = jax.jit(jax.vmap(run))(jnp.asarray(consts), jnp.asarray(rows))
-    changed, slow = np.asarray(changed), np.asarray(slow)
-    assert changed.sum() >= 8, "the trajectories must contain events"
-    assert np.all(slow[changed])
+    out = jax.jit(jax.vmap(run))(jnp.asarray(consts), jnp.asarray(rows))
+    return [np.asarray(a) for a in out]
+
+
+def test_fast_step_equals_complete_step_where_nothing_happens(both_routes):
+    applies, changed, slow, flying, fast, full = both_routes
+    ok = applies & ~slow
+    # both classes are exercised: one-wheel and flight steps committed by the fast path
+    assert (ok & ~flying).sum() > 1000 and (ok & flying).sum() > 100
+    # where the fast step commits, it equals the complete step (two routes, same arithmetic)
+    np.testing.assert_allclose(fast[ok], full[ok], rtol=1e-12, atol=1e-12)
+
+
+def test_fast_step_hands_every_event_to_the_complete_step(both_routes):
+    """Wherever a step changes the discrete state (contact flags, motion state, counters,
+    outcome), the fast step refused to commit it."""
+    applies, changed, slow, flying, fast, full = both_routes
+    events = applies & changed
+    assert events.sum() >= 8, "the trajectories must contain events"
+    assert np.all(slow[events])
 
 
 def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):

@@ -97,14 +97,7 @@ def guards_t(p, rolling, flags, N, ob):
 
 def guards(p, mode, flags, N, ob):
     """Guard vector (see the module docstring); N = normal forces of the rolling wheels."""
-    rolling = ROLLING[mode]
-    g_on = jnp.maximum(p.k * (ob.z + EPS_Z), EPS_F - ob.F_raw)
-    g_off = jnp.minimum(-p.k * ob.z, ob.F_raw)
-    g_contact = jnp.where(rolling, 1.0, jnp.where(flags, g_off, g_on))
-    g_lift = jnp.where(rolling, N, 1.0)
-    return jnp.concatenate([g_contact, g_lift,
-                            jnp.stack([p.alpha_over - jnp.abs(ob.alpha),
-                                       p.psi_max - jnp.abs(ob.chi)])])
+    return jnp.stack(guards_t(p, ROLLING[mode], flags, N, ob))
 
 
 def map_state(p, der, target, Q, omega):

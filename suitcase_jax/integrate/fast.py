@@ -25,7 +25,7 @@ from ..model.states import rhs_N_t, rhs_one_wheel_t
 from ..outcomes import STATE_L, STATE_R
 from .events import guards_t, observe_t
 from .lanes import Lane
-from .stepper import STEP_CAP, Carry
+from .stepper import STEP_CAP, Carry, dwell
 
 W = (1.0 / 6.0, 2.0 / 6.0, 2.0 / 6.0, 1.0 / 6.0)   # the RK4 weights of rk4.py, same values
 
@@ -76,14 +76,8 @@ def fast_step(p, der, lane: Lane, flight: bool):
     g1 = guards_t(p, rolling, flags, e1.N, ob1)
     t2 = c.t + h
     elapsed = t2 - c.t
-    clock, since_lo, ready = [], [], []
-    for i in range(2):
-        resting = (~rolling[i] & flags[i] & (ob1.F_raw[i] > 0)
-                   & (jnp.abs(ob1.zdot[i]) < p.v_capture))
-        clock.append(jnp.where(resting, d.clock[i] + elapsed, 0.0))
-        since_lo.append(d.since_lo[i] + elapsed)
-        ready.append(resting & (clock[i] >= p.t_dwell - 1e-9)
-                     & (since_lo[i] >= p.t_dwell - 1e-9))
+    clock, since_lo, ready = zip(*(dwell(p, ~rolling[i], flags[i], ob1.F_raw[i], ob1.zdot[i],
+                                         d.clock[i], d.since_lo[i], elapsed) for i in range(2)))
     n_steps = c.n_steps + 1
     late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
     slow = (_any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])

@@ -155,6 +155,19 @@ def _substep(p, der, s: _Sub, t_stop):
     return new, (s.t + tau, mask, d.flags, ob.zdot, jnp.stack([d.mode, d_new.mode]))
 
 
+def dwell(p, free, engaged, F_raw, zdot, clock, since_lo, elapsed):
+    """The capture rule's clocks over a step of length `elapsed` (MODEL.md §5), elementwise.
+
+    A free wheel rests while engaged with a positive spring force and |zdot| < v_capture; its
+    dwell clock runs while it rests.  Returns (clock, since_lo, ready to be captured).
+    """
+    resting = free & engaged & (F_raw > 0) & (jnp.abs(zdot) < p.v_capture)
+    clock = jnp.where(resting, clock + elapsed, 0.0)
+    since_lo = since_lo + elapsed
+    ready = resting & (clock >= p.t_dwell - 1e-9) & (since_lo >= p.t_dwell - 1e-9)
+    return clock, since_lo, ready
+
+
 def step(p, der, c: Carry):
     """One step of size dt: SUBSTEPS event-to-event sub-steps, then captures and outcomes."""
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
@@ -170,11 +183,9 @@ def step(p, der, c: Carry):
     e2 = evaluate(d.mode, p, der, s.x, d.flags)
     ob2 = observe(p, der, e2.Q, e2.omega)
     rolling = ROLLING[d.mode]
-    resting = ~rolling & d.flags & (ob2.F_raw > 0) & (jnp.abs(ob2.zdot) < p.v_capture)
     elapsed = t2 - c.t
-    clock = jnp.where(resting, d.clock + elapsed, 0.0)
-    since_lo = d.since_lo + elapsed
-    ready = resting & (clock >= p.t_dwell - 1e-9) & (since_lo >= p.t_dwell - 1e-9)
+    clock, since_lo, ready = dwell(p, ~rolling, d.flags, ob2.F_raw, ob2.zdot, d.clock,
+                                   d.since_lo, elapsed)
     d = d._replace(clock=clock, since_lo=since_lo)
     no_event = jnp.zeros(N_GUARDS, dtype=bool)
     d2, x3 = transition(p, der, d, s.x, e2, ob2, no_event, ready, t2)

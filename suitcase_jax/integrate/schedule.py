@@ -61,11 +61,32 @@ def _over_blocks(mask, size, body, carry, tail=None):
     return carry
 
 
-def _fast_rows(consts, rows, flight):
+def _fast_rows(consts, rows, flight, inner: int = 1):
+    """Up to `inner` no-event steps of a block of lanes of one class.
+
+    A lane advances step by step until its next step is not a no-event one; it stops before
+    that step (its row is the last committed one) and is returned `slow`, for the complete
+    step.  Returns (rows, slow, lane-steps committed per lane).  The rows are unpacked once
+    for the `inner` steps: a block pays its gather, scatter and unpacking once per `inner`
+    steps, and each lane's arithmetic is exactly that of `inner` single steps.
+    """
     def one(crow, row):
         p, der = unpack_const(crow)
-        new, slow = fast_step(p, der, unpack_lane(row), flight)
-        return pack(new), slow
+        lane = unpack_lane(row)
+        if inner == 1:
+            new, slow = fast_step(p, der, lane, flight)
+            return jnp.where(slow, row, pack(new)), slow, (~slow).astype(jnp.int32)
+
+        def body(i, carry):
+            lane, active, n = carry
+            new, slow = fast_step(p, der, lane, flight)
+            ok = active & ~slow
+            lane = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, lane)
+            return lane, ok, n + ok.astype(jnp.int32)
+
+        lane, active, n = jax.lax.fori_loop(
+            0, inner, body, (lane, jnp.asarray(True), jnp.asarray(0, jnp.int32)))
+        return pack(lane), ~active, n
 
     return jax.vmap(one)(consts, rows)
 
@@ -90,11 +111,14 @@ def lane_fields(rows):
     return lanes.c.d.mode, lanes.c.d.status
 
 
-def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = None):
-    """Advance every running lane of `rows` (B, width) by one step; `consts` (B, const width).
+def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = None,
+               inner: int = 1):
+    """Advance every running lane of `rows` (B, width) by one round; `consts` (B, const width).
 
-    Returns the new rows and the step's counts (fast lane slots computed, fast lane-steps
-    committed, complete-step slots computed, complete-step lanes), for the idle fraction.
+    A round is up to `inner` no-event steps of each lane (`_fast_rows`), then one complete step
+    of every lane whose next step needs it.  Returns the new rows and the round's counts (fast
+    lane-step slots computed, fast lane-steps committed, complete-step slots computed,
+    complete-step lanes), for the idle fraction.
     """
     n_lanes = rows.shape[0]
     mode, status = lane_fields(rows)
@@ -104,18 +128,19 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
 
     def fast_body(flight):
         def body(idx, carry):
-            rows, need = carry
+            rows, need, used = carry
             safe = jnp.minimum(idx, n_lanes - 1)
-            new, slow = _fast_rows(consts[safe], rows[safe], flight)
-            rows = rows.at[jnp.where(slow, n_lanes, idx)].set(new, mode="drop")
+            new, slow, n = _fast_rows(consts[safe], rows[safe], flight, inner)
+            rows = rows.at[idx].set(new, mode="drop")
             need = need.at[jnp.where(slow, idx, n_lanes)].set(True, mode="drop")
-            return rows, need
+            return rows, need, used + jnp.sum(jnp.where(idx < n_lanes, n, 0)).astype(used.dtype)
         return body
 
     need = ~(one_wheel | flying) & running           # state B: always the complete step
     tail = tail if tail and tail < block else None
-    rows, need = _over_blocks(one_wheel, block, fast_body(False), (rows, need), tail)
-    rows, need = _over_blocks(flying, block, fast_body(True), (rows, need), tail)
+    used = jnp.asarray(0, jnp.int32)
+    rows, need, used = _over_blocks(one_wheel, block, fast_body(False), (rows, need, used), tail)
+    rows, need, used = _over_blocks(flying, block, fast_body(True), (rows, need, used), tail)
 
     def slow_body(idx, rows):
         safe = jnp.minimum(idx, n_lanes - 1)
@@ -129,23 +154,22 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
             return blocks(k, block)
         return k // block * block + blocks(k % block, tail)
 
-    counts = jnp.stack([fast_slots(n_one) + fast_slots(n_fly),
-                        n_one + n_fly - jnp.sum(need & (one_wheel | flying)),
-                        blocks(n_slow, slow_block), n_slow])
+    counts = jnp.stack([(fast_slots(n_one) + fast_slots(n_fly)) * inner,
+                        used.astype(jnp.int64), blocks(n_slow, slow_block), n_slow])
     return rows, counts
 
 
 def run_steps(consts, rows, n_steps, block: int, slow_block: int, record: bool = False,
-              tail: int | None = None):
-    """`n_steps` batch steps: (rows, counts summed over the steps[, lane 0's row after each
-    step when `record`]).
+              tail: int | None = None, inner: int = 1):
+    """`n_steps` rounds of `batch_step`: (rows, counts summed over the rounds[, lane 0's row
+    after each round when `record`]).
 
     Without `record`, `n_steps` may be a traced integer (a `fori_loop`: one compiled program
     for every chunk length); with it, a static one (a `lax.scan` stacking the rows).
     """
     def advance(carry):
         r, counts = carry
-        r, c = batch_step(consts, r, block, slow_block, tail)
+        r, c = batch_step(consts, r, block, slow_block, tail, inner)
         return r, counts + c
 
     init = (rows, jnp.zeros(4, jnp.int64))

@@ -49,7 +49,7 @@ def _heading_kw(run_batch):
     return "chi0" if "chi0" in inspect.signature(run_batch).parameters else "psi0"
 
 
-def measure_here(n, t_end, reps, batch_size, chunk_steps, label="this checkout"):
+def measure_here(n, t_end, reps, batch_size, chunk_steps, label="this checkout", devices=None):
     """Run the engine importable as `suitcase_jax` in this process; returns a dict."""
     import jax
     from jax import monitoring
@@ -69,6 +69,13 @@ def measure_here(n, t_end, reps, batch_size, chunk_steps, label="this checkout")
         pass
     v, b0 = grid(n)
     kw = {_heading_kw(sj.run_batch): 0.0}
+    import inspect
+
+    if devices is not None and "devices" in inspect.signature(sj.run_batch).parameters:
+        kw["devices"] = devices
+        from suitcase_jax.batch import resolve_devices
+
+        label = f"{label} ({len(resolve_devices(devices))} device(s))"
     params = sj.Params(v=v, t_end=t_end, **FIG9)
 
     def run():
@@ -114,11 +121,11 @@ def summarize(label, res, first, walls, n, t_end, n_compiles, compile_s, stats, 
     return out
 
 
-def measure_subprocess(src, n, t_end, reps, batch_size, chunk_steps, label):
+def measure_subprocess(src, n, t_end, reps, batch_size, chunk_steps, label, devices=None):
     env = dict(os.environ, PYTHONPATH=str(src))
     cmd = [sys.executable, __file__, "--worker", "--n", str(n), "--t-end", str(t_end),
            "--reps", str(reps), "--batch-size", str(batch_size), "--chunk-steps",
-           str(chunk_steps), "--label", label]
+           str(chunk_steps), "--label", label] + (["--devices", devices] if devices else [])
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -175,12 +182,16 @@ def main(argv=None):
     ap.add_argument("--baseline-src", type=Path, help="a checkout of the engine to compare with")
     ap.add_argument("--numba", type=Path, help="folder of the numba reference (suitcase_nb.py)")
     ap.add_argument("--json", type=Path, help="write all measurements here")
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="rounds of A B C (each engine in a fresh process per round)")
+    ap.add_argument("--devices", nargs="+", default=["all"],
+                    help="device counts to run this checkout with, each a row (e.g. 1 all)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--label", default="this checkout", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(measure_here(a.n, a.t_end, a.reps, a.batch_size, a.chunk_steps,
-                                      a.label)))
+                                      a.label, a.devices[0] if a.devices else None)))
         return 0
     import platform
 
@@ -190,8 +201,10 @@ def main(argv=None):
     here = Path(__file__).resolve().parents[1]
     rows = []
     # every engine in a fresh process of its own, one after the other, then again: A B A B
-    jobs = [("this checkout", lambda r: measure_subprocess(here, a.n, a.t_end, r, a.batch_size,
-                                                           a.chunk_steps, "this checkout"))]
+    jobs = [(f"this checkout, devices {d}",
+             lambda r, d=d: measure_subprocess(here, a.n, a.t_end, r, a.batch_size,
+                                               a.chunk_steps, "this checkout", d))
+            for d in a.devices]
     if a.baseline_src:
         jobs.append((f"baseline {a.baseline_src.name}", lambda r: measure_subprocess(
             a.baseline_src, a.n, a.t_end, r, a.batch_size, a.chunk_steps,
@@ -199,7 +212,7 @@ def main(argv=None):
     if a.numba:
         jobs.append(("numba", lambda r: measure_numba(a.numba, a.n, a.t_end, r)))
     results = {name: [] for name, _ in jobs}
-    for rnd in range(2 if len(jobs) > 1 else 1):
+    for rnd in range(a.rounds if len(jobs) > 1 else 1):
         for name, job in jobs:
             r = job(max(1, a.reps // 2) if len(jobs) > 1 else a.reps)
             results[name].append(r)

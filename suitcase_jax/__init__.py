@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import os
 
-from ._xla import configure_xla
+from ._xla import configure_devices, configure_xla
 
 configure_xla(os.environ)
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+configure_devices(jax, os.environ)
 
 __version__ = "0.1.0"
 

@@ -5,14 +5,27 @@ large elementwise fusion once per use: the flight state's right-hand side ran 15
 them (15.7 vs 1.0 us per lane, benchmarks/step_cost.py), and the engine's chunk took minutes to
 compile.  The classic emitters are selected unless the user has chosen: set
 ``SUITCASE_JAX_XLA_DEFAULTS=0`` to leave XLA_FLAGS alone, or put your own
-``--xla_cpu_use_fusion_emitters`` in XLA_FLAGS.  The flags only take effect if JAX has not yet
-started its backend in this process (they are recorded in every results file).
+``--xla_cpu_use_fusion_emitters`` in XLA_FLAGS.
+
+XLA:CPU also contracts ``a * b + c`` into one fused multiply-add wherever both operations land
+in the same fused loop, so the last bits of a result depend on how a program was fused: the
+same lane computed by two differently structured programs (a sweep's blocks of several steps,
+`simulate`'s step-by-step recording program) drifted apart at rounding level, and a rocking
+trajectory amplifies that into a different t_outcome.  ``--xla_cpu_max_isa=AVX`` keeps 256-bit
+vectors but no FMA instructions, so every multiply and add is rounded on its own and a lane's
+numbers do not depend on the program around it (or on whether the CPU has FMA).  It costs
+~15 % of engine throughput on this project's 2-core box (docs/performance.md).
+
+The flags only take effect if JAX has not yet started its backend in this process (they are
+recorded in every results file).  `configure_devices` makes one CPU device per core (see
+there).
 """
 from __future__ import annotations
 
+import os
 from typing import MutableMapping
 
-ENGINE_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
+ENGINE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_max_isa=AVX")
 
 
 def configure_xla(environ: MutableMapping[str, str]) -> None:
@@ -22,3 +35,29 @@ def configure_xla(environ: MutableMapping[str, str]) -> None:
     extra = [f for f in ENGINE_FLAGS if f.split("=")[0] not in flags]
     if extra:
         environ["XLA_FLAGS"] = " ".join([flags, *extra]).strip()
+
+
+def cpu_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def configure_devices(jax, environ: MutableMapping[str, str]) -> None:
+    """One XLA CPU device per core (``jax_num_cpu_devices``), so that a batch's lanes can be
+    split over the cores (`batch.run_rows`): XLA:CPU runs the engine's small fused loops on one
+    thread per device.  Left alone if the user has chosen (``JAX_NUM_CPU_DEVICES``,
+    ``--xla_force_host_platform_device_count`` or the config already set), if
+    ``SUITCASE_JAX_XLA_DEFAULTS=0``, or if JAX's backends have already started."""
+    if environ.get("SUITCASE_JAX_XLA_DEFAULTS", "1") == "0":
+        return
+    if "JAX_NUM_CPU_DEVICES" in environ or \
+            "xla_force_host_platform_device_count" in environ.get("XLA_FLAGS", ""):
+        return
+    if jax.config.jax_num_cpu_devices != -1:
+        return
+    try:
+        jax.config.update("jax_num_cpu_devices", cpu_cores())
+    except RuntimeError:      # backends already initialised: keep what the process has
+        pass

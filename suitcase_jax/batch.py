@@ -12,13 +12,15 @@ numbers plus its ~70 constants.
 from __future__ import annotations
 
 import functools
+import threading
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
-from .integrate.lanes import Lane, lane_columns, pack, unpack_const, unpack_lane
+from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
+                              unpack_lane)
 from .integrate.schedule import run_steps
 from .integrate.stepper import lane_cache
 from .model.derived import derive
@@ -38,6 +40,7 @@ MIN_BATCH = 8
 BLOCK = 128        # lanes per block of a motion-state class (schedule.py)
 TAIL_BLOCK = 8     # lanes per block of what is left over after the full blocks
 SLOW_BLOCK = 8     # lanes per block of the complete step
+INNER = 8          # no-event steps of a block per gather (schedule._fast_rows)
 
 
 def lane_params(params: Params, n: int) -> Params:
@@ -71,27 +74,113 @@ def init_program(mode: int, angle_given: str = "psi0"):
 
 
 @functools.lru_cache(maxsize=None)
-def _chunk_program(block: int, slow_block: int, tail, record_steps):
+def _chunk_program(block: int, slow_block: int, tail, record_steps, inner=1):
     if record_steps is None:
         return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block,
-                                         tail=tail))
+                                         tail=tail, inner=inner))
     return jax.jit(functools.partial(run_steps, n_steps=record_steps, block=block,
                                      slow_block=slow_block, record=True, tail=tail))
 
 
 def chunk_program(n_steps: int, block: int, slow_block: int, record: bool = False,
-                  tail: int | None = TAIL_BLOCK):
+                  tail: int | None = TAIL_BLOCK, inner: int = 1):
     """The compiled chunk: (constant rows, lane rows) -> (lane rows, counts) after `n_steps`.
 
     With `record`, it also returns lane 0's row after every step (`simulate`'s histories).
     The chunk length is a run-time argument of the non-recording program: one compilation per
-    batch shape whatever `chunk_steps`.
+    batch shape whatever `chunk_steps`.  It runs on the device its arguments are on.
     """
     if record:
         return _chunk_program(block, slow_block, tail, int(n_steps))
-    fn = _chunk_program(block, slow_block, tail, None)
-    steps = jnp.asarray(int(n_steps), dtype=jnp.int32)
+    fn = _chunk_program(block, slow_block, tail, None, inner)
+    steps = jnp.asarray(-(-int(n_steps) // inner), dtype=jnp.int32)   # rounds of `inner` steps
     return lambda consts, rows: fn(consts, rows, steps)
+
+
+def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
+                    tail, inner: int, devices: tuple):
+    """The non-recording chunk program, compiled once, loaded on each of `devices`.
+
+    (constant rows, lane rows, rounds) -> (lane rows, counts) of a batch of `n_lanes` lanes on
+    that device.  The first device's executable is compiled; the others get copies of it
+    (serialised and loaded, as JAX's persistent cache does), so N devices cost one compilation
+    and run the same machine code.
+    """
+    key = (n_lanes, width, const_width, block, slow_block, tail, inner)
+    first = _compiled_on(key, devices[0])
+    programs = [first]
+    for device in devices[1:]:
+        try:
+            programs.append(_copied_to(key, devices[0], device))
+        except Exception:   # pragma: no cover - JAX changed its serialisation: compile again
+            programs.append(_compiled_on(key, device))
+    return programs
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_on(key, device):
+    n_lanes, width, const_width, block, slow_block, tail, inner = key
+    fn = _chunk_program(block, slow_block, tail, None, inner)
+
+    def spec(shape, dtype):
+        return jax.ShapeDtypeStruct(shape, dtype,
+                                    sharding=jax.sharding.SingleDeviceSharding(device))
+
+    return fn.lower(spec((n_lanes, const_width), jnp.float64),
+                    spec((n_lanes, width), jnp.float64), spec((), jnp.int32)).compile()
+
+
+@functools.lru_cache(maxsize=None)
+def _copied_to(key, src, dst):
+    return _copy_program(_compiled_on(key, src), src, dst)
+
+
+def _copy_program(compiled, src, dst):
+    """`compiled` (for device `src`) loaded onto device `dst` without compiling it again.
+
+    jax.experimental.serialize_executable's round trip, with the source device's id mapped to
+    the target device (its public loader only maps devices to themselves)."""
+    import io
+
+    from jax.experimental import serialize_executable as se
+
+    from jax._src.lib import xla_client as xc
+
+    options = xc.CompileOptions()
+    options.device_assignment = xc.DeviceAssignment.create(np.array([[dst.id]]))
+
+    class Loader(se._JaxPjrtUnpickler):
+        def persistent_load(self, pid):
+            if pid[0] == "exec":
+                return self.backend.deserialize_executable(pid[1], self.execution_devices,
+                                                           options)
+            return super().persistent_load(pid)
+
+    payload, in_tree, out_tree = se.serialize(compiled)
+    loader = Loader(io.BytesIO(payload), dst.client, [dst])
+    loader.devices_by_id = {src.id: dst, dst.id: dst}
+    unloaded, args_info_flat, no_kwargs = loader.load()
+    return jax.stages.Compiled(unloaded.load(), [], in_tree.unflatten(args_info_flat), out_tree,
+                               no_kwargs=no_kwargs)
+
+
+def resolve_devices(devices=None) -> tuple:
+    """The JAX devices a batch runs on: None or "all" -> every local device of the default
+    backend (on CPU, one per core: see `_xla.py`); an int N -> the first N of them."""
+    avail = tuple(jax.local_devices())
+    if devices is None or (isinstance(devices, str) and devices.strip().lower() == "all"):
+        return avail
+    try:
+        n = int(devices)
+        if isinstance(devices, bool) or n != devices and str(n) != str(devices).strip():
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ParamError(f"invalid devices={devices!r}: use 'all' or a positive integer") \
+            from None
+    if not 1 <= n <= len(avail):
+        raise ParamError(f"invalid devices={devices!r}: this process has {len(avail)} "
+                         f"{avail[0].platform} device(s) (1..{len(avail)})")
+    return avail[:n]
 
 
 @functools.lru_cache(maxsize=None)
@@ -205,72 +294,244 @@ def results_from_rows(rows: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def run_rows(consts: np.ndarray, rows: np.ndarray, *, batch_size=1024, chunk_steps=256,
-             progress=None, block=BLOCK, slow_block=SLOW_BLOCK, stats=None) -> np.ndarray:
+             progress=None, block=BLOCK, slow_block=SLOW_BLOCK, stats=None,
+             devices=None) -> np.ndarray:
     """Integrate prepared lane rows to their outcomes; returns the final rows (n, width).
 
-    The batch keeps `batch_size` lanes; after each chunk the finished ones are read out and
-    refilled from the waiting rows (a lane that is not refilled stays finished and costs
-    nothing).  `stats`, a dict, receives the lane-slot counts of `schedule.batch_step`.
+    One tile of `run_stream` (see there for the engine).  `stats`, a dict, receives the
+    lane-slot counts of `schedule.batch_step`.
+    """
+    final = rows.copy()
+    for _, out in run_stream([(None, consts, rows)], batch_size=batch_size,
+                             chunk_steps=chunk_steps, progress=progress, block=block,
+                             slow_block=slow_block, stats=stats, devices=devices):
+        final = out
+    return final
+
+
+def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=BLOCK,
+               slow_block=SLOW_BLOCK, stats=None, devices=None):
+    """Integrate a stream of tiles; yields (key, final rows) as each tile completes.
+
+    `tiles` is an iterable of (key, constant rows, lane rows) (`prepare_rows`), read lazily, a
+    tile at a time, as lanes become free.  Each device (`resolve_devices`) keeps a batch of
+    `batch_size` lanes, driven by a thread of its own; after each chunk a batch's finished
+    lanes are read out and refilled with the next waiting trajectories, of this tile or the
+    next, so the batches stay full from the first tile to the last (a tile's slow stragglers
+    run beside the next tile's lanes, not alone).  Every device runs the same compiled
+    program, and a lane's numbers depend on nothing but its own row: the results do not depend
+    on the number of devices, the batch's other lanes or the tiling.  Tiles complete roughly
+    in order, not exactly.  Stopping the generator (or Ctrl-C) stops the devices after the
+    chunk in flight.
     """
     if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
         raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
-    n = rows.shape[0]
+    devs = resolve_devices(devices)
     B = batch_lanes(batch_size)
-    fn = chunk_program(int(chunk_steps), min(int(block), B), min(int(slow_block), B))
-    status = lane_columns()["status"]
-    out = rows.copy()
-    traj = np.full(B, -1)
-    k = min(n, B)
-    traj[:k] = np.arange(k)
-    idx = np.concatenate([np.arange(k), np.zeros(B - k, dtype=int)])
-    lane_rows = rows[idx].copy()
-    lane_rows[k:, status] = UNDECIDED        # empty lanes: finished, never computed
-    lane_consts = consts[idx].copy()
-    waiting = k
-    dev_rows, dev_consts = jnp.asarray(lane_rows), jnp.asarray(lane_consts)
-    counts = np.zeros(4, dtype=np.int64)
-    while (traj >= 0).any():
-        dev_rows, c = fn(dev_consts, dev_rows)
-        counts += np.asarray(c)
-        st = np.asarray(dev_rows[:, status])
-        done = (traj >= 0) & (st != RUNNING)
-        if not done.any():
-            continue
-        lane_rows = np.array(dev_rows)
-        out[traj[done]] = lane_rows[done]
-        free = np.nonzero(done)[0]
-        m = min(free.size, n - waiting)
-        refill, empty = free[:m], free[m:]
-        traj[empty] = -1
-        if m:
-            new = np.arange(waiting, waiting + m)
-            traj[refill] = new
-            lane_rows[refill] = rows[new]
-            lane_consts[refill] = consts[new]
-            waiting += m
-            dev_consts = jnp.asarray(lane_consts)
-        dev_rows = jnp.asarray(lane_rows)
-        if progress is not None:
-            progress(int(done.sum()))
+    programs = device_programs(B, lane_width(), const_width(), min(int(block), B),
+                               min(int(slow_block), B), TAIL_BLOCK, INNER, devs)
+    rounds = -(-int(chunk_steps) // INNER)        # a round is up to INNER steps of a lane
+    queue = _Queue(iter(tiles), progress, len(devs))
+    pools = [_Pool(prog, dev, B, queue, rounds) for prog, dev in zip(programs, devs)]
+    threads = [threading.Thread(target=pool.run, daemon=True) for pool in pools]
+    try:
+        for t in threads:
+            t.start()
+        while True:
+            with queue.cond:
+                while not queue.completed and any(t.is_alive() for t in threads):
+                    queue.cond.wait(0.2)
+                ready, queue.completed = queue.completed, []
+            for tile in ready:
+                yield tile.key, tile.out
+            if not ready and not any(t.is_alive() for t in threads):
+                break
+        for pool in pools:
+            if pool.error is not None:
+                raise pool.error
+        if queue.open or not queue.exhausted:      # pragma: no cover - a bug, never silent
+            raise RuntimeError("run_stream: tiles left unfinished")
+    finally:
+        queue.stop = True                  # generator closed, Ctrl-C or error: stop the devices
     if stats is not None:
+        counts = sum(pool.counts for pool in pools)
         stats.update(zip(("fast_slots", "fast_used", "slow_slots", "slow_used"),
                          (int(c) for c in counts)))
-    return out
+
+
+def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_steps=256,
+              progress=None, stats=None, devices=None):
+    """`run_batch` for a stream of tiles, the batches kept full across them (`run_stream`).
+
+    `tiles`: an iterable of (key, params, beta0, omega0, angle0), angle0 being psi0 or chi0
+    as `angle_given` says.  Yields (key, results keyed by RESULT_KEYS) as each tile completes,
+    roughly in order.  Each tile is validated and prepared when the engine first needs its
+    trajectories.
+    """
+    if angle_given not in ("psi0", "chi0"):
+        raise ParamError(f"invalid angle_given={angle_given!r}: use psi0 or chi0")
+
+    def prepared():
+        for key, params, beta0, omega0, angle0 in tiles:
+            consts, rows = prepare_rows(params, mode, beta0, omega0, batch_size=batch_size,
+                                        **{angle_given: angle0})
+            yield key, consts, rows
+
+    for key, rows in run_stream(prepared(), batch_size=batch_size, chunk_steps=chunk_steps,
+                                progress=progress, stats=stats, devices=devices):
+        yield key, results_from_rows(rows)
+
+
+class _Tile:
+    def __init__(self, key, consts, rows):
+        self.key, self.consts, self.rows = key, consts, rows
+        self.out = rows.copy()
+        self.next = 0
+        self.remaining = rows.shape[0]
+
+
+class _Queue:
+    """The tiles being run: trajectories handed out to the devices' pools in order, finished
+    rows collected, completed tiles handed to the consumer.  Shared by the pool threads."""
+
+    def __init__(self, tiles, progress, n_pools=1):
+        self.tiles, self.progress, self.unfilled = tiles, progress, n_pools
+        self.open: list[_Tile] = []          # tiles with trajectories not yet finished
+        self.completed: list[_Tile] = []
+        self.exhausted = self.stop = False
+        self.lock = threading.Lock()
+        self.cond = threading.Condition(self.lock)
+
+    def take(self, k: int, first: bool = False) -> list[tuple[_Tile, np.ndarray]]:
+        """Up to k waiting trajectories, as (tile, indices) pieces.  A pool's `first` fill
+        takes at most its share of those waiting in the open tile, so that the devices start
+        with equal parts of a small run."""
+        out = []
+        with self.lock:
+            if first:
+                self._open_one()
+                waiting = sum(t.rows.shape[0] - t.next for t in self.open)
+                k = min(k, max(-(-waiting // max(self.unfilled, 1)), 1))
+                self.unfilled -= 1
+            while k > 0 and not self.stop:
+                tile = next((t for t in self.open if t.next < t.rows.shape[0]), None)
+                if tile is None:
+                    if self.exhausted:
+                        break
+                    self._open_one()
+                    continue
+                m = min(k, tile.rows.shape[0] - tile.next)
+                out.append((tile, np.arange(tile.next, tile.next + m)))
+                tile.next += m
+                k -= m
+        return out
+
+    def _open_one(self) -> None:
+        if not self.exhausted and not any(t.next < t.rows.shape[0] for t in self.open):
+            try:
+                key, consts, rows = next(self.tiles)
+            except StopIteration:
+                self.exhausted = True
+                return
+            tile = _Tile(key, consts, rows)
+            if rows.shape[0] == 0:
+                self.completed.append(tile)
+                self.cond.notify_all()
+            else:
+                self.open.append(tile)
+
+    def finish(self, tile: _Tile, idx: np.ndarray, rows: np.ndarray) -> None:
+        tile.out[idx] = rows                 # each trajectory is finished by one pool only
+        with self.lock:
+            tile.remaining -= idx.size
+            if tile.remaining == 0:
+                self.open.remove(tile)
+                self.completed.append(tile)
+                self.cond.notify_all()
+            if self.progress is not None:
+                self.progress(int(idx.size))
+
+
+class _Pool:
+    """One device's batch of lanes, refilled from the queue between chunks."""
+
+    def __init__(self, program, device, B, queue, rounds):
+        self.program, self.device, self.B, self.queue = program, device, B, queue
+        self.rounds = jax.device_put(np.int32(rounds), device)
+        self.counts = np.zeros(4, dtype=np.int64)
+        self.error = None
+
+    def run(self) -> None:
+        try:
+            self._run()
+        except BaseException as exc:      # re-raised by the consumer's thread
+            self.error = exc
+            self.queue.stop = True
+        finally:
+            with self.queue.cond:
+                self.queue.cond.notify_all()
+
+    def _run(self) -> None:
+        status = lane_columns()["status"]
+        put = lambda a: jax.device_put(a, self.device)  # noqa: E731
+        tile = np.full(self.B, None, dtype=object)      # each lane's tile and index in it
+        index = np.zeros(self.B, dtype=np.int64)
+        lane_rows = lane_consts = None
+
+        def fill(free, first=False):
+            nonlocal lane_rows, lane_consts
+            taken = 0
+            for t, idx in self.queue.take(free.size, first):
+                lanes = free[taken:taken + idx.size]
+                taken += idx.size
+                if lane_rows is None:                   # shapes from the first tile
+                    lane_rows = np.repeat(t.rows[:1], self.B, axis=0)
+                    lane_rows[:, status] = UNDECIDED    # empty lanes: finished, never computed
+                    lane_consts = np.repeat(t.consts[:1], self.B, axis=0)
+                tile[lanes], index[lanes] = t, idx
+                lane_rows[lanes] = t.rows[idx]
+                lane_consts[lanes] = t.consts[idx]
+            tile[free[taken:]] = None
+            return taken
+
+        if not fill(np.arange(self.B), first=True):
+            return
+        dev_rows, dev_consts = put(lane_rows), put(lane_consts)
+        while not self.queue.stop:
+            dev_rows, c = self.program(dev_consts, dev_rows, self.rounds)
+            self.counts += np.asarray(c)
+            lane_rows = np.array(dev_rows)
+            busy = tile != None  # noqa: E711
+            done = busy & (lane_rows[:, status] != RUNNING)
+            if not done.any():
+                continue
+            free = np.nonzero(done)[0]
+            for t in {id(t): t for t in tile[free]}.values():
+                mine = free[tile[free] == t]
+                self.queue.finish(t, index[mine], lane_rows[mine])
+            tile[free] = None
+            if fill(free):
+                dev_consts = put(lane_consts)
+            if not (tile != None).any():  # noqa: E711
+                return
+            dev_rows = put(lane_rows)
 
 
 def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
               batch_size=1024, chunk_steps=256, progress=None,
-              stats=None) -> dict[str, np.ndarray]:
+              stats=None, devices=None) -> dict[str, np.ndarray]:
     """Integrate every (params[i], beta0[i], omega0[i], psi0[i] or chi0[i]) to its outcome.
 
     psi0: the paper's L/R coordinate (MODEL.md §4 v4); chi0: the heading instead; not both.
 
     Returns numpy arrays keyed by `RESULT_KEYS` (see the sweep file schema for meanings).
     `batch_size` is the number of lanes computed side by side (the compiled shape, rounded up
-    to a multiple of MIN_BATCH): keep it fixed across calls to reuse the compiled programs.
+    to a multiple of MIN_BATCH) on each of `devices` ("all", the default, or how many of the
+    local devices): keep both fixed across calls to reuse the compiled programs.  Results do
+    not depend on `devices`.
     """
     batch_lanes(batch_size)
     consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size, chi0=chi0)
     final = run_rows(consts, rows, batch_size=batch_size, chunk_steps=chunk_steps,
-                     progress=progress, stats=stats)
+                     progress=progress, stats=stats, devices=devices)
     return results_from_rows(final)

@@ -88,18 +88,18 @@ def test_fast_step_hands_every_event_to_the_complete_step(both_routes):
 
 def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
     shapes = []
-    real = batch.chunk_program
+    real = batch.device_programs
 
     def spy(*a, **k):
-        fn = real(*a, **k)
+        def wrap(fn):
+            def wrapped(c, r, n):
+                shapes.append(r.shape)
+                return fn(c, r, n)
+            return wrapped
+        return [wrap(fn) for fn in real(*a, **k)]
 
-        def wrapped(c, r):
-            shapes.append(r.shape)
-            return fn(c, r)
-        return wrapped
-
-    monkeypatch.setattr(batch, "chunk_program", spy)
-    for n in (3, 16, 21):
+    monkeypatch.setattr(batch, "device_programs", spy)
+    for n in (3, 16, 21, 40):
         consts, rows = _rows(n=n, t_end=0.5)
         batch.run_rows(consts, rows, batch_size=16, chunk_steps=64)
     # a batch never shrinks (the old engine went down to 4 lanes, below MIN_BATCH = 8)
@@ -158,3 +158,26 @@ def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
     assert int(d2.mode) == STATE_N
     np.testing.assert_allclose(np.asarray(x2), np.asarray(to_N(ev.Q, ev.omega)), atol=1e-15)
     assert float(x2[0]) == pytest.approx(psi) and abs(float(x2[1])) < 1e-15
+
+
+def test_results_do_not_depend_on_the_number_of_devices():
+    """Each device runs its own batch of lanes with the same compiled program (batch.run_rows):
+    splitting the trajectories over two devices changes no number."""
+    if len(jax.local_devices()) < 2:
+        pytest.skip("one JAX device in this process")
+    n = 40
+    params = sj.Params(v=np.linspace(0.5, 3.0, n), t_end=1.0, **FIG9)
+    b0 = np.linspace(-0.45, -0.05, n)
+    args = dict(batch_size=16, chunk_steps=64)
+    one = sj.run_batch(params, b0, 0.0, 0.0, devices=1, **args)
+    stats = {}
+    two = sj.run_batch(params, b0, 0.0, 0.0, devices=2, stats=stats, **args)
+    for k in batch.RESULT_KEYS:
+        np.testing.assert_array_equal(one[k], two[k], err_msg=k)
+    assert stats["fast_used"] > 0
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, "x", True, 10**6])
+def test_devices_refused_with_the_value(bad):
+    with pytest.raises(sj.ParamError, match="devices"):
+        batch.resolve_devices(bad)

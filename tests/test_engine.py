@@ -181,3 +181,33 @@ def test_results_do_not_depend_on_the_number_of_devices():
 def test_devices_refused_with_the_value(bad):
     with pytest.raises(sj.ParamError, match="devices"):
         batch.resolve_devices(bad)
+
+
+def test_tiles_streamed_through_the_batches_give_each_tile_its_rows():
+    """run_stream refills a batch from the next tile while a tile's stragglers finish: every
+    tile still gets exactly its own trajectories' final rows, an empty tile included."""
+    consts, rows = _rows(n=40, t_end=0.5)
+    whole = batch.run_rows(consts, rows, batch_size=16, chunk_steps=64)
+    starts = list(range(0, 40, 7))
+    tiles = [(k, consts[a:a + 7], rows[a:a + 7]) for k, a in enumerate(starts)]
+    tiles.insert(2, ("empty", consts[:0], rows[:0]))
+    got = dict(batch.run_stream(iter(tiles), batch_size=16, chunk_steps=64))
+    assert sorted(got, key=str) == sorted([k for k, _, _ in tiles], key=str)
+    assert got["empty"].shape == (0, rows.shape[1])
+    np.testing.assert_array_equal(np.concatenate([got[k] for k in range(len(starts))]), whole)
+
+
+def test_closing_the_stream_stops_the_devices():
+    import threading
+    import time
+
+    consts, rows = _rows(n=40, t_end=0.5)
+    before = threading.active_count()
+    tiles = [(k, consts[a:a + 4], rows[a:a + 4]) for k, a in enumerate(range(0, 40, 4))]
+    gen = batch.run_stream(iter(tiles), batch_size=16, chunk_steps=64)
+    next(gen)
+    gen.close()                     # what a Ctrl-C in the consumer does
+    deadline = time.time() + 30
+    while threading.active_count() > before and time.time() < deadline:
+        time.sleep(0.1)
+    assert threading.active_count() == before

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import signal
 import textwrap
 import threading
@@ -212,6 +213,42 @@ def test_api_interrupt_result(tmp_path, engine):
     assert res.path == tmp_path / "x.h5.partial" and sum(res.counts.values()) == 0
     res = run_sweep(cfg, progress=False, resume=True, log=lambda s: None)
     assert res.status == "complete" and res.n_computed == 15 and res.tiles_done == N_TILES
+
+
+class _Killed(BaseException):
+    """Stands for SIGKILL: nothing of the running process survives but what is on disk."""
+
+
+def test_kill_at_the_done_flag_resume_recomputes_the_tile(tmp_path, engine, monkeypatch, capsys):
+    """Fault injection at the done/flush point: the process dies at the moment tile 1's done
+    flag is written, and the flag (but nothing not yet flushed) reaches the disk.  Tile 1's data
+    must already be on disk then, so the resumed file equals an uninterrupted run."""
+    ref = reference_run(tmp_path)
+    cfgp = setup_dir(tmp_path / "kill")
+    monkeypatch.chdir(cfgp.parent)
+    part, snap = Path("res.h5.partial"), Path("snapshot.h5")
+    setitem = h5py.Dataset.__setitem__
+
+    def spy(ds, key, value):
+        if ds.name == "/done" and engine.calls == 2:  # tile 1's flag, before it is set
+            shutil.copyfile(part, snap)  # the file as it is on disk at this moment
+            raise _Killed
+        return setitem(ds, key, value)
+
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", spy)
+    engine.calls = 0
+    with pytest.raises(_Killed):
+        main(["run", "cfg.toml", "--quiet"])
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", setitem)
+    with h5py.File(snap, "r+") as f:  # the worst case: the flag made it to the disk
+        f["done"][1] = 1
+    os.replace(snap, part)
+    engine.calls = 0
+    assert main(["run", "cfg.toml", "--quiet", "--resume"]) == 0
+    a, b = file_content(ref), file_content(Path("res.h5"))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k], k
 
 
 # --------------------------------------------------------------------------- real engine

@@ -7,7 +7,8 @@ Layout (see docs/sweeps.md):
 * data variables on the axis dimensions: ``outcome`` (int8, ``flag_values``/``flag_meanings``),
   ``overturn_side``, ``final_state`` (int8 flags), ``t_outcome`` and the diagnostics, with
   ``time_in_state`` split into ``time_in_B``, ``time_in_L``, ``time_in_R``, ``time_in_N``;
-* ``done(tile)``: 1 once that tile is written (data first, then the flag, then a flush);
+* ``done(tile)``: 1 once that tile is written: its data is written and flushed, then the flag is
+  set and flushed again, so a kill at any point never leaves a tile marked done without its data;
 * derived damping/inertia (``c``, ``J_*``) as variables on the axes they depend on, only when
   they vary along an axis (otherwise they are single numbers in the recorded config);
 * file attributes: the resolved config (JSON), its SHA-256, versions, dt, device, creation time.
@@ -231,7 +232,12 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
 
 def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np.ndarray]
                ) -> None:
-    """Write one tile's run_batch result, then mark it done and flush."""
+    """Write one tile's run_batch result, flush, then mark it done and flush again.
+
+    The order matters for a kill at any point: the data reaches the file before the flag, so a
+    tile whose flag is on disk always has its data on disk (a kill before the second flush leaves
+    the tile pending, and ``--resume`` recomputes it).
+    """
     n = stop - start
     cols = dict(result)
     tis = np.asarray(cols.pop("time_in_state"))
@@ -246,8 +252,21 @@ def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np
             raise RuntimeError(f"run_batch returned {name} of shape {arr.shape}, expected {(n,)}")
         ds = f[name]
         _flat_write(ds, start, stop, arr.astype(ds.dtype, copy=False))
-    f["done"][t] = 1
+    f.flush()            # the data first ...
+    f["done"][t] = 1     # ... then the flag
     f.flush()
+
+
+def sync_file(path: str | Path) -> None:
+    """fsync a closed file (before it is renamed into place: the rename must not reach the disk
+    before the file's contents)."""
+    import os
+
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def done_mask(f: h5py.File) -> np.ndarray:

@@ -228,6 +228,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
         return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
                            wall)
+    hdf5.sync_file(part)  # contents on disk before the rename makes the file "complete"
     os.replace(part, out)
     return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
 

@@ -1,12 +1,25 @@
-"""User-facing errors: the CLI prints them as one line and exits with status 2."""
+"""The project's input errors: the CLI prints them as one line ``error: ...`` and exits with 2.
+
+`InputError` is the base of every error that means "bad input": `UserError` (config, command
+line, files) and `ParamError` (a parameter or initial condition the model refuses).  Anything
+else raised inside the package is a bug (the CLI shows its traceback).
+"""
 from __future__ import annotations
 
 import tomllib
 from typing import Any
 
 
-class UserError(ValueError):
-    """Bad input from a user (config, command line, parameter); the message names the value."""
+class InputError(ValueError):
+    """Bad input; the message names the offending value."""
+
+
+class UserError(InputError):
+    """Bad input from a user (config, command line, files); the message names the value."""
+
+
+class ParamError(InputError):
+    """A parameter value that the model refuses; the message names field and value."""
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

@@ -19,6 +19,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from ..errors import ParamError  # defined with the other input errors; re-exported here
+
 # Field name -> (default, unit, description).  The order is the pytree leaf order.
 FIELDS: dict[str, tuple[Any, str, str]] = {
     # geometry (m) and mass (kg); defaults: the paper's Fig. 3 suitcase
@@ -57,8 +59,6 @@ FIELD_NAMES: tuple[str, ...] = tuple(FIELDS)
 OPTIONAL_NAN = ("J_axle", "J_length", "J_normal", "c")
 
 
-class ParamError(ValueError):
-    """A parameter value that the model refuses; the message names field and value."""
 
 
 def _is_concrete(x: Any) -> bool:

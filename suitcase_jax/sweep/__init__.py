@@ -4,7 +4,7 @@
     cfg = load_config("sweeps/quick.toml", ["axes.v.num=4"])
     result = run_sweep(cfg)
 
-The command-line front end is ``suitcase-jax run`` / ``suitcase-jax info`` (`sweep.cli`);
+The command-line front end is ``suitcase-jax run`` / ``suitcase-jax info`` (`suitcase_jax.cli.run`, `suitcase_jax.cli.info`);
 docs/sweeps.md is the reference for the config format, the file layout and resuming.
 """
 from __future__ import annotations

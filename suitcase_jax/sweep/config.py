@@ -348,6 +348,8 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
         out = sweep.get("out", f"results/{name}.h5")
         if not isinstance(out, str) or not out.strip():
             raise UserError(f"config: sweep.out = {out!r} must be a non-empty path string")
+    elif not str(out).strip():
+        raise UserError(f"output path {str(out)!r} is empty: give a file name")
     out_path = Path(out)
     if out_path.name.endswith(".partial"):
         raise UserError(f"config: output path {str(out_path)!r} must not end in .partial")

@@ -141,8 +141,10 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md."""
     from .. import batch
 
-    out = Path(cfg.out)
-    part = hdf5.partial_path(out)
+    from ..io.paths import check_output_path
+
+    out = check_output_path(cfg.out, "output", make_parents=True)
+    part = check_output_path(hdf5.partial_path(out), "partial output", make_parents=True)
     t0 = time.perf_counter()
 
     if resume and not part.exists() and out.exists():

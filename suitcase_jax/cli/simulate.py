@@ -4,9 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 
-from .errors import UserError, parse_assignments
+from ..errors import UserError, parse_assignments
 
 INITIAL = ("beta0", "omega0", "psi0", "chi0", "mode")
 
@@ -33,9 +32,8 @@ def _number(name, value):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from . import Params
-    from .model.params import FIELD_NAMES
-    from .simulation import simulate
+    from ..model.params import FIELD_NAMES, Params
+    from ..simulation import simulate
 
     values = parse_assignments(args.assignments)
     unknown = sorted(set(values) - set(FIELD_NAMES) - set(INITIAL))
@@ -51,9 +49,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 raise UserError(f"flight={v!r} must be true or false")
         else:
             values[k] = _number(k, v)
-    for path in (args.json, args.plot):
-        if path and os.path.dirname(path) and not os.path.isdir(os.path.dirname(path)):
-            raise UserError(f"output folder {os.path.dirname(path)!r} does not exist")
+    from ..io.paths import check_image_path, check_output_path
+
+    if args.json is not None:
+        check_output_path(args.json, "--json")
+    if args.plot is not None:
+        check_image_path(args.plot, "--plot")
     params = Params(**values)
     ic.setdefault("beta0", -0.2 if mode.upper() == "L" else (0.2 if mode.upper() == "R" else 0.0))
     res = simulate(params, mode=mode, record=bool(args.plot or args.events), **ic)
@@ -75,7 +76,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        from .plot import plot_history
+        from ..plot import plot_history
 
         t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
         fig = plot_history(res, title=f"{res.outcome}{t_out} — β0={ic['beta0']:g}, "

@@ -1,4 +1,4 @@
-"""The ``run`` and ``info`` sub-commands of ``suitcase-jax`` (registered by `register`)."""
+"""``suitcase-jax run``: a parameter sweep from a TOML config into an HDF5/netCDF file."""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +7,7 @@ import sys
 
 
 def register(subparsers) -> None:
-    """Add ``run`` and ``info`` to an argparse subparsers object."""
+    """Add ``run`` to an argparse subparsers object."""
     p = subparsers.add_parser(
         "run", help="run a parameter sweep from a TOML config into an HDF5/netCDF file",
         description="Run a basin-of-attraction sweep (see docs/sweeps.md).")
@@ -23,20 +23,13 @@ def register(subparsers) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
-    q = subparsers.add_parser("info", help="describe a sweep results file",
-                              description="Describe a sweep results file: axes, outcome counts, "
-                                          "provenance, and whether it is complete.")
-    q.add_argument("path", help="results file (.h5 or .h5.partial)")
-    q.set_defaults(func=cmd_info)
-
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .config import load_config
-    from .runner import EXIT_INTERRUPTED, format_summary, run_sweep
+    from ..errors import UserError
+    from ..sweep.config import load_config
+    from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
 
     if args.resume and args.force:
-        from ..errors import UserError
-
         raise UserError("--resume and --force exclude each other")
     cfg = load_config(args.config, args.overrides, out=args.out)
     res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet)
@@ -49,11 +42,4 @@ def cmd_run(args: argparse.Namespace) -> int:
             cmd += ["--set", o]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    return 0
-
-
-def cmd_info(args: argparse.Namespace) -> int:
-    from ..io.hdf5 import describe
-
-    print(describe(args.path))
     return 0

@@ -2,16 +2,12 @@
 
     suitcase-jax plot RESULTS.h5 [--x AXIS --y AXIS] [--sel NAME=VALUE ...] [--abs-y] -o FIG.png
 
-Exit status 0 on success; bad input raises `suitcase_jax.errors.UserError` (``main`` prints it and
-returns 2).
-`register(subparsers)` adds the sub-command to the package's argparse front end; the sub-command
-can also run on its own: ``python -m suitcase_jax.plot.cli plot RESULTS.h5 -o FIG.png``.
+Exit status 0 on success; bad input raises `suitcase_jax.errors.UserError` (`suitcase_jax.cli.main`
+prints it as one line and returns 2).
 """
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 
 from ..errors import UserError, parse_assignments
 
@@ -51,14 +47,14 @@ def run_plot(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .basin import plot_basin
-    from .data import open_results
+    from ..plot.basin import plot_basin
+    from ..plot.data import open_results
 
     if args.dpi <= 0:
         raise UserError(f"--dpi {args.dpi} must be positive")
-    out_dir = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(out_dir):
-        raise UserError(f"output folder {out_dir!r} does not exist (for -o {args.output!r})")
+    from ..io.paths import check_image_path
+
+    check_image_path(args.output, "-o")
     sel = parse_assignments(args.sel)
     abs_y = args.half if args.half else bool(args.abs_y)
     ds = open_results(args.results)
@@ -75,19 +71,3 @@ def run_plot(args: argparse.Namespace) -> int:
         ds.close()
     print(f"wrote {args.output}")
     return 0
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry point with only the ``plot`` sub-command."""
-    parser = argparse.ArgumentParser(prog="suitcase-jax")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except UserError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value: params.v=1.5, axes.v.num=8, sweep.tile_size=64,"
                         " or a bare parameter name (v=1.5, beta0=-0.2); repeatable")
+    p.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help="refuse a grid of more than N points (default: sweep.max_points, "
+                        "else 10^7)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -31,7 +34,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other")
-    cfg = load_config(args.config, args.overrides, out=args.out)
+    if args.max_points is not None and args.max_points < 1:
+        raise UserError(f"--max-points {args.max_points} must be a positive integer")
+    cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
     res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet)
     print(format_summary(res))
     if res.status == "interrupted":
@@ -40,6 +45,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             cmd += ["--out", args.out]
         for o in args.overrides:
             cmd += ["--set", o]
+        if args.max_points is not None:
+            cmd += ["--max-points", str(args.max_points)]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0

@@ -46,9 +46,13 @@ MODES = ("L", "R", "B")
 DEFAULT_TILE_SIZE = 4096
 DEFAULT_BATCH_SIZE = 1024
 DEFAULT_CHUNK_STEPS = 256
+# The largest grid run without being asked (sweep.max_points or `run --max-points`): 10^7 points
+# are ~2.5 days of the Fig. 9 map on 2 cores and a ~1 GB file; a typo (num = 10000000000) must
+# not hang in validation or die of memory.  Checked before any axis is built.
+DEFAULT_MAX_POINTS = 10_000_000
 
 SECTIONS = ("sweep", "params", "initial", "integration", "axes")
-SWEEP_KEYS = ("name", "mode", "out", "tile_size")
+SWEEP_KEYS = ("name", "mode", "out", "tile_size", "max_points")
 INTEGRATION_KEYS = INTEGRATION_FIELDS + ("batch_size", "chunk_steps")
 AXIS_KEYS = ("start", "stop", "num", "values")
 
@@ -137,10 +141,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 
 def load_config(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-                out: str | Path | None = None) -> SweepConfig:
+                out: str | Path | None = None, max_points: int | None = None) -> SweepConfig:
     """Read ``path``, apply ``--set`` overrides (``["params.v=1.5", ...]``) and resolve."""
     raw = read_toml(path)
-    return resolve_config(raw, overrides, default_name=Path(path).stem, out=out)
+    return resolve_config(raw, overrides, default_name=Path(path).stem, out=out,
+                          max_points=max_points)
 
 
 # --------------------------------------------------------------------------- overrides
@@ -282,7 +287,19 @@ def _param_value(key: str, name: str, x: Any) -> Any:
     return _number(key, x)
 
 
-def _parse_axis(name: str, spec: Any) -> Axis:
+def _fmt(v: Any) -> str:
+    return repr(bool(v)) if isinstance(v, (bool, np.bool_)) else f"{float(v):g}"
+
+
+def _no_duplicates(key: str, arr: np.ndarray, how: str) -> None:
+    _, first, counts = np.unique(arr, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        j = int(np.argmax(counts > 1))
+        raise UserError(f"config: {key} {how} the value {_fmt(arr[first[j]])} {counts[j]} times; "
+                        "an axis needs distinct values")
+
+
+def _parse_axis(name: str, spec: Any, max_points: int = DEFAULT_MAX_POINTS) -> Axis:
     key = f"axes.{name}"
     if name not in AXIS_NAMES:
         raise UserError(f"config: unknown axis {key}: not a parameter or initial condition; "
@@ -306,6 +323,7 @@ def _parse_axis(name: str, spec: Any) -> Axis:
         else:
             arr = np.asarray([_number(f"{key}.values[{i}]", v) for i, v in enumerate(vals)],
                              dtype=np.float64)
+        _no_duplicates(key, arr, "values = [...] lists")
         return Axis(name, arr, {"values": arr.tolist()})
     missing = [k for k in ("start", "stop", "num") if k not in spec]
     if missing:
@@ -316,13 +334,22 @@ def _parse_axis(name: str, spec: Any) -> Axis:
     start = _number(f"{key}.start", spec["start"])
     stop = _number(f"{key}.stop", spec["stop"])
     num = _int(f"{key}.num", spec["num"], 1)
+    if num > max_points:  # before numpy allocates it
+        raise UserError(f"config: {key}.num = {num} is more than the grid limit of {max_points} "
+                        "points; raise sweep.max_points (or run --max-points) if you mean it")
     arr = np.linspace(start, stop, num, dtype=np.float64)
+    _no_duplicates(key, arr, f"(start = {start:g}, stop = {stop:g}, num = {num}) gives")
     return Axis(name, arr, {"start": start, "stop": stop, "num": num})
 
 
 def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None = None, *,
-                   default_name: str = "sweep", out: str | Path | None = None) -> SweepConfig:
-    """Validate a parsed TOML dict (plus overrides) and return the resolved `SweepConfig`."""
+                   default_name: str = "sweep", out: str | Path | None = None,
+                   max_points: int | None = None) -> SweepConfig:
+    """Validate a parsed TOML dict (plus overrides) and return the resolved `SweepConfig`.
+
+    ``max_points`` (default: the config's sweep.max_points, else DEFAULT_MAX_POINTS) bounds the
+    grid; it is not part of the recorded config (it does not change the results).
+    """
     if not isinstance(raw, dict):
         raise UserError("config: top level must be a table")
     raw = apply_overrides(raw, overrides)
@@ -354,6 +381,8 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     if out_path.name.endswith(".partial"):
         raise UserError(f"config: output path {str(out_path)!r} must not end in .partial")
     tile_size = _int("sweep.tile_size", sweep.get("tile_size", DEFAULT_TILE_SIZE), 1)
+    if max_points is None:
+        max_points = _int("sweep.max_points", sweep.get("max_points", DEFAULT_MAX_POINTS), 1)
 
     for k in params_t:
         if k in INTEGRATION_FIELDS:
@@ -370,8 +399,16 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
 
     # axes (table order = dimension order)
     axes: list[Axis] = []
+    n_points = 1
     for axname, spec in axes_t.items():
-        axes.append(_parse_axis(axname, spec))
+        axes.append(_parse_axis(axname, spec, max_points))
+        n_points *= axes[-1].size  # a Python int: no overflow
+        if n_points > max_points:
+            shape = " x ".join(str(a.size) for a in axes)
+            raise UserError(f"config: the grid has {n_points} points ({shape}"
+                            f"{' x ...' if len(axes) < len(axes_t) else ''}), more than the limit "
+                            f"of {max_points}; raise sweep.max_points (or run --max-points) if "
+                            "you mean it")
     if not axes:
         raise UserError("config: no [axes.NAME] table: a sweep needs at least one axis")
     axis_set = {a.name for a in axes}
@@ -420,17 +457,28 @@ def _validate_grid(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> None:
         try:
             tile_inputs(cfg, t)
         except ParamError as exc:
-            raise UserError(f"config: {_param_hint(exc, cfg, given)}") from None
+            raise UserError(f"config: {_param_hint(exc, cfg, given, t)}") from None
 
 
-def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> str:
-    msg = str(exc)
-    for n, (key, _) in given.items():
-        if f" {n}=" in msg:
-            return f"{msg} (from {key})"
-    for a in cfg.axes:
-        if f" {a.name}=" in msg:
-            return f"{msg} (from axes.{a.name})"
+def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]],
+                t: int) -> str:
+    """The refusal with the grid point that caused it: the swept values at the first bad point
+    of tile t (a fixed value such as params.h can only be wrong together with an axis value)."""
+    from .grid import point_values, tile_range
+
+    msg = " ".join(str(exc).split())
+    a, b = tile_range(cfg, t)
+    for i in range(a, b):  # only on the error path: find the first bad point of the tile
+        pts = point_values(cfg, i, i + 1)
+        fields = {**cfg.fixed, **{k: v[0].item() for k, v in pts.items() if k in FIELDS}}
+        try:
+            Params(**fields)
+        except ParamError as e:
+            msg = " ".join(str(e).split())
+            swept = [f"axes.{k} = {_fmt(v[0])}" for k, v in pts.items() if k in FIELDS]
+            fixed = [key for n, (key, _) in given.items() if f" {n}=" in f" {msg}"]
+            where = f" (from {fixed[0]})" if fixed else ""
+            return f"{msg}{where} at the grid point {', '.join(swept)}" if swept else msg + where
     return msg
 
 

@@ -73,3 +73,42 @@ def test_defaults_and_derived_match_model_md():
     from suitcase_jax.model.states import b_forces
     N = b_forces(Params(), fig3, 0.0)[0]
     assert float(N[0] + N[1]) == pytest.approx(50.4, abs=0.05)
+
+
+def test_contact_rate_m_eff_is_derives():
+    """The NumPy m_eff of the resolution check is `derive`'s m_eff (same formula, components)."""
+    from suitcase_jax.model.derived import contact_rate
+
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        p = Params(l=rng.uniform(0.6, 1.2), h=rng.uniform(0.2, 0.55), b=rng.uniform(0.1, 0.3),
+                   e=rng.uniform(0.1, 0.5), f=rng.uniform(0.0, 0.2), m=rng.uniform(2, 10),
+                   k=rng.uniform(1e4, 1e5))
+        m_eff, omega, rate = contact_rate(*(getattr(p, n) for n in (
+            "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal", "k", "zeta", "c")))
+        assert float(m_eff) == pytest.approx(float(derive(p).m_eff), rel=1e-12)
+        assert float(rate) == pytest.approx(float(omega)) == pytest.approx(
+            np.sqrt(p.k / float(m_eff)))
+
+
+@pytest.mark.parametrize("kw", [dict(k=1e10), dict(m=1e-6), dict(dt=1.0), dict(dt=5.0),
+                                dict(k=1e15), dict(c=1e8)])
+def test_step_must_resolve_the_contact(kw):
+    """dt * sqrt(k/m_eff) (or the overdamped rate) above 1 is refused, naming k, m_eff, dt."""
+    with pytest.raises(ParamError) as info:
+        Params(**kw)
+    msg = str(info.value)
+    assert "dt=" in msg and "k=" in msg and "m_eff=" in msg and "resolve" in msg
+    if "c" in kw:
+        assert "c=1e+08" in msg
+    if "dt" not in kw:
+        Params(**kw, dt=1e-8, t_end=1e-6)  # a fine enough step passes
+
+
+def test_errors_on_arrays_give_the_index_and_text_names_the_field():
+    with pytest.raises(ParamError, match=r"m=-2 \(element 1 of an array of shape \(3,\)\)"):
+        Params(m=np.array([1.0, -2.0, 3.0]))
+    with pytest.raises(ParamError, match=r"dt=0.001 \(element 1 .*k=1e\+10"):
+        Params(k=np.array([2e4, 1e10]))
+    with pytest.raises(ParamError, match=r"v='abc'"):
+        Params(v="abc")

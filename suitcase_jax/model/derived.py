@@ -59,3 +59,43 @@ def derive(p: Params) -> Derived:
     c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
     gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
     return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, jnp.linalg.inv(I_A), m_eff, c, gvec)
+
+
+# --------------------------------------------------------------------------- step resolution
+# RK4 is stable for |lambda dt| up to 2.78 (negative real axis) / 2.83 (imaginary axis); at
+# |lambda dt| = 1 it still takes 2 pi steps per contact period and loses 0.6 % of a free
+# oscillation's amplitude per step.  `Params` refuses a step beyond this (docs/numerics.md).
+DT_RATE_MAX = 1.0
+
+
+def contact_rate(l, h, b, e, f, m, J_axle, J_length, J_normal, k, zeta, c):
+    """(m_eff, omega, rate) of the contact element, in NumPy, elementwise (broadcasting).
+
+    m_eff is `derive`'s effective vertical mass of the free wheel in state L (the same formula,
+    written out in components: a_L . I_A . a_L / (a_L x rho_R)_z^2), omega = sqrt(k / m_eff),
+    and rate the fastest decay/oscillation rate |lambda| of m_eff z'' + c z' + k z = 0: omega
+    while underdamped, omega (zeta_c + sqrt(zeta_c^2 - 1)) when overdamped (zeta_c = c / (2
+    sqrt(k m_eff)), c as `derive` uses it).  The step must resolve it: dt * rate <= DT_RATE_MAX.
+    """
+    import numpy as np
+
+    l, h, b, e, f, m, k, zeta, c = (np.asarray(x, dtype=float)
+                                    for x in (l, h, b, e, f, m, k, zeta, c))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        box = box_inertia(l, b, f, m)
+        J = [np.where(np.isnan(np.asarray(g, dtype=float)), bx, g)
+             for g, bx in zip((J_axle, J_length, J_normal), box)]
+        d = np.sqrt(l**2 - h**2)
+        L = np.sqrt(d**2 + b**2 + h**2)                 # |rho_L|; a_L = (d, -b, h) / L
+        rcx = -d + (e * d - f * h) / l                  # rho_C = rho_W + e u + f n, y = 0
+        rcz = -h + (e * h + f * d) / l
+        a_rc = (d * rcx + h * rcz) / L
+        # a_L in the principal frame (e_y, u, n): (-b / L, (d^2 + h^2) / (L l), 0)
+        aIa = (J[0] * (b / L) ** 2 + J[1] * ((d**2 + h**2) / (L * l)) ** 2
+               + m * (rcx**2 + rcz**2 - a_rc**2))
+        m_eff = aIa / (2 * b * d / L) ** 2
+        omega = np.sqrt(k / m_eff)
+        c_used = np.where(np.isnan(c), 2 * zeta * np.sqrt(k * m_eff), c)
+        zc = c_used / (2 * np.sqrt(k * m_eff))
+        rate = np.where(zc > 1, omega * (zc + np.sqrt(np.maximum(zc**2 - 1, 0.0))), omega)
+    return m_eff, omega, rate

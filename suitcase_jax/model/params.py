@@ -65,11 +65,34 @@ def _is_concrete(x: Any) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def _first_index(bad: np.ndarray) -> tuple[int, ...] | None:
+    """Index of the first True of `bad` (None for a 0-d array)."""
+    bad = np.asarray(bad)
+    return None if bad.ndim == 0 else tuple(int(i[0]) for i in np.nonzero(bad))
+
+
+def _at(index: tuple[int, ...] | None, shape: tuple[int, ...]) -> str:
+    if index is None:
+        return ""
+    where = index[0] if len(index) == 1 else index
+    return f" (element {where} of an array of shape {shape})"
+
+
 def _first_bad(name: str, value: Any, bad: np.ndarray, rule: str) -> None:
     if np.any(bad):
         arr = np.asarray(value, dtype=float)
-        shown = arr if arr.ndim == 0 else arr[np.nonzero(np.broadcast_to(bad, arr.shape))[0][0]]
-        raise ParamError(f"invalid parameter {name}={float(shown):g}: {rule}")
+        bad = np.broadcast_to(bad, np.broadcast_shapes(np.shape(bad), arr.shape))
+        i = _first_index(bad)
+        shown = np.broadcast_to(arr, bad.shape)[i] if i is not None else arr
+        raise ParamError(f"invalid parameter {name}={float(shown):g}{_at(i, bad.shape)}: {rule}")
+
+
+def _as_float(name: str, value: Any) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParamError(f"invalid parameter {name}={value!r}: must be a number (or an array "
+                         "of numbers)") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,7 +177,7 @@ jax.tree_util.register_pytree_node(Params, _flatten, _unflatten)
 
 def validate(p: Params) -> None:
     """Raise `ParamError` naming the first offending field/value (arrays checked elementwise)."""
-    a = {n: np.asarray(getattr(p, n), dtype=float) for n in FIELD_NAMES}
+    a = {n: _as_float(n, getattr(p, n)) for n in FIELD_NAMES}
     for n, x in a.items():
         if n in OPTIONAL_NAN:
             continue
@@ -183,3 +206,35 @@ def validate(p: Params) -> None:
         others = J[(i + 1) % 3] + J[(i + 2) % 3]
         _first_bad(n, J[i], J[i] > others * (1 + 1e-12),
                    "principal moments must satisfy the triangle inequality")
+    _check_resolution(a)
+
+
+def _check_resolution(a: dict[str, np.ndarray]) -> None:
+    """The step must resolve the contact oscillation: dt * rate <= DT_RATE_MAX (derived.py).
+
+    A step that cannot gives labels to an unresolved integration (a wheel centimetres in the
+    ground under 10^9 N, reported as jackknifed), so it is refused, naming k, m_eff and dt.
+    """
+    from .derived import DT_RATE_MAX, contact_rate
+
+    m_eff, omega, rate = contact_rate(*(a[n] for n in ("l", "h", "b", "e", "f", "m", "J_axle",
+                                                       "J_length", "J_normal", "k", "zeta",
+                                                       "c")))
+    dt = a["dt"]
+    prod = dt * rate
+    bad = ~(prod <= DT_RATE_MAX)  # NaN (a degenerate geometry) counts as unresolved too
+    if not np.any(bad):
+        return
+    shape = np.broadcast_shapes(*(np.shape(x) for x in (prod, dt, m_eff, a["k"], a["c"])))
+    bad = np.broadcast_to(bad, shape)
+    i = _first_index(bad)
+    pick = lambda x: float(np.broadcast_to(x, shape)[i] if i is not None else x)  # noqa: E731
+    k, me, om, r, d = pick(a["k"]), pick(m_eff), pick(omega), pick(rate), pick(dt)
+    what = (f"dt * omega = {d * r:.3g} > {DT_RATE_MAX:g} with omega = sqrt(k/m_eff) = "
+            f"{om:.4g} rad/s (k={k:g} N/m, m_eff={me:.4g} kg)") if r <= om * (1 + 1e-12) else (
+        f"dt * rate = {d * r:.3g} > {DT_RATE_MAX:g} with the overdamped contact's fastest rate "
+        f"{r:.4g} 1/s (c={pick(a['c']):g} N s/m, k={k:g} N/m, m_eff={me:.4g} kg, omega = "
+        f"sqrt(k/m_eff) = {om:.4g} rad/s)")
+    raise ParamError(f"invalid parameter dt={d:g}{_at(i, shape)}: the step does not resolve the "
+                     f"contact oscillation: {what}; use dt <= {DT_RATE_MAX / r:.3g} s or a "
+                     "softer contact")

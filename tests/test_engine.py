@@ -158,3 +158,22 @@ def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
     assert int(d2.mode) == STATE_N
     np.testing.assert_allclose(np.asarray(x2), np.asarray(to_N(ev.Q, ev.omega)), atol=1e-15)
     assert float(x2[0]) == pytest.approx(psi) and abs(float(x2[1])) < 1e-15
+
+
+def test_step_cap_gives_unresolved_not_undecided():
+    """A lane stopped by the step cap before t_end is `unresolved` (its own label), with the
+    time it had reached; a lane that reaches t_end stays `undecided`.  Lane 0 starts with its
+    step counter 2 short of the cap (STEP_CAP * t_end / dt), as a lane that stalled would."""
+    from suitcase_jax.integrate.stepper import STEP_CAP
+    from suitcase_jax.outcomes import OUTCOMES
+
+    P = sj.Params(**FIG9, t_end=0.05)
+    consts, rows = batch.prepare_rows(P, "L", np.array([-0.2, -0.1]), 0.0, psi0=0.0,
+                                      batch_size=8)
+    col = batch.lane_columns()
+    cap = STEP_CAP * float(P.t_end) / float(P.dt)
+    rows[0, col["n_steps"]] = cap - 2
+    res = batch.results_from_rows(batch.run_rows(consts, rows, batch_size=8, chunk_steps=256))
+    assert OUTCOMES[res["outcome"][0]] == "unresolved"
+    assert 2 * float(P.dt) - 1e-12 <= res["t_outcome"][0] <= 3 * float(P.dt) + 1e-12
+    assert OUTCOMES[res["outcome"][1]] == "undecided" and np.isnan(res["t_outcome"][1])

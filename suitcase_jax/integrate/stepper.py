@@ -23,13 +23,13 @@ import jax
 import jax.numpy as jnp
 
 from ..model.states import b_forces, evaluate, pose
-from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED
+from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED, UNRESOLVED
 from .events import N_GUARDS, ROLLING, Disc, guards, ground_force, observe, transition
 from .rk4 import hermite, rk4
 
 LOCATE_ITERATIONS = 10
 SUBSTEPS = 1        # events located per step: a step that meets an event ends there
-STEP_CAP = 3        # a lane is undecided after STEP_CAP * t_end / dt steps whatever its t
+STEP_CAP = 3        # a lane is unresolved after STEP_CAP * t_end / dt steps short of t_end
 STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
 
 
@@ -195,9 +195,10 @@ def step(p, der, c: Carry):
     stable = in_B & (_stable_in_B(p, der, chi) | (jnp.abs(chi) <= p.psi_stable))
     nonfinite = ~jnp.all(jnp.isfinite(x3))
     n_steps = c.n_steps + 1
-    late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
-    status = jnp.select([d2.status != RUNNING, nonfinite, stable, late],
-                        [d2.status, NONFINITE, STABLE, UNDECIDED], RUNNING)
+    reached = t2 >= p.t_end - 1e-9 * dt
+    capped = n_steps >= STEP_CAP * p.t_end / dt   # stopped before t_end: no physical label
+    status = jnp.select([d2.status != RUNNING, nonfinite, stable, reached, capped],
+                        [d2.status, NONFINITE, STABLE, UNDECIDED, UNRESOLVED], RUNNING)
     t_out = jnp.where((d2.status == RUNNING) & (status != RUNNING),
                       jnp.where(status == UNDECIDED, jnp.nan, t2), d2.t_out)
     d2 = d2._replace(status=status.astype(jnp.int32), t_out=t_out)

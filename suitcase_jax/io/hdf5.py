@@ -206,11 +206,14 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
 
     try:
         f = h5py.File(path, "r+")
-    except OSError as exc:
-        raise UserError(f"cannot open {str(path)!r} to resume: {exc}") from None
+    except OSError as exc:  # e.g. killed while the file was being created
+        raise UserError(f"cannot open {str(path)!r} to resume: {exc}; it cannot be resumed: "
+                        "rerun with --force to start over") from None
     try:
-        if f.attrs.get("file_format") != FILE_FORMAT:
-            raise UserError(f"{str(path)!r} is not a suitcase_jax sweep file")
+        if f.attrs.get("file_format") != FILE_FORMAT or "done" not in f:
+            raise UserError(f"cannot resume {str(path)!r}: it is not a complete suitcase_jax "
+                            "sweep file (was the run killed while creating it?); rerun with "
+                            "--force to start over")
         old = str(f.attrs.get("config_sha256", ""))
         if old != cfg.sha256:
             raise UserError(

@@ -25,7 +25,7 @@ OUTCOME_COLORS: dict[str, str] = {
     "chatter": "#b2abd2",          # lavender: three-state variant switched L <-> R too often
     "unresolved": "#4d4d4d",       # dark grey: the integrator could not resolve the lane
 }
-#: colour of cells not computed yet (fill value -1 of a partial file, or NaN after decoding)
+#: colour of cells not computed yet (any code < 0: the files' fill value -127, or NaN decoded)
 FILL_COLOR: str = "#ffffff"
 FILL_NAME: str = "not computed"
 #: colour of any code that the file's flag table does not name

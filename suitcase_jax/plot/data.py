@@ -2,8 +2,9 @@
 
 Conventions of a results file (the sweep layer writes them): one dimension per sweep axis with a
 1-D coordinate variable carrying ``units``/``long_name``; the variable ``outcome`` holds int8
-codes with ``flag_values``/``flag_meanings``; -1 (or NaN, once xarray has decoded a
-``_FillValue``) marks cells not computed yet.
+codes with ``flag_values``/``flag_meanings``; a negative code marks cells not computed yet (the
+files hold the netCDF int8 fill value -127 there; a NaN, should a reader have decoded a
+``_FillValue``, becomes -1 in `outcome_codes`).  The plots treat every code < 0 alike.
 """
 from __future__ import annotations
 
@@ -155,7 +156,8 @@ def coord_values(da, name: str) -> np.ndarray:
 
 
 def outcome_codes(da) -> np.ndarray:
-    """Integer codes of an outcome DataArray; NaN (decoded fill) becomes -1."""
+    """Integer codes of an outcome DataArray; the fill (-127 in files) stays negative, a NaN
+    (decoded fill) becomes -1."""
     a = np.asarray(da.values)
     if a.dtype.kind == "f":
         return np.where(np.isfinite(a), a, -1).astype(np.int64)

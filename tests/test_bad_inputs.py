@@ -1,0 +1,284 @@
+"""Bad input, table-driven, across `simulate`, `run`, `info`, `plot` and the API (issue 8).
+
+Every case must: give exit status 2 with exactly one line ``error: ...`` on stderr that names the
+offending value (the API: an `InputError` whose one-line message names it), write nothing, and
+leave every existing file untouched.  Each case is refused before anything is compiled: the
+engine's program builders are replaced by a tripwire, so the table runs in seconds.
+"""
+from __future__ import annotations
+
+import os
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import suitcase_jax as sj
+from suitcase_jax import batch
+from suitcase_jax.cli import main
+from suitcase_jax.errors import InputError
+from suitcase_jax.io import hdf5
+from suitcase_jax.outcomes import STATES
+from suitcase_jax.sweep import resolve_config, run_sweep
+
+GOOD = """
+[sweep]
+name = "good"
+out = "existing.h5"
+tile_size = 4
+[initial]
+omega0 = 0.0
+[integration]
+t_end = 1.0
+batch_size = 4
+[axes.v]
+values = [0.5, 1.0, 2.0]
+[axes.beta0]
+values = [-0.3, -0.2]
+"""
+
+
+class Compiled(BaseException):
+    """The tripwire: a bad input got as far as the engine."""
+
+
+def _tripwire(*a, **k):
+    raise Compiled("reached the engine's compiled programs")
+
+
+def _fake_results(n: int) -> dict:
+    z = np.zeros(n)
+    return {"outcome": np.zeros(n, np.int8), "overturn_side": np.zeros(n, np.int8),
+            "t_outcome": z + 1, "impacts_L": np.zeros(n, np.int32),
+            "impacts_R": np.zeros(n, np.int32), "liftoffs": np.zeros(n, np.int32),
+            "captures": np.zeros(n, np.int32), "energy_jumps": z, "max_roll": z,
+            "max_heading": z, "time_in_state": np.zeros((n, len(STATES))),
+            "final_state": np.ones(n, np.int8)}
+
+
+def write_results(path: Path) -> None:
+    """A complete results file written without the engine (fake tile results)."""
+    cfg = resolve_config(__import__("tomllib").loads(GOOD), out=path)
+    f = hdf5.create(hdf5.partial_path(path), cfg, {})
+    with f:
+        for t in range(cfg.n_tiles):
+            a, b = t * cfg.tile_size, min((t + 1) * cfg.tile_size, cfg.n_points)
+            hdf5.write_tile(f, t, a, b, _fake_results(b - a))
+    os.replace(hdf5.partial_path(path), path)
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    """A folder with a good config, a results file, an existing output, a regular file, a
+    folder, a text file, an HDF5 file that is no sweep, and a half-created .partial."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(batch, "init_program", _tripwire)
+    monkeypatch.setattr(batch, "chunk_program", _tripwire)
+    Path("good.toml").write_text(textwrap.dedent(GOOD))
+    write_results(tmp_path / "results.h5")
+    Path("existing.h5").write_bytes(b"an earlier result")
+    Path("afile").write_text("a regular file")
+    Path("adir").mkdir()
+    Path("notes.txt").write_text("not HDF5")
+    with h5py.File("other.h5", "w") as f:
+        f["x"] = np.arange(3)
+    Path("half.h5.partial").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)  # killed at creation
+    return tmp_path
+
+
+def snapshot(root: Path) -> dict:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        st = p.stat()
+        out[str(p.relative_to(root))] = (p.is_dir(), None if p.is_dir() else p.read_bytes(),
+                                         st.st_mtime_ns)
+    return out
+
+
+def cfg_file(text: str, name: str = "bad.toml") -> str:
+    Path(name).write_text(textwrap.dedent(text))
+    return name
+
+
+BASE_AXES = "[initial]\nbeta0 = -0.2\n[integration]\nt_end = 1.0\n"
+
+# (id, argv (a list, or a function of the work folder returning one), words the message names)
+CLI_CASES = [
+    # ---- simulate
+    ("sim-text-number", ["simulate", "--set", "v=abc"], ["v=", "abc"]),
+    ("sim-nan-initial", ["simulate", "--set", "beta0=nan"], ["beta0", "nan"]),
+    ("sim-unknown-name", ["simulate", "--set", "vee=1"], ["vee"]),
+    ("sim-no-equals", ["simulate", "--set", "v"], ["'v'", "NAME=VALUE"]),
+    ("sim-mode-X", ["simulate", "--set", "mode=X"], ["'X'"]),
+    ("sim-mode-N", ["simulate", "--set", "mode=N"], ["'N'"]),
+    ("sim-negative-speed", ["simulate", "--set", "v=-1"], ["v=-1"]),
+    ("sim-h-above-l", ["simulate", "--set", "h=0.7"], ["h=0.7"]),
+    ("sim-stiff-contact", ["simulate", "--set", "k=1e10"], ["k=1e+10", "m_eff=", "dt=0.001"]),
+    ("sim-tiny-mass", ["simulate", "--set", "m=1e-6"], ["m_eff=", "dt=0.001"]),
+    ("sim-huge-step", ["simulate", "--set", "dt=5"], ["dt=5"]),
+    ("sim-overdamped", ["simulate", "--set", "c=1e8"], ["c=1e+08", "dt=0.001"]),
+    ("sim-both-angles", ["simulate", "--set", "psi0=0.1", "--set", "chi0=0.1"], ["psi0", "chi0"]),
+    ("sim-flight-number", ["simulate", "--set", "flight=2"], ["flight=2"]),
+    ("sim-json-dir", ["simulate", "--json", "adir"], ["'adir'", "directory"]),
+    ("sim-json-under-file", ["simulate", "--json", "afile/x.json"], ["'afile'", "a file"]),
+    ("sim-json-empty", ["simulate", "--json", ""], ["''", "empty"]),
+    ("sim-json-no-folder", ["simulate", "--json", "nowhere/x.json"], ["'nowhere'"]),
+    ("sim-json-unwritable", ["simulate", "--json", "/proc/x.json"], ["'/proc'"]),
+    ("sim-plot-type", ["simulate", "--plot", "fig.xyz"], ["'xyz'"]),
+    # ---- run
+    ("run-missing-config", ["run", "nope.toml"], ["'nope.toml'"]),
+    ("run-not-toml", ["run", "notes.txt"], ["'notes.txt'", "TOML"]),
+    ("run-unknown-section", lambda: ["run", cfg_file(BASE_AXES + "[axs.v]\nvalues=[1]\n")],
+     ["'axs'"]),
+    ("run-num-float", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
+                                               "num=1e10\n")], ["axes.v.num", "10000000000.0", "integer"]),
+    ("run-num-huge", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
+                                              "num=10000000000\n")],
+     ["10000000000", "limit", "10000000"]),
+    ("run-grid-huge", lambda: ["run", cfg_file(
+        BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\nnum=1000000\n"
+        "[axes.e]\nstart=0.1\nstop=0.3\nnum=1000000\n")], ["1000000000000", "limit"]),
+    ("run-max-points", ["run", "good.toml", "--max-points", "5"], ["6 points", "5"]),
+    ("run-max-points-zero", ["run", "good.toml", "--max-points", "0"], ["--max-points 0"]),
+    ("run-duplicate-values", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\n"
+                                                      "values=[1.0, 2.0, 1.0]\n")],
+     ["axes.v", "value 1 2 times"]),
+    ("run-duplicate-linspace", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=1\nstop=1\n"
+                                                        "num=3\n")], ["axes.v", "3 times"]),
+    ("run-out-dir", ["run", "good.toml", "--out", "adir", "--force"], ["'adir'", "directory"]),
+    ("run-out-empty", ["run", "good.toml", "--out", ""], ["''", "empty"]),
+    ("run-out-under-file", ["run", "good.toml", "--out", "afile/r.h5"], ["'afile'", "a file"]),
+    ("run-out-unwritable", ["run", "good.toml", "--out", "/proc/r.h5"], ["'/proc'"]),
+    ("run-out-partial-name", ["run", "good.toml", "--out", "r.h5.partial"], ["'r.h5.partial'"]),
+    ("run-exists", ["run", "good.toml"], ["'existing.h5'", "--force"]),
+    ("run-resume-half-created", ["run", "good.toml", "--out", "half.h5", "--resume"],
+     ["'half.h5.partial'", "--force"]),
+    ("run-resume-and-force", ["run", "good.toml", "--resume", "--force"], ["--resume", "--force"]),
+    ("run-bad-grid-point", lambda: ["run", cfg_file(BASE_AXES + "[params]\nh = 0.553\n"
+                                                    "[axes.l]\nvalues = [0.6, 0.5]\n")],
+     ["h=0.553", "axes.l = 0.5"]),
+    ("run-tile-size-zero", ["run", "good.toml", "--set", "sweep.tile_size=0"],
+     ["sweep.tile_size", "0"]),
+    ("run-mode-N", ["run", "good.toml", "--set", "sweep.mode='N'"], ["'N'"]),
+    ("run-stiff-contact", ["run", "good.toml", "--out", "new.h5", "--set", "k=1e10"],
+     ["k=1e+10", "m_eff="]),
+    ("run-huge-step", ["run", "good.toml", "--out", "new.h5", "--set", "dt=1.0"], ["dt=1"]),
+    ("run-unknown-override", ["run", "good.toml", "--set", "vee=1"], ["'vee'"]),
+    ("run-text-param", ["run", "good.toml", "--set", "params.m='heavy'"], ["params.m", "heavy"]),
+    # ---- info
+    ("info-missing", ["info", "nope.h5"], ["'nope.h5'"]),
+    ("info-not-hdf5", ["info", "notes.txt"], ["'notes.txt'"]),
+    ("info-not-a-sweep", ["info", "other.h5"], ["'other.h5'"]),
+    ("info-half-created", ["info", "half.h5.partial"], ["'half.h5.partial'"]),
+    # ---- plot
+    ("plot-missing", ["plot", "nope.h5", "-o", "f.png"], ["'nope.h5'"]),
+    ("plot-not-a-sweep", ["plot", "notes.txt", "-o", "f.png"], ["'notes.txt'"]),
+    ("plot-out-dir", ["plot", "results.h5", "-o", "adir"], ["'adir'", "directory"]),
+    ("plot-out-under-file", ["plot", "results.h5", "-o", "afile/f.png"], ["'afile'"]),
+    ("plot-out-type", ["plot", "results.h5", "-o", "f.xyz"], ["'xyz'"]),
+    ("plot-bad-axis", ["plot", "results.h5", "--x", "nope", "-o", "f.png"], ["'nope'"]),
+    ("plot-value-not-on-axis", ["plot", "results.h5", "--x", "v", "--y", "beta0",
+                                "--sel", "e=0.2", "-o", "f.png"], ["'e'"]),
+    ("plot-dpi", ["plot", "results.h5", "--dpi", "0", "-o", "f.png"], ["--dpi 0"]),
+    ("plot-bad-var", ["plot", "results.h5", "--var", "nope", "-o", "f.png"], ["'nope'"]),
+]
+
+
+@pytest.mark.parametrize("argv,words", [c[1:] for c in CLI_CASES], ids=[c[0] for c in CLI_CASES])
+def test_cli_bad_input(work, capsys, argv, words):
+    if callable(argv):
+        argv = argv()
+    before = snapshot(work)
+    capsys.readouterr()
+    rc = main(list(argv) + (["--quiet"] if argv[0] == "run" else []))
+    cap = capsys.readouterr()
+    assert rc == 2, (rc, cap.err)
+    lines = cap.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), cap.err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert snapshot(work) == before  # nothing written, nothing touched
+
+
+API_CASES = [
+    ("params-text", lambda: sj.Params(v="abc"), ["v='abc'"]),
+    ("params-array-index", lambda: sj.Params(m=np.array([1.0, -2.0, 3.0])), ["m=-2", "element 1"]),
+    ("params-dt-resolution", lambda: sj.Params(k=np.array([2e4, 1e10])),
+     ["dt=0.001", "element 1", "k=1e+10", "m_eff="]),
+    ("params-unknown-replace", lambda: sj.Params().replace(vee=1), ["'vee'"]),
+    ("run-batch-nan-index", lambda: sj.run_batch(sj.Params(), np.array([-0.2, np.nan]), 0.0, 0.0),
+     ["beta0=nan", "index 1"]),
+    ("run-batch-mode", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0, mode="N"), ["'N'"]),
+    ("simulate-mode", lambda: sj.simulate(sj.Params(), mode="X"), ["'X'"]),
+    ("simulate-array", lambda: sj.simulate(sj.Params(v=np.array([1.0, 2.0]))), ["v"]),
+    ("resolve-config", lambda: resolve_config({"axes": {"v": {"values": []}}}), ["axes.v"]),
+    ("run-sweep-out-dir", lambda: run_sweep(resolve_config(
+        __import__("tomllib").loads(GOOD), out="adir"), progress=False), ["'adir'", "directory"]),
+]
+
+
+@pytest.mark.parametrize("call,words", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
+def test_api_bad_input(work, call, words):
+    before = snapshot(work)
+    with pytest.raises(InputError) as info:
+        call()
+    msg = str(info.value)
+    assert "\n" not in msg.strip(), msg
+    for w in words:
+        assert w in msg, (w, msg)
+    assert snapshot(work) == before
+
+
+def test_table_size():
+    """Issue 8 asks for at least 30 kinds over the four sub-commands and the API."""
+    kinds = {c[0] for c in CLI_CASES} | {c[0] for c in API_CASES}
+    assert len(kinds) >= 30
+    assert {c[0].split("-")[0] for c in CLI_CASES} == {"sim", "run", "info", "plot"}
+
+
+def test_bug_is_a_traceback_not_an_input_error(work, monkeypatch, capsys):
+    """Anything that is not an input error keeps its traceback (exit 1 from the entry point):
+    `main` lets it through instead of turning it into a one-line `error:`."""
+    from suitcase_jax.cli import info
+
+    def broken(path):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(hdf5, "describe", broken)
+    with pytest.raises(ValueError, match="internal bug"):
+        main(["info", "results.h5"])
+    assert "error:" not in capsys.readouterr().err
+    assert info  # the sub-command module
+
+
+def test_ctrl_c_and_broken_pipe(work, monkeypatch, capsys):
+    """Ctrl-C outside the sweep loop: one line, 130.  A closed stdout: quiet, 141."""
+    def interrupted(path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hdf5, "describe", interrupted)
+    assert main(["info", "results.h5"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "interrupted"
+
+    def pipe(path):
+        raise BrokenPipeError
+
+    monkeypatch.setattr(hdf5, "describe", pipe)
+    assert main(["info", "results.h5"]) == 141
+    assert capsys.readouterr().err == ""
+
+
+def test_closed_stdout_is_a_quiet_exit(work):
+    """`suitcase-jax info F | head` with the reader gone: no traceback, status 141."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SUITCASE_JAX_NO_CACHE": "1"}
+    p = subprocess.Popen([sys.executable, "-m", "suitcase_jax.cli", "info", "results.h5"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=work, env=env)
+    p.stdout.close()  # before the child has written anything (it is still importing)
+    err = p.stderr.read()
+    assert p.wait() == 141 and err == b"", err.decode()

@@ -321,3 +321,52 @@ def test_sweep_equals_simulate(tmp_path):
                 ref = tis[s] if isinstance(tis, dict) else np.asarray(tis)[s_i]
                 assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-12), \
                     (where, s)
+
+
+def test_no_tracing_after_the_first_tile(tmp_path, monkeypatch):
+    """Per-tile work is compiled once: after the first tile of a real sweep, no tile traces or
+    compiles anything (issue 8: a new un-jitted vmap per tile grew memory by ~2.5 MB a tile
+    and cost ~1 s each).  Same batch shape as test_sweep_equals_simulate (8 lanes)."""
+    import jax.monitoring
+
+    from suitcase_jax.io import hdf5
+
+    events = []
+    tiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda name, *a, **k: events.append((len(tiles), name)))
+    write = hdf5.write_tile
+
+    def spy(*a, **k):
+        write(*a, **k)
+        tiles.append(1)
+
+    monkeypatch.setattr(hdf5, "write_tile", spy)
+    text = """
+    [sweep]
+    name = "nt"
+    tile_size = 3
+    [params]
+    e = 0.135
+    f = 0.06
+    m = 7.2
+    [initial]
+    psi0 = 0.0
+    [integration]
+    t_end = 0.05
+    batch_size = 8
+    [axes.v]
+    values = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+    [axes.beta0]
+    values = [-0.05, -0.35]
+    """
+    p = tmp_path / "nt.toml"
+    p.write_text(textwrap.dedent(text))
+    res = run_sweep(load_config(p, out=tmp_path / "nt.h5"), progress=False)
+    assert res.status == "complete" and len(tiles) == 4
+    later = [name for k, name in events if k >= 1 and "compile" in name]
+    assert later == [], later
+    import jax
+
+    jax.jit(lambda x: x * 3 + 1)(1.0)  # the listener sees a trace when there is one
+    assert any("jaxpr_trace" in name for _, name in events[-5:])

@@ -14,7 +14,8 @@ from suitcase_jax.outcomes import STATES
 from suitcase_jax.plot import (add_d0_axis, history_axes, outcome_color, plot_comparison,
                                plot_history, plot_measurements, plot_stable_fraction,
                                read_measurements, stable_fraction, state_color, state_segments)
-from suitcase_jax.plot import cli
+from suitcase_jax.cli import main as cli_main
+from suitcase_jax.cli import plot as cli
 from suitcase_jax.plot.synthetic import synthetic_results
 
 
@@ -234,5 +235,5 @@ def test_cli_missing_file_and_main_exit_status(tmp_path, capsys):
     args = _parser().parse_args(["plot", str(tmp_path / "none.h5"), "-o", str(tmp_path / "x.png")])
     with pytest.raises(UserError, match="none.h5"):
         args.func(args)
-    assert cli.main(["plot", str(tmp_path / "none.h5"), "-o", str(tmp_path / "x.png")]) == 2
+    assert cli_main(["plot", str(tmp_path / "none.h5"), "-o", str(tmp_path / "x.png")]) == 2
     assert "none.h5" in capsys.readouterr().err

@@ -146,7 +146,7 @@ def to_toml(cfg: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=200, deadline=None, derandomize=True,
+@settings(max_examples=200, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(cfg=configs, beta0=st.integers(0, 3))
 def test_random_configs_never_traceback_never_partial_output(monkeypatch, cfg, beta0):

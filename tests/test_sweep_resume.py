@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import signal
 import textwrap
 import threading
@@ -214,6 +215,42 @@ def test_api_interrupt_result(tmp_path, engine):
     assert res.status == "complete" and res.n_computed == 15 and res.tiles_done == N_TILES
 
 
+class _Killed(BaseException):
+    """Stands for SIGKILL: nothing of the running process survives but what is on disk."""
+
+
+def test_kill_at_the_done_flag_resume_recomputes_the_tile(tmp_path, engine, monkeypatch, capsys):
+    """Fault injection at the done/flush point: the process dies at the moment tile 1's done
+    flag is written, and the flag (but nothing not yet flushed) reaches the disk.  Tile 1's data
+    must already be on disk then, so the resumed file equals an uninterrupted run."""
+    ref = reference_run(tmp_path)
+    cfgp = setup_dir(tmp_path / "kill")
+    monkeypatch.chdir(cfgp.parent)
+    part, snap = Path("res.h5.partial"), Path("snapshot.h5")
+    setitem = h5py.Dataset.__setitem__
+
+    def spy(ds, key, value):
+        if ds.name == "/done" and engine.calls == 2:  # tile 1's flag, before it is set
+            shutil.copyfile(part, snap)  # the file as it is on disk at this moment
+            raise _Killed
+        return setitem(ds, key, value)
+
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", spy)
+    engine.calls = 0
+    with pytest.raises(_Killed):
+        main(["run", "cfg.toml", "--quiet"])
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", setitem)
+    with h5py.File(snap, "r+") as f:  # the worst case: the flag made it to the disk
+        f["done"][1] = 1
+    os.replace(snap, part)
+    engine.calls = 0
+    assert main(["run", "cfg.toml", "--quiet", "--resume"]) == 0
+    a, b = file_content(ref), file_content(Path("res.h5"))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k] == b[k], k
+
+
 # --------------------------------------------------------------------------- real engine
 def _simulate():
     try:
@@ -284,3 +321,52 @@ def test_sweep_equals_simulate(tmp_path):
                 ref = tis[s] if isinstance(tis, dict) else np.asarray(tis)[s_i]
                 assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-12), \
                     (where, s)
+
+
+def test_no_tracing_after_the_first_tile(tmp_path, monkeypatch):
+    """Per-tile work is compiled once: after the first tile of a real sweep, no tile traces or
+    compiles anything (issue 8: a new un-jitted vmap per tile grew memory by ~2.5 MB a tile
+    and cost ~1 s each).  Same batch shape as test_sweep_equals_simulate (8 lanes)."""
+    import jax.monitoring
+
+    from suitcase_jax.io import hdf5
+
+    events = []
+    tiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda name, *a, **k: events.append((len(tiles), name)))
+    write = hdf5.write_tile
+
+    def spy(*a, **k):
+        write(*a, **k)
+        tiles.append(1)
+
+    monkeypatch.setattr(hdf5, "write_tile", spy)
+    text = """
+    [sweep]
+    name = "nt"
+    tile_size = 3
+    [params]
+    e = 0.135
+    f = 0.06
+    m = 7.2
+    [initial]
+    psi0 = 0.0
+    [integration]
+    t_end = 0.05
+    batch_size = 8
+    [axes.v]
+    values = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+    [axes.beta0]
+    values = [-0.05, -0.35]
+    """
+    p = tmp_path / "nt.toml"
+    p.write_text(textwrap.dedent(text))
+    res = run_sweep(load_config(p, out=tmp_path / "nt.h5"), progress=False)
+    assert res.status == "complete" and len(tiles) == 4
+    later = [name for k, name in events if k >= 1 and "compile" in name]
+    assert later == [], later
+    import jax
+
+    jax.jit(lambda x: x * 3 + 1)(1.0)  # the listener sees a trace when there is one
+    assert any("jaxpr_trace" in name for _, name in events[-5:])

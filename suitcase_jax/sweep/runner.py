@@ -141,8 +141,10 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md."""
     from .. import batch
 
-    out = Path(cfg.out)
-    part = hdf5.partial_path(out)
+    from ..io.paths import check_output_path
+
+    out = check_output_path(cfg.out, "output", make_parents=True)
+    part = check_output_path(hdf5.partial_path(out), "partial output", make_parents=True)
     t0 = time.perf_counter()
 
     if resume and not part.exists() and out.exists():
@@ -228,6 +230,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
         return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
                            wall)
+    hdf5.sync_file(part)  # contents on disk before the rename makes the file "complete"
     os.replace(part, out)
     return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
 

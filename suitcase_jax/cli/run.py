@@ -1,4 +1,4 @@
-"""The ``run`` and ``info`` sub-commands of ``suitcase-jax`` (registered by `register`)."""
+"""``suitcase-jax run``: a parameter sweep from a TOML config into an HDF5/netCDF file."""
 from __future__ import annotations
 
 import argparse
@@ -7,7 +7,7 @@ import sys
 
 
 def register(subparsers) -> None:
-    """Add ``run`` and ``info`` to an argparse subparsers object."""
+    """Add ``run`` to an argparse subparsers object."""
     p = subparsers.add_parser(
         "run", help="run a parameter sweep from a TOML config into an HDF5/netCDF file",
         description="Run a basin-of-attraction sweep (see docs/sweeps.md).")
@@ -20,25 +20,23 @@ def register(subparsers) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value: params.v=1.5, axes.v.num=8, sweep.tile_size=64,"
                         " or a bare parameter name (v=1.5, beta0=-0.2); repeatable")
+    p.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help="refuse a grid of more than N points (default: sweep.max_points, "
+                        "else 10^7)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
-    q = subparsers.add_parser("info", help="describe a sweep results file",
-                              description="Describe a sweep results file: axes, outcome counts, "
-                                          "provenance, and whether it is complete.")
-    q.add_argument("path", help="results file (.h5 or .h5.partial)")
-    q.set_defaults(func=cmd_info)
-
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .config import load_config
-    from .runner import EXIT_INTERRUPTED, format_summary, run_sweep
+    from ..errors import UserError
+    from ..sweep.config import load_config
+    from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
 
     if args.resume and args.force:
-        from ..errors import UserError
-
         raise UserError("--resume and --force exclude each other")
-    cfg = load_config(args.config, args.overrides, out=args.out)
+    if args.max_points is not None and args.max_points < 1:
+        raise UserError(f"--max-points {args.max_points} must be a positive integer")
+    cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
     res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet)
     print(format_summary(res))
     if res.status == "interrupted":
@@ -47,13 +45,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             cmd += ["--out", args.out]
         for o in args.overrides:
             cmd += ["--set", o]
+        if args.max_points is not None:
+            cmd += ["--max-points", str(args.max_points)]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    return 0
-
-
-def cmd_info(args: argparse.Namespace) -> int:
-    from ..io.hdf5 import describe
-
-    print(describe(args.path))
     return 0

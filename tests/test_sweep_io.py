@@ -20,6 +20,7 @@ from suitcase_jax import OUTCOMES, Params, batch
 from suitcase_jax.cli import main
 from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import load_config, run_sweep
+from helpers import as_run_tiles
 
 xr = pytest.importorskip("xarray")
 pytest.importorskip("h5netcdf")
@@ -68,6 +69,7 @@ def fake_engine(monkeypatch):
         return fake_run_batch(*a, **k)
 
     monkeypatch.setattr(batch, "run_batch", rb)
+    monkeypatch.setattr(batch, "run_tiles", as_run_tiles(rb))
     return calls
 
 

@@ -18,6 +18,7 @@ from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.outcomes import OUTCOMES, STATES
 from suitcase_jax.sweep import load_config, run_sweep
+from helpers import as_run_tiles
 
 CFG = """
 [sweep]
@@ -83,6 +84,7 @@ class Engine:
 def engine(monkeypatch):
     eng = Engine()
     monkeypatch.setattr(batch, "run_batch", eng)
+    monkeypatch.setattr(batch, "run_tiles", as_run_tiles(eng))
     return eng
 
 

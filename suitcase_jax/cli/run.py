@@ -23,6 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="refuse a grid of more than N points (default: sweep.max_points, "
                         "else 10^7)")
+    p.add_argument("--devices", default="all", metavar="all|N",
+                   help="JAX devices to spread the lanes over (default all: on CPU one per "
+                        "core); the results do not depend on it")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -36,8 +39,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--resume and --force exclude each other")
     if args.max_points is not None and args.max_points < 1:
         raise UserError(f"--max-points {args.max_points} must be a positive integer")
+    from ..batch import resolve_devices
+    from ..errors import InputError
+
+    try:
+        resolve_devices(args.devices)
+    except InputError as exc:
+        raise UserError(f"--devices: {exc}") from None
     cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
-    res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet)
+    res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
+                    devices=args.devices)
     print(format_summary(res))
     if res.status == "interrupted":
         cmd = ["suitcase-jax", "run", args.config, "--resume"]
@@ -47,6 +58,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             cmd += ["--set", o]
         if args.max_points is not None:
             cmd += ["--max-points", str(args.max_points)]
+        if args.devices != "all":
+            cmd += ["--devices", str(args.devices)]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0

@@ -174,7 +174,13 @@ def run_steps(consts, rows, n_steps, block: int, slow_block: int, record: bool =
 
     init = (rows, jnp.zeros(4, jnp.int64))
     if not record:
-        return jax.lax.fori_loop(0, n_steps, lambda i, c: advance(c), init)
+        # a while loop, not a fori_loop: a chunk whose lanes have all finished stops at once
+        def cond(st):
+            i, (r, _) = st
+            return (i < n_steps) & jnp.any(lane_fields(r)[1] == RUNNING)
+
+        return jax.lax.while_loop(cond, lambda st: (st[0] + 1, advance(st[1])),
+                                  (jnp.asarray(0, jnp.int32), init))[1]
 
     def body(carry, _):
         carry = advance(carry)

@@ -1,8 +1,9 @@
-"""Run a sweep: the flattened grid in tiles, one `run_batch` call per tile, written as it goes.
+"""Run a sweep: the flattened grid in tiles, streamed through the engine, written as they complete.
 
 Memory is bounded by the tile size: a tile's inputs are built from its index range
-(`grid.tile_inputs`) and its results are written to the (partial) file, flushed, and dropped
-before the next tile starts.  See docs/sweeps.md for the resume and interruption semantics.
+(`grid.tile_inputs`) when the engine needs them, and its results are written to the (partial)
+file, flushed, and dropped as it completes; at most a few tiles are in flight at a time (those
+whose trajectories occupy the engine's lanes).  See docs/sweeps.md for the resume and interruption semantics.
 """
 from __future__ import annotations
 
@@ -107,7 +108,8 @@ def precheck(cfg: SweepConfig) -> None:
 
 # --------------------------------------------------------------------------- Ctrl-C
 class _StopFlag:
-    """First Ctrl-C: finish the tile in flight, then stop.  Second Ctrl-C: abort at once."""
+    """First Ctrl-C: start no new tile, finish those in flight, then stop.  Second Ctrl-C:
+    abort at once."""
 
     def __init__(self, log: Callable[[str], None]):
         self.stop = False
@@ -123,7 +125,7 @@ class _StopFlag:
         if self.stop:
             raise KeyboardInterrupt
         self.stop = True
-        self._log("\ninterrupt: stopping after the tile in flight (Ctrl-C again to abort it)")
+        self._log("\ninterrupt: stopping after the tiles in flight (Ctrl-C again to abort them)")
 
     def __exit__(self, *exc):
         if self._old is not None:
@@ -137,9 +139,17 @@ def _stderr(msg: str) -> None:
 
 
 def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
-              progress: bool = True, log: Callable[[str], None] = _stderr) -> SweepResult:
-    """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md."""
+              progress: bool = True, log: Callable[[str], None] = _stderr,
+              devices=None) -> SweepResult:
+    """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md.
+
+    The pending tiles are streamed through the engine (`batch.run_tiles`: the batches stay
+    full across tiles) on `devices` ("all" local devices by default, or how many); each tile
+    is written, then marked done, as it completes.  The results do not depend on `devices`.
+    """
     from .. import batch
+
+    batch.resolve_devices(devices)          # a bad value is refused before any work
 
     from ..io.paths import check_output_path
 
@@ -189,31 +199,33 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         bar = _progress_bar(cfg, done_points, int(done.sum()), enabled=progress)
         try:
             with _StopFlag(log) as flag:
-                for t in pending:
-                    if flag.stop:
-                        interrupted = True
-                        break
-                    a, b = tile_range(cfg, t)
-                    params, beta0, omega0, angle0 = tile_inputs(cfg, t)
-                    seen = [0]
+                def inputs():
+                    # a tile's inputs are read when the engine needs its trajectories; after
+                    # a Ctrl-C no new tile starts, the tiles in flight are finished
+                    for t in pending:
+                        if flag.stop:
+                            return
+                        yield (t, *tile_inputs(cfg, t))
 
-                    def _tick(k, _n=b - a, _seen=seen):
-                        k = max(0, min(int(k), _n - _seen[0]))
-                        _seen[0] += k
-                        bar.update(k)
-
-                    res = batch.run_batch(params, beta0, omega0, mode=cfg.mode,
-                                          **{cfg.angle_given: angle0},
-                                          batch_size=cfg.batch_size,
-                                          chunk_steps=cfg.chunk_steps, progress=_tick)
-                    missing = [k for k in batch.RESULT_KEYS if k not in res]
-                    if missing:
-                        raise RuntimeError(f"run_batch result lacks {missing}")
-                    hdf5.write_tile(f, t, a, b, res)
-                    n_computed += b - a
-                    bar.update((b - a) - seen[0])
-                    done[t] = True
-                    bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}", refresh=True)
+                stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
+                                         batch_size=cfg.batch_size,
+                                         chunk_steps=cfg.chunk_steps, progress=bar.update,
+                                         devices=devices)
+                try:
+                    for t, res in stream:
+                        missing = [k for k in batch.RESULT_KEYS if k not in res]
+                        if missing:
+                            raise RuntimeError(f"engine result lacks {missing}")
+                        a, b = tile_range(cfg, t)
+                        hdf5.write_tile(f, t, a, b, res)
+                        n_computed += b - a
+                        done[t] = True
+                        bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}",
+                                            refresh=True)
+                finally:
+                    stream.close()          # stops the engine's devices after their chunk
+                if flag.stop:
+                    interrupted = True
         except KeyboardInterrupt:
             interrupted = True
         finally:

@@ -110,6 +110,13 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
     first = _compiled_on(key, devices[0])
     programs = [first]
     for device in devices[1:]:
+        if jax.config.jax_compilation_cache_dir:
+            # with the persistent cache on, "compiling" for another device of the same kind
+            # is a cache hit (the cache key has the device kind, not the device).  A program
+            # that was itself loaded from the cache must not be serialised again: XLA:CPU
+            # then loses its functions ("Function ... not found" at run time).
+            programs.append(_compiled_on(key, device))
+            continue
         try:
             programs.append(_copied_to(key, devices[0], device))
         except Exception:   # pragma: no cover - JAX changed its serialisation: compile again

@@ -211,6 +211,7 @@ def test_info_reports_beta_tip(tmp_path):
 
     raw = tomllib.loads(SWEEP.format(angle="", axes=""))
     raw["params"].update(FIG9)
+    raw["integration"]["batch_size"] = 8        # a shape the suite has compiled already
     cfg = resolve_config(raw, out=tmp_path / "t.h5")
     result = run_sweep(cfg, progress=False, log=lambda _m: None)
     text = describe(result.path)

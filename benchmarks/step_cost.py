@@ -58,7 +58,7 @@ def measure(B: int):
     fast = jax.jit(lambda c, r: jax.lax.fori_loop(
         0, REPS, lambda i, r: _fast_rows(c, r, False)[0] * 1.0, r))
     t_fast = per(_timed(fast, C, R))
-    chunk = batch.chunk_program(REPS, min(batch.BLOCK, B), batch.SLOW_BLOCK)
+    chunk = batch.chunk_program(REPS, min(batch.BLOCK, B), batch.SLOW_BLOCK, inner=batch.INNER)
     t_step = per(_timed(lambda c, r: chunk(c, r)[0], C, R))
     return t_eval, t_rk4, t_fast, t_step
 

@@ -65,6 +65,7 @@ class Observed(NamedTuple):
     alpha: jnp.ndarray
 
 
+@jax.jit  # trace cache (see model/states.py _b_forces_t)
 def observe_t(p, der, Q, omega) -> Observed:
     """`observe` of a tuple pose; the wheel fields are (L, R) tuples."""
     wl = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_L))
@@ -84,6 +85,7 @@ def ground_force(mode, flags, ev, ob):
     return jnp.where(rolling, ev.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
 
 
+@jax.jit  # trace cache (see model/states.py _b_forces_t)
 def guards_t(p, rolling, flags, N, ob):
     """`guards` on tuples: rolling, flags, N and the wheel fields of `ob` are (L, R) pairs."""
     def wheel(i):
@@ -125,6 +127,7 @@ def _no_gain_switch(p, der, instant, target, mapped, ev):
     return jnp.where(to_b, STATE_B, target), jnp.where(to_b, x_B, mapped)
 
 
+@jax.jit  # trace cache (see model/states.py _b_forces_t)
 def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     """Apply the events in `mask` (guards that fired) and the captures in `ready`.
 

@@ -82,6 +82,11 @@ def b_exact(p, der, psi0, t):
     return 2 * jnp.arctan(jnp.tan(psi0 / 2) * jnp.exp(-p.v * t / der.d))
 
 
+# `jax.jit` on the functions the engine calls at many sites (here and in integrate/events.py)
+# caches their traces: the chunk program traces in 6.7 s instead of 20.7 s (CPU time, 2-core box,
+# docs/performance.md).  XLA inlines the calls before optimising, so the compiled arithmetic is
+# the same (tests compare engine results bit for bit).
+@jax.jit
 def _b_forces_t(p, der, psi):
     c, s = jnp.cos(psi), jnp.sin(psi)
     psid = -(p.v / der.d) * s
@@ -169,6 +174,7 @@ def rhs_one_wheel(p, der, x, flags, side):
     return as_arrays(rhs_one_wheel_t(p, der, x, flags, side))
 
 
+@jax.jit  # trace cache (see _b_forces_t)
 def rhs_one_wheel_t(p, der, x, flags, side):
     """State L (side 0) or R (side 1); x indexable, result of tuples (see `as_arrays`)."""
     beta, psi, Omega = x[0], x[1], x[3]
@@ -213,6 +219,7 @@ def rhs_N(p, der, x, flags):
     return as_arrays(rhs_N_t(p, der, x, flags))
 
 
+@jax.jit  # trace cache (see _b_forces_t)
 def rhs_N_t(p, der, x, flags):
     """State N; x indexable, result of tuples (see `as_arrays`)."""
     omega = (x[3], x[4], x[5])
@@ -234,6 +241,7 @@ RHS = (rhs_B, rhs_L, rhs_R, rhs_N)   # state order = outcomes.STATES
 BRANCH = jnp.array([0, 1, 1, 2])
 
 
+@jax.jit  # trace cache (see _b_forces_t)
 def evaluate(mode, p, der, x, flags) -> StateEval:
     """The state's RHS selected with lax.switch (a select over the branches under vmap)."""
     side = jnp.clip(mode - 1, 0, 1)

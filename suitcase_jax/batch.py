@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._export_cache import compile_on
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -97,6 +98,18 @@ def chunk_program(n_steps: int, block: int, slow_block: int, record: bool = Fals
     return lambda consts, rows: fn(consts, rows, steps)
 
 
+@functools.lru_cache(maxsize=None)
+def record_program(n_steps: int, block: int, slow_block: int, n_lanes: int,
+                   tail: int | None = TAIL_BLOCK):
+    """The recording chunk program (`chunk_program(..., record=True)`) compiled for a batch of
+    `n_lanes` lanes on the default device (through the exported-program cache)."""
+    fn = _chunk_program(block, slow_block, tail, int(n_steps))
+    specs = (jax.ShapeDtypeStruct((n_lanes, const_width()), jnp.float64),
+             jax.ShapeDtypeStruct((n_lanes, lane_width()), jnp.float64))
+    name = f"record-b{block}-s{slow_block}-t{tail}-n{int(n_steps)}"
+    return compile_on(name, fn, specs, jax.devices()[0])
+
+
 def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
                     tail, inner: int, devices: tuple):
     """The non-recording chunk program, compiled once, loaded on each of `devices`.
@@ -128,13 +141,11 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
 def _compiled_on(key, device):
     n_lanes, width, const_width, block, slow_block, tail, inner = key
     fn = _chunk_program(block, slow_block, tail, None, inner)
-
-    def spec(shape, dtype):
-        return jax.ShapeDtypeStruct(shape, dtype,
-                                    sharding=jax.sharding.SingleDeviceSharding(device))
-
-    return fn.lower(spec((n_lanes, const_width), jnp.float64),
-                    spec((n_lanes, width), jnp.float64), spec((), jnp.int32)).compile()
+    specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
+             jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
+             jax.ShapeDtypeStruct((), jnp.int32))
+    name = f"chunk-b{block}-s{slow_block}-t{tail}-i{inner}"
+    return compile_on(name, fn, specs, device)
 
 
 @functools.lru_cache(maxsize=None)

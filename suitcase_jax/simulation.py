@@ -12,7 +12,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from .batch import (BLOCK, MIN_BATCH, SLOW_BLOCK, chunk_program, lane_columns, prepare_rows,
+from .batch import (BLOCK, MIN_BATCH, SLOW_BLOCK, lane_columns, prepare_rows, record_program,
                     results_from_rows)
 from .integrate.events import ROLLING, ground_force, observe
 from .integrate.initial import resolve_angle
@@ -131,7 +131,7 @@ def run_lane(crow, row, t_end: float, dt: float, chunk_steps: int = 500, record:
     dev_c = jnp.asarray(np.repeat(crow[None], MIN_BATCH, axis=0))
     dev_r = jnp.asarray(lane)
     # always the recording program: one compilation whether or not histories are wanted
-    fn = chunk_program(chunk_steps, min(BLOCK, MIN_BATCH), SLOW_BLOCK, True)
+    fn = record_program(chunk_steps, min(BLOCK, MIN_BATCH), SLOW_BLOCK, MIN_BATCH)
     n_max = 4 * int(math.ceil(t_end / dt)) + chunk_steps
     recs = [row[None]] if record else []
     steps = 0

@@ -155,3 +155,124 @@ def test_critical_speed_on_a_synthetic_monotone_engine():
     # basin fraction: stable share of the speeds 0.5..2.5 per design
     frac = basin_fraction(classify, designs, np.linspace(0.5, 2.5, 5))
     assert frac.tolist() == [0.8, 0.2, 1.0, 0.0]
+
+
+# --------------------------------------------------------------------------- the CLI (fake engine)
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+QUICK = ROOT / "sweeps" / "quick.toml"
+
+
+def island_rule(v, beta0):
+    """Stable above beta0 = -0.12 and on an island around (v, beta0) = (1.5, -0.25)."""
+    island = ((v - 1.5) / 0.6) ** 2 + ((beta0 + 0.25) / 0.07) ** 2 < 1
+    return np.where((beta0 > -0.12) | island, STABLE, OVERTURNED)
+
+
+def island_truth(v):
+    """The crossings of column v, ascending in beta0."""
+    out = [-0.12]
+    q = 1 - ((v - 1.5) / 0.6) ** 2
+    if q > 0:
+        out = [-0.25 - 0.07 * np.sqrt(q), -0.25 + 0.07 * np.sqrt(q)] + out
+    return np.array(out)
+
+
+@pytest.fixture
+def fake_engine(monkeypatch):
+    """The boundary command on a synthetic engine over (v, beta0); counts calls, and raises
+    KeyboardInterrupt at call number `state["interrupt_at"]` (if set)."""
+    from suitcase_jax.basins import boundary as bd
+    from suitcase_jax.sweep import runner
+
+    state = {"calls": 0, "interrupt_at": None, "rows": 0}
+
+    def make(cfg, devices=None):
+        assert cfg.axis_names == ("v", "beta0")
+
+        def classify(points):
+            state["calls"] += 1
+            if state["calls"] == state["interrupt_at"]:
+                raise KeyboardInterrupt
+            state["rows"] += len(points)
+            return island_rule(points[:, 0], points[:, 1])
+        return classify
+
+    monkeypatch.setattr(bd, "make_classifier", make)
+    monkeypatch.setattr(runner, "precheck", lambda cfg: None)
+    return state
+
+
+def _cli(*args):
+    from suitcase_jax.cli import main
+    return main([str(a) for a in args])
+
+
+def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, capsys):
+    import h5netcdf
+
+    from suitcase_jax.basins.boundary import open_boundary
+
+    tol = 1e-4
+    full = tmp_path / "full.nc"
+    assert _cli("boundary", QUICK, "--tol", tol, "--out", full, "-q") == 0
+    assert (tmp_path / "full.png").stat().st_size > 5000         # the plot over the coarse map
+    ds = open_boundary(full)
+    v, loc = ds["column_v"].values, ds["location"].values
+    n_island = 0
+    for vv in np.unique(v):
+        mine = v == vv
+        truth = island_truth(vv)
+        assert mine.sum() <= truth.size
+        if mine.sum() == 3:
+            n_island += 1
+        seen = truth[-mine.sum():] if mine.sum() < truth.size else truth
+        assert np.all(np.abs(loc[mine] - seen) <= tol / 2 + 1e-12)
+        assert ds["branch"].values[mine].tolist() == list(range(mine.sum()))
+    assert n_island >= 2                                           # the island's two branches
+    assert np.all(ds["upper"].values - ds["lower"].values <= tol * (1 + 1e-9))
+    top = ds["branch"].values == (ds["branch"].values.max())
+    assert np.all(ds["outcome_above"].values[top] == STABLE)
+    assert np.all(ds["kind"].values[top] == -1)
+    assert ds.attrs["along"] == "beta0" and float(ds.attrs["tol"]) == tol
+    assert "jax_version" in ds.attrs and "suitcase_jax_version" in ds.attrs
+    assert ds.attrs["rounds_done"] == ds.attrs["n_rounds"] == ds.sizes["round"]
+    assert ds.attrs["n_trajectories_coarse"] == 144
+    ds.close()
+    n_full = fake_engine["rows"]
+
+    # interrupted in round 2 (call 1 is the coarse map): the partial file keeps round 1
+    fake_engine.update(calls=0, interrupt_at=3, rows=0)
+    out = tmp_path / "b.nc"
+    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "-q", "--no-plot") == 130
+    assert "--resume" in capsys.readouterr().err
+    part = tmp_path / "b.nc.partial"
+    assert part.exists() and not out.exists()
+    with h5netcdf.File(part, "r") as f:
+        assert int(f.attrs["rounds_done"]) == 1
+    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "-q") == 2   # needs --resume
+    fake_engine.update(interrupt_at=None, rows=0)
+    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "--resume", "-q",
+                "--no-plot") == 0
+    assert not part.exists()
+    a, b = open_boundary(full), open_boundary(out)
+    assert np.array_equal(a["location"].values, b["location"].values)
+    # the resumed run computed neither the coarse map nor round 1 again
+    assert fake_engine["rows"] == n_full - 144 - int(a["round_point"][0].notnull().sum())
+    a.close(), b.close()
+
+
+def test_cli_boundary_refuses_bad_input_and_writes_nothing(fake_engine, tmp_path, capsys):
+    out = tmp_path / "x.nc"
+    cases = [(["--tol", "0"], "--tol 0 must be a positive"),
+             (["--tol", "nan"], "--tol nan"),
+             (["--along", "psi9"], "'psi9' is not an axis"),
+             (["--set", "axes.beta0.num=1"], "has 1 value"),
+             (["--plot", tmp_path / "p.xyz"], "unknown image type"),
+             (["--coarse", tmp_path / "missing.h5"], "does not exist"),
+             (["--resume", "--force"], "exclude each other")]
+    for extra, msg in cases:
+        assert _cli("boundary", QUICK, "--out", out, "-q", *extra) == 2, extra
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and msg in err, (extra, err)
+    assert list(tmp_path.iterdir()) == []
+    assert fake_engine["calls"] == 0

@@ -34,7 +34,7 @@ Classify = Callable[[np.ndarray], np.ndarray]
 
 def is_stable(codes, stable: Sequence[int] = (STABLE,)) -> np.ndarray:
     """True where the outcome code is one of `stable` (default: STABLE only)."""
-    return np.isin(np.asarray(codes), np.asarray(tuple(stable)))
+    return np.isin(np.asarray(codes), np.atleast_1d(np.asarray(stable)).ravel())
 
 
 @dataclasses.dataclass

@@ -1,0 +1,112 @@
+"""``suitcase-jax boundary``: refine the stability boundary of a sweep along one axis."""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def register(subparsers) -> None:
+    """Add ``boundary`` to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "boundary", help="refine the stable/non-stable boundary of a sweep by bisection into a "
+        "netCDF-4 file of crossings (and a plot)",
+        description="From the coarse map of CONFIG's grid, bisect every stable/non-stable "
+        "change along one axis (beta0 by default) to --tol, keeping every crossing of a "
+        "column (see docs/basins.md).")
+    p.add_argument("config", help="sweep config (TOML): its grid is the coarse map")
+    p.add_argument("--along", default="beta0", metavar="AXIS",
+                   help="the axis to refine along (default beta0)")
+    p.add_argument("--tol", type=float, default=1e-3, metavar="TOL",
+                   help="width of the final brackets, in the axis' units (default 1e-3)")
+    p.add_argument("--out", metavar="PATH",
+                   help="output netCDF file (default: sweep.out with _boundary.nc)")
+    p.add_argument("--coarse", metavar="RESULTS",
+                   help="take the coarse map from a complete results file of the same config "
+                        "(suitcase-jax run) instead of computing it")
+    p.add_argument("--plot", metavar="IMAGE",
+                   help="plot of the branches over the coarse map (default: PATH with .png "
+                        "for 2-D sweeps)")
+    p.add_argument("--no-plot", action="store_true", help="no plot")
+    p.add_argument("--resume", action="store_true",
+                   help="continue PATH.partial from its last completed round")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing output (or discard an existing .partial)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (as for run); repeatable")
+    p.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help="refuse a coarse grid of more than N points")
+    p.add_argument("--devices", default="all", metavar="all|N",
+                   help="JAX devices to spread the lanes over (default all)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress messages")
+    p.set_defaults(func=cmd_boundary)
+
+
+def cmd_boundary(args: argparse.Namespace) -> int:
+    import math
+
+    from ..basins.boundary import check_along, default_out, plot_refined, run_boundary
+    from ..errors import InputError, UserError
+    from ..sweep.config import load_config
+
+    if not (math.isfinite(args.tol) and args.tol > 0):
+        raise UserError(f"--tol {args.tol:g} must be a positive number")
+    if args.resume and args.force:
+        raise UserError("--resume and --force exclude each other")
+    if args.max_points is not None and args.max_points < 1:
+        raise UserError(f"--max-points {args.max_points} must be a positive integer")
+    if args.plot and args.no_plot:
+        raise UserError("--plot and --no-plot exclude each other")
+    from ..batch import resolve_devices
+
+    try:
+        resolve_devices(args.devices)
+    except InputError as exc:
+        raise UserError(f"--devices: {exc}") from None
+    cfg = load_config(args.config, args.overrides, max_points=args.max_points)
+    check_along(cfg, args.along)
+    from pathlib import Path
+
+    from ..io.paths import check_image_path, check_output_path
+
+    out = check_output_path(args.out or default_out(cfg), "output", make_parents=True)
+    plot = None
+    if not args.no_plot:
+        if args.plot:
+            plot = check_image_path(args.plot, "--plot")
+        elif len(cfg.axes) == 2:
+            plot = Path(out).with_suffix(".png")
+    if args.plot and len(cfg.axes) != 2:
+        raise UserError(f"--plot draws 2-D sweeps; {cfg.name!r} has {len(cfg.axes)} axes")
+    log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr,
+                                                                   flush=True))
+    res = run_boundary(cfg, along=args.along, tol=args.tol, out=out, coarse=args.coarse,
+                       resume=args.resume, force=args.force, devices=args.devices, log=log)
+    if res.status == "interrupted":
+        cmd = ["suitcase-jax", "boundary", args.config, "--resume", "--tol", repr(args.tol),
+               "--along", args.along]
+        if args.out:
+            cmd += ["--out", args.out]
+        if args.coarse:
+            cmd += ["--coarse", args.coarse]
+        for o in args.overrides:
+            cmd += ["--set", o]
+        print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
+        return 130
+    rb = res.boundary
+    print(f"done: {res.path} ({rb.n} crossings in {len(set(rb.column.tolist()))} columns, "
+          f"at most {int(rb.branch.max()) + 1 if rb.n else 0} per column; {res.n_rounds} "
+          f"rounds to tol {args.tol:g})")
+    print(f"  trajectories: {res.n_coarse} coarse + {res.n_refine} refinement (this call); "
+          f"wall time {res.wall_s:.1f} s")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        ax = plot_refined(res.path)
+        ax.figure.savefig(plot, dpi=130)
+        plt.close(ax.figure)
+        print(f"  plot: {plot}")
+    return 0

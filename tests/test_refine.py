@@ -276,3 +276,32 @@ def test_cli_boundary_refuses_bad_input_and_writes_nothing(fake_engine, tmp_path
         assert err.startswith("error: ") and msg in err, (extra, err)
     assert list(tmp_path.iterdir()) == []
     assert fake_engine["calls"] == 0
+
+
+# --------------------------------------------------------------------------- the real engine
+def test_refinement_on_the_engine_agrees_with_a_fine_grid():
+    """Small: 2 speeds x 5 coarse tilts, t_end 4 s, 8-lane batches (the suite's shape); each
+    refined crossing lies between neighbouring cells of the fine grid (step 0.01 rad) whose
+    stability differs."""
+    from suitcase_jax.basins.engine import EngineClassifier
+    from suitcase_jax.sweep.config import load_config
+
+    cfg = load_config(QUICK, {"axes.v.values": [0.9, 1.2], "axes.beta0.start": -0.05,
+                              "axes.beta0.stop": -0.35, "axes.beta0.num": 5,
+                              "integration.t_end": 4.0, "integration.batch_size": 8})
+    clf = EngineClassifier(cfg, cfg.axis_names)
+    axes = [a.values for a in cfg.axes]
+    X, Y = np.meshgrid(*axes, indexing="ij")
+    codes = clf(np.stack([X.ravel(), Y.ravel()], 1)).reshape(cfg.shape)
+    tol = 0.01
+    rb = rf.refine_map(clf, axes, codes, along=1, tol=tol)
+    assert rb.n >= 1, codes                                       # the map has a boundary
+    fine = np.linspace(-0.35, -0.05, 31)
+    for v in np.unique(rb.coords[:, 0]):
+        fc = rf.is_stable(clf(np.stack([np.full(fine.size, v), fine], 1)))
+        for lo, hi in zip(rb.lo[rb.coords[:, 0] == v], rb.hi[rb.coords[:, 0] == v]):
+            a = np.searchsorted(fine, lo + 1e-12) - 1               # last fine cell <= lo
+            b = np.searchsorted(fine, hi - 1e-12)                   # first fine cell >= hi
+            assert 0 <= a < b < fine.size and b - a <= 2
+            assert fc[a] != fc[b], (v, lo, hi, fine[a], fine[b], fc.astype(int).tolist())
+    assert clf.n_trajectories == 10 + rb.evaluations + 31 * np.unique(rb.coords[:, 0]).size

@@ -305,3 +305,16 @@ def test_refinement_on_the_engine_agrees_with_a_fine_grid():
             assert 0 <= a < b < fine.size and b - a <= 2
             assert fc[a] != fc[b], (v, lo, hi, fine[a], fine[b], fc.astype(int).tolist())
     assert clf.n_trajectories == 10 + rb.evaluations + 31 * np.unique(rb.coords[:, 0]).size
+
+
+def test_cli_boundary_with_no_crossing_writes_an_empty_file(fake_engine, tmp_path, capsys):
+    from suitcase_jax.basins.boundary import open_boundary
+
+    out = tmp_path / "none.nc"
+    assert _cli("boundary", QUICK, "--out", out, "-q", "--set", "axes.beta0.start=-0.02",
+                "--set", "axes.beta0.stop=-0.1") == 0               # all stable
+    assert "0 crossings" in capsys.readouterr().out
+    ds = open_boundary(out)
+    assert ds.sizes["crossing"] == 0 and ds.attrs["rounds_done"] == 0
+    assert (ds["coarse_outcome"].values == STABLE).all()
+    ds.close()

@@ -398,7 +398,8 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True):
         order = np.argsort(cx[m], kind="stable")
         ax.plot(cx[m][order], loc[m][order], "o-", ms=2.5, lw=0.9,
                 color=BOUNDARY_CYCLE[int(b) % len(BOUNDARY_CYCLE)], label=f"branch {int(b)}")
-    ax.legend(fontsize="small", loc="lower right")
+    if br.size:
+        ax.legend(fontsize="small", loc="lower right")
     ax.set_title(f"refined boundary along {along}, tol {float(ds.attrs['tol']):g}",
                  fontsize="small", loc="right")
     return ax

@@ -393,13 +393,27 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True):
     cx = ds[f"column_{x}"].values
     loc = ds["location"].values
     br = ds["branch"].values
+    colors = [BOUNDARY_CYCLE[int(b) % len(BOUNDARY_CYCLE)] for b in br]
+    # a branch index is an order within a column: crossings are joined across neighbouring
+    # columns only where both have the same number of crossings (else the k-th crossing of
+    # one column need not continue the k-th of the other, e.g. at the end of a loop)
+    xs = np.unique(cx)
+    count = {xv: int((cx == xv).sum()) for xv in xs}
+    for a, b in zip(xs[:-1], xs[1:]):
+        if count[a] == count[b]:
+            ya, yb = np.sort(loc[cx == a]), np.sort(loc[cx == b])
+            for k in range(count[a]):
+                ax.plot([a, b], [ya[k], yb[k]], "-", lw=0.9,
+                        color=BOUNDARY_CYCLE[k % len(BOUNDARY_CYCLE)])
     for b in np.unique(br):
         m = br == b
-        order = np.argsort(cx[m], kind="stable")
-        ax.plot(cx[m][order], loc[m][order], "o-", ms=2.5, lw=0.9,
-                color=BOUNDARY_CYCLE[int(b) % len(BOUNDARY_CYCLE)], label=f"branch {int(b)}")
+        ax.plot(cx[m], loc[m], "o", ms=2.5, ls="none", color=colors[int(np.argmax(m))],
+                label=f"branch {int(b)}")
     if br.size:
+        outcomes = ax.get_legend()                  # plot_basin's legend of the outcomes
         ax.legend(fontsize="small", loc="lower right")
+        if outcomes is not None:
+            ax.add_artist(outcomes)
     ax.set_title(f"refined boundary along {along}, tol {float(ds.attrs['tol']):g}",
                  fontsize="small", loc="right")
     return ax

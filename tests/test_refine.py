@@ -286,7 +286,7 @@ def test_refinement_on_the_engine_agrees_with_a_fine_grid():
     from suitcase_jax.basins.engine import EngineClassifier
     from suitcase_jax.sweep.config import load_config
 
-    cfg = load_config(QUICK, {"axes.v.values": [0.9, 1.2], "axes.beta0.start": -0.05,
+    cfg = load_config(QUICK, {"axes.v.values": [1.2, 1.6], "axes.beta0.start": -0.05,
                               "axes.beta0.stop": -0.35, "axes.beta0.num": 5,
                               "integration.t_end": 4.0, "integration.batch_size": 8})
     clf = EngineClassifier(cfg, cfg.axis_names)
@@ -318,3 +318,25 @@ def test_cli_boundary_with_no_crossing_writes_an_empty_file(fake_engine, tmp_pat
     assert ds.sizes["crossing"] == 0 and ds.attrs["rounds_done"] == 0
     assert (ds["coarse_outcome"].values == STABLE).all()
     ds.close()
+
+
+def test_mfp_in_three_dimensions_with_psi0():
+    from suitcase_jax.basins.perturbation import minimal_fatal_perturbation
+
+    # stable inside |(beta0, omega0, psi0)| < 0.3 in physical units: with refs (0.1, 1, 0.1)
+    # the scaled radius along u is 0.3 / |u * refs|
+    def classify(rows):
+        return np.where(np.linalg.norm(rows[:, 1:], axis=1) < 0.3, STABLE, OVERTURNED)
+
+    u = np.array([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [-1.0, -1.0, 1.0]])
+    res = minimal_fatal_perturbation(classify, [1.0], u, s_max=5.0, n_coarse=5, tol=1e-3,
+                                     names=("beta0", "omega0", "psi0"))
+    un = u / np.linalg.norm(u, axis=1)[:, None]
+    truth = 0.3 / np.linalg.norm(un * [0.1, 1.0, 0.1], axis=1)
+    hit = truth < 5.0
+    assert np.all(np.abs(res.radius[0, hit] - truth[hit]) <= 5e-4 + 1e-12)
+    assert np.isnan(res.radius[0, ~hit]).all() and res.ray[0] == 1
+    assert np.isclose(np.linalg.norm(res.point[0]), 0.3, atol=1e-3)
+    with pytest.raises(UserError, match="reference scales"):
+        minimal_fatal_perturbation(classify, [1.0], u, 5.0, names=("beta0", "omega0", "psi0"),
+                                   refs=[0.1, 0.0, 0.1])

@@ -340,3 +340,16 @@ def test_mfp_in_three_dimensions_with_psi0():
     with pytest.raises(UserError, match="reference scales"):
         minimal_fatal_perturbation(classify, [1.0], u, 5.0, names=("beta0", "omega0", "psi0"),
                                    refs=[0.1, 0.0, 0.1])
+
+
+def test_brackets_of_a_3d_map_along_the_middle_axis():
+    a, y, c = np.array([1.0, 2.0]), np.linspace(0.0, 1.0, 6), np.array([10.0, 20.0, 30.0])
+    A, Y, C = np.meshgrid(a, y, c, indexing="ij")
+    edge = 0.1 * A + 0.01 * C                                      # one crossing per column
+    rule = lambda pts: np.where(pts[:, 1] < 0.1 * pts[:, 0] + 0.01 * pts[:, 2],  # noqa: E731
+                                STABLE, OVERTURNED)
+    codes = rule(np.stack([A.ravel(), Y.ravel(), C.ravel()], 1)).reshape(A.shape)
+    rb = rf.refine_map(rule, [a, y, c], codes, along=1, tol=1e-6)
+    assert rb.n == 6 and np.all(rb.branch == 0)
+    assert np.allclose(rb.location, 0.1 * rb.coords[:, 0] + 0.01 * rb.coords[:, 2], atol=1e-6)
+    assert np.allclose(np.sort(rb.location), np.sort(edge[:, 0, :].ravel()), atol=1e-6)

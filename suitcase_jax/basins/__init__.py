@@ -7,3 +7,9 @@ from .fractions import (Sampling, clopper_pearson, load_fractions_config, parse_
 
 __all__ = ["Sampling", "clopper_pearson", "load_fractions_config", "parse_sampling",
            "plot_fractions", "run_fractions", "wilson"]
+
+from .edge import (EdgeError, EdgeTrack, PolarSaddleSystem, SuitcaseSystem, bisect,  # noqa: E402
+                   bisect_start, edge_track)
+
+__all__ += ["EdgeError", "EdgeTrack", "PolarSaddleSystem", "SuitcaseSystem", "bisect",
+            "bisect_start", "edge_track"]

@@ -1,0 +1,427 @@
+"""Edge tracking: a long trajectory on the boundary between two basins, and what it converges to.
+
+The algorithm (Skufca, Yorke & Eckhardt 2006; Attractors.jl's `edgetracking`):
+
+1. bisect between a start `a` that ends on attractor A (label 0) and a start `b` that ends on
+   B (label 1) until they are closer than `eps`; the segment between them crosses the boundary;
+2. integrate the pair together until they separate beyond `delta` (they stay close as long as
+   both shadow the edge state, for about ln(delta/eps)/lambda);
+3. take their last states that were still close and bisect between *those* again (step 1),
+   and go on from there.
+
+The pieces of trajectory from each restart to the next, joined, are the edge trajectory.  The
+states are interpolated only between two states of the same kind: `System.interp` may refuse
+(returns None), and the restart then goes back to an earlier pair of states that it accepts.
+For the suitcase (`SuitcaseSystem`) a state is a lane row, and two rows interpolate only when
+they are in the same motion state with the same contacts engaged (a hybrid system has no
+segment between an L state and a flight state); the first bisection runs on the initial
+condition (beta0, or any segment of starts).  docs/basins_edge.md explains the choices.
+
+Every classification is a batch of `sections` states (one engine batch for the suitcase):
+a round shrinks the bracket by a factor sections + 1 instead of 2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+UNDECIDED_LABEL = -1
+
+
+class EdgeError(RuntimeError):
+    """Edge tracking could not go on (no bracket, no interpolable pair)."""
+
+
+# --------------------------------------------------------------------------- generic
+@dataclasses.dataclass
+class Segment:
+    t: np.ndarray              # times of the recorded states (from the restart to the split)
+    states: list               # the A-side member's states at those times
+    separation: np.ndarray     # distance of the pair at those times
+    eps: float                 # distance of the pair at the restart
+
+
+@dataclasses.dataclass
+class EdgeTrack:
+    segments: list[Segment]
+    bisections: int            # classification rounds in all
+    classified: int            # states classified in all
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.concatenate([s.t for s in self.segments])
+
+    @property
+    def states(self) -> list:
+        return [x for s in self.segments for x in s.states]
+
+    def growth_rate(self, lo: float = 100.0, hi: float = 0.1) -> float:
+        """The pair's exponential separation rate lambda (1/time): least squares of
+        ln(distance) against time over the part of each segment where the distance is between
+        `lo`*eps and `hi`*(final distance), pooled over segments (each with its own offset)."""
+        xs, ys, gs = [], [], []
+        for g, s in enumerate(self.segments):
+            d = s.separation
+            if d.size < 3:
+                continue
+            top = hi * d.max()
+            ok = (d > lo * max(s.eps, 1e-300)) & (d < top) & np.isfinite(d)
+            if ok.sum() >= 3:
+                xs.append(s.t[ok] - s.t[ok].mean())
+                ys.append(np.log(d[ok]) - np.log(d[ok]).mean())
+        if not xs:
+            return math.nan
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        return float((x * y).sum() / (x * x).sum())
+
+
+class System:
+    """What edge tracking needs of a dynamical system (states are opaque objects)."""
+
+    def classify(self, states: Sequence) -> np.ndarray:
+        """Labels: 0 (attractor A), 1 (attractor B), -1 (undecided)."""
+        raise NotImplementedError
+
+    def trajectory(self, state, horizon: float) -> tuple[np.ndarray, list]:
+        """(times, states) from `state` (first) over `horizon`, at the system's sample times."""
+        raise NotImplementedError
+
+    def distance(self, a, b) -> float:
+        raise NotImplementedError
+
+    def interp(self, a, b, s: float):
+        """The state (1 - s) a + s b, or None where a and b cannot be joined."""
+        raise NotImplementedError
+
+
+def bisect(system: System, a, b, eps: float, *, sections: int = 8, max_rounds: int = 80,
+           check_ends: bool = True):
+    """Shrink the bracket (a -> label 0, b -> label 1) until distance(a, b) <= eps.
+
+    Returns (a, b, rounds, classified).  With `check_ends`, the first round classifies the two
+    ends too (a restart's states are on trajectories of known outcome, but a different program
+    may decide differently by rounding); it raises EdgeError when there is no 0 -> 1 change.
+    """
+    rounds = classified = 0
+    first = check_ends
+    while system.distance(a, b) > eps:
+        if rounds >= max_rounds:
+            raise EdgeError(f"bisection did not reach eps={eps:g} in {max_rounds} rounds "
+                            f"(distance {system.distance(a, b):.3g})")
+        s = (np.linspace(0.0, 1.0, sections) if first
+             else np.linspace(0.0, 1.0, sections + 2)[1:-1])
+        pts = [system.interp(a, b, float(si)) for si in s]
+        if any(p is None for p in pts):
+            raise EdgeError("bisection: the bracket's states cannot be interpolated")
+        lab = np.asarray(system.classify(pts))
+        rounds += 1
+        classified += len(pts)
+        if first:
+            full_s, full_p, full_l = list(s), pts, list(lab)
+        else:
+            full_s = [0.0, *s, 1.0]
+            full_p = [a, *pts, b]
+            full_l = [0, *lab, 1]
+        cands = [i for i, x in enumerate(full_l) if x == 1 and 0 in full_l[:i]]
+        if not cands:
+            raise EdgeError(f"bisection: no change from label 0 to 1 among {full_l} "
+                            f"at s = {np.round(full_s, 4).tolist()}")
+        hi = cands[0]
+        lo = max(i for i in range(hi) if full_l[i] == 0)
+        a, b = full_p[lo], full_p[hi]
+        first = False
+    return a, b, rounds, classified
+
+
+def edge_track(system: System, a, b, *, eps: float = 1e-10, delta: float = 1e-3,
+               horizon: float = 20.0, t_total: float = 50.0, max_restarts: int = 50,
+               sections: int = 8, back: int = 0,
+               progress: Callable[[str], None] | None = None) -> EdgeTrack:
+    """Edge tracking from the bracket (a ends on A, b on B); see the module docstring.
+
+    Each restart integrates the pair for up to `horizon` (a pair that never separates within
+    it restarts from its last states); tracking stops after `t_total` of edge trajectory.
+    `back` steps further back from the split before restarting (margin for sampling).
+    """
+    a, b, r, c = bisect(system, a, b, eps, sections=sections, check_ends=True)
+    segments: list[Segment] = []
+    rounds, classified = r, c
+    total = 0.0
+    for _ in range(max_restarts):
+        ta, xa = system.trajectory(a, horizon)
+        tb, xb = system.trajectory(b, horizon)
+        n = min(len(xa), len(xb))
+        d = np.array([system.distance(xa[i], xb[i]) for i in range(n)])
+        far = np.flatnonzero(~(d <= delta))
+        k = int(far[0]) if far.size else n
+        j = max(k - 1 - back, 0)
+        while j > 0 and system.interp(xa[j], xb[j], 0.5) is None:
+            j -= 1
+        if j == 0:
+            raise EdgeError(f"the pair separated (distance {d[min(k, n - 1)]:.3g}) before "
+                            "any interpolable state after the restart")
+        d0 = float(d[0])
+        ts = np.asarray(ta, dtype=np.float64)
+        ts = ts - ts[0] + total           # edge time (a suitcase row's own time is the same)
+        segments.append(Segment(ts[:j], list(xa[:j]), d[:j], d0))
+        total = float(ts[j])
+        if progress:
+            progress(f"segment {len(segments)}: t {ta[0]:.3f} -> {ta[j]:.3f} "
+                     f"(pair {d0:.2g} -> {d[j]:.2g}), edge time {total:.2f}")
+        if total >= t_total:
+            break
+        a, b, r, c = bisect(system, xa[j], xb[j], eps, sections=sections, check_ends=True)
+        rounds += r
+        classified += c
+    return EdgeTrack(segments, rounds, classified)
+
+
+# --------------------------------------------------------------------------- a smooth test
+class PolarSaddleSystem(System):
+    """r' = r (r - 1)(2 - r) * k, theta' = omega (Cartesian, RK4 at dt).
+
+    r = 1 is an unstable limit cycle (Floquet exponent k, multiplier exp(2 pi k / omega)) on
+    the boundary between the stable origin (label 0, r < r_lo) and the stable cycle r = 2
+    (label 1, r > r_hi): an analytic edge state for the tests.
+    """
+
+    def __init__(self, omega: float = 2 * np.pi, k: float = 1.0, dt: float = 1e-2,
+                 r_lo: float = 0.2, r_hi: float = 1.8, t_max: float = 200.0):
+        self.omega, self.k, self.dt = omega, k, dt
+        self.r_lo, self.r_hi, self.t_max = r_lo, r_hi, t_max
+
+    def rhs(self, x):
+        r = np.hypot(x[..., 0], x[..., 1])
+        g = self.k * (r - 1.0) * (2.0 - r)       # r'/r
+        return np.stack([g * x[..., 0] - self.omega * x[..., 1],
+                         g * x[..., 1] + self.omega * x[..., 0]], axis=-1)
+
+    def step(self, x):
+        h = self.dt
+        k1 = self.rhs(x)
+        k2 = self.rhs(x + h / 2 * k1)
+        k3 = self.rhs(x + h / 2 * k2)
+        k4 = self.rhs(x + h * k3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def classify(self, states):
+        x = np.array(states, dtype=np.float64)
+        lab = np.full(len(x), UNDECIDED_LABEL)
+        t = 0.0
+        while (lab < 0).any() and t < self.t_max:
+            x = self.step(x)
+            t += self.dt
+            r = np.hypot(x[:, 0], x[:, 1])
+            lab = np.where(lab < 0, np.where(r < self.r_lo, 0, np.where(r > self.r_hi, 1, -1)),
+                           lab)
+        return lab
+
+    def trajectory(self, state, horizon):
+        n = int(round(horizon / self.dt))
+        xs = [np.asarray(state, dtype=np.float64)]
+        for _ in range(n):
+            xs.append(self.step(xs[-1]))
+        return self.dt * np.arange(n + 1), xs
+
+    def distance(self, a, b):
+        return float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
+
+    def interp(self, a, b, s):
+        return (1 - s) * np.asarray(a) + s * np.asarray(b)
+
+
+# --------------------------------------------------------------------------- the suitcase
+#: lane-row fields a state interpolates (the rest must agree or is taken from the A side)
+CONTINUOUS = ("t", "x", "clock", "since_lo", "energy_jumps", "max_roll", "max_heading",
+              "time_in_state")
+MUST_AGREE = ("mode", "flags", "status")
+
+
+@dataclasses.dataclass(frozen=True)
+class RowState:
+    """A suitcase state: one lane row (with the constants it runs under)."""
+    row: np.ndarray
+
+
+class SuitcaseSystem(System):
+    """The suitcase as an edge-tracking system: labels 0 = stable (straight rolling), 1 =
+    overturned or jackknifed (any fall), -1 = anything else (undecided, chatter, ...).
+
+    States are lane rows of the engine (`batch.prepare_rows`); a start is `start(beta0,
+    omega0, psi0)`.  Classification runs up to `classify_time` beyond a state's own time, 8
+    lanes a batch (the shape the test suite compiles); `trajectory` records every step of one
+    lane (`simulation.run_lane`).  The distance of two rows is max |x_a - x_b| + |t_a - t_b|
+    (rad, rad/s, s) when they are in the same motion state with the same contacts, else inf.
+    """
+
+    def __init__(self, params, mode: str = "L", *, classify_time: float = 20.0,
+                 batch_size: int = 8, chunk_steps: int = 500):
+        from ..integrate.lanes import lane_columns
+
+        self.params, self.mode = params, mode
+        self.classify_time = float(classify_time)
+        self.batch_size, self.chunk_steps = batch_size, chunk_steps
+        self.col = lane_columns()
+        self._consts: dict[float, np.ndarray] = {}
+        self.cont = np.zeros(self._width(), dtype=bool)
+        for name in CONTINUOUS:
+            self.cont[self.col[name]] = True
+
+    def _width(self) -> int:
+        from ..integrate.lanes import lane_width
+
+        return lane_width()
+
+    def consts(self, t_end: float) -> np.ndarray:
+        """The constant row with the lane's time limit at `t_end` (absolute time)."""
+        from ..batch import prepare_rows
+
+        key = round(float(t_end), 6)
+        if key not in self._consts:
+            c, _ = prepare_rows(self.params.replace(t_end=key), self.mode, -0.1, 0.0, 0.0,
+                                batch_size=self.batch_size)
+            self._consts[key] = c[0]
+        return self._consts[key]
+
+    def start(self, beta0, omega0=0.0, psi0=0.0) -> list[RowState]:
+        from ..batch import prepare_rows
+
+        b = np.atleast_1d(np.asarray(beta0, dtype=np.float64))
+        _, rows = prepare_rows(self.params, self.mode, b, omega0, psi0,
+                               batch_size=self.batch_size)
+        return [RowState(r) for r in rows]
+
+    def t_of(self, s: RowState) -> float:
+        return float(s.row[self.col["t"]])
+
+    def _label(self, outcome: np.ndarray) -> np.ndarray:
+        from ..outcomes import JACKKNIFED, OVERTURNED, STABLE
+
+        out = np.asarray(outcome)
+        return np.where(out == STABLE, 0, np.where((out == OVERTURNED) | (out == JACKKNIFED),
+                                                   1, UNDECIDED_LABEL))
+
+    def classify(self, states):
+        from ..batch import results_from_rows, run_rows
+
+        rows = np.stack([s.row for s in states])
+        t0 = float(rows[:, self.col["t"]].max())
+        crow = self.consts(math.ceil(t0 + self.classify_time))
+        consts = np.repeat(crow[None], len(rows), axis=0)
+        final = run_rows(consts, rows, batch_size=self.batch_size,
+                         chunk_steps=self.chunk_steps, devices=1)
+        return self._label(results_from_rows(final)["outcome"])
+
+    def trajectory(self, state, horizon):
+        from ..simulation import run_lane
+
+        t0 = self.t_of(state)
+        crow = self.consts(math.ceil(t0 + horizon))
+        _, recs = run_lane(crow, state.row, float(horizon) + t0, float(self.params.dt),
+                           self.chunk_steps, True)
+        t = recs[:, self.col["t"]]
+        n = min(int(np.searchsorted(t, t[-1], side="left")) + 1, t.size)
+        return t[:n], [RowState(r) for r in recs[:n]]
+
+    def same_kind(self, a: RowState, b: RowState, names=MUST_AGREE) -> bool:
+        """Both running, in the same motion state (and, by default, with the same contact
+        elements engaged)."""
+        from ..outcomes import RUNNING
+
+        for name in names:
+            if not np.array_equal(a.row[self.col[name]], b.row[self.col[name]]):
+                return False
+        return int(a.row[self.col["status"]]) == RUNNING
+
+    def distance(self, a, b):
+        # contacts may differ for a step near a touch-down (the pair touches down a step
+        # apart): that is a small distance, not a separation; only a joinable pair restarts
+        if not self.same_kind(a, b, ("mode", "status")):
+            return math.inf
+        x = self.col["x"]
+        return float(np.abs(a.row[x] - b.row[x]).max()
+                     + abs(a.row[self.col["t"]] - b.row[self.col["t"]]))
+
+    def interp(self, a, b, s):
+        if not self.same_kind(a, b):
+            return None
+        if s == 0.0:
+            return a
+        if s == 1.0:
+            return b
+        from ..batch import set_state
+
+        row = a.row.copy()
+        row[self.cont] = (1 - s) * a.row[self.cont] + s * b.row[self.cont]
+        mode = int(a.row[self.col["mode"]])
+        crow = self.consts(math.ceil(self.t_of(a) + 1.0))
+        return RowState(set_state(crow, row, row[self.col["x"]], mode))
+
+
+def bisect_start(system: SuitcaseSystem, beta_a: float, beta_b: float, eps: float = 1e-14, *,
+                 omega0: float = 0.0, psi0: float = 0.0, sections: int = 8):
+    """Bisect the initial tilt: (a, b) RowStates at time 0 closer than eps, a stable, b not."""
+    class OnStart(System):
+        def classify(self, betas):
+            return system.classify(system.start(np.asarray(betas, dtype=np.float64), omega0,
+                                                psi0))
+
+        def distance(self, a, b):
+            return abs(float(a) - float(b))
+
+        def interp(self, a, b, s):
+            return (1 - s) * float(a) + s * float(b)
+
+    a, b, r, c = bisect(OnStart(), float(beta_a), float(beta_b), eps, sections=sections)
+    sa, sb = system.start([a, b], omega0, psi0)
+    return sa, sb, (a, b, r, c)
+
+
+# --------------------------------------------------------------------------- analysis
+def history_of(system: SuitcaseSystem, states: Sequence[RowState]) -> tuple[dict, list]:
+    """`simulate`-style history and event log of a sequence of row states."""
+    from ..simulation import _history
+
+    rows = np.stack([s.row for s in states])
+    crow = system.consts(math.ceil(float(rows[-1, system.col["t"]]) + 1.0))
+    return _history(crow, rows, float(system.params.v_capture))
+
+
+def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | None = None,
+                tail: float = 0.5) -> dict[str, Any]:
+    """Periods between successive `event`s (of `wheel`) over the last `tail` share of the
+    record: their mean, spread and count.  A periodic orbit has a small relative spread."""
+    times = np.array([e["t"] for e in events if e["event"] == event
+                      and (wheel is None or e.get("wheel") == wheel)])
+    t = np.asarray(t)
+    if t.size:
+        times = times[times >= t[0] + (1 - tail) * (t[-1] - t[0])]
+    if times.size < 3:
+        return {"n": int(times.size), "period": math.nan, "spread": math.nan, "times": times}
+    p = np.diff(times)
+    return {"n": int(p.size), "period": float(p.mean()), "spread": float(p.std() / p.mean()),
+            "periods": p, "times": times}
+
+
+def describe_orbit(hist: dict, events: list[dict], t0: float, period: float) -> dict[str, Any]:
+    """The orbit over one period from t0: roll amplitude, heading range, the motion-state
+    sequence (with durations) and the impacts, in order."""
+    from ..outcomes import STATES
+    from ..plot.history import state_segments
+
+    t = hist["t"]
+    sel = (t >= t0) & (t <= t0 + period)
+    segs = [(a, b, s) for a, b, s in state_segments(t[sel], hist["state"][sel])]
+    ev = [e for e in events if t0 <= e["t"] <= t0 + period
+          and (e["event"] in ("liftoff", "capture") or e.get("impact"))]
+    return {
+        "roll_amplitude": float(np.nanmax(np.abs(hist["alpha"][sel]))),
+        "roll_range": (float(np.nanmin(hist["alpha"][sel])), float(np.nanmax(hist["alpha"][sel]))),
+        "heading_range": (float(np.nanmin(hist["chi"][sel])), float(np.nanmax(hist["chi"][sel]))),
+        "states": [(STATES[s], round(b - a, 4)) for a, b, s in segs],
+        "events": [(round(e["t"] - t0, 4), e["event"] if not e.get("impact") else "impact",
+                    e.get("wheel", ""), e.get("to", "")) for e in ev],
+    }

@@ -104,3 +104,12 @@ def test_suitcase_rows_interpolate_only_within_a_motion_state():
     assert S.distance(a, E.RowState(other)) == math.inf
     labels = S.classify([a, b])          # both small tilts at v = 1.5: straight rolling
     assert labels.tolist() == [0, 0]
+
+
+def test_periodicity_finds_several_crossings_per_period():
+    """Two releases per period at unequal spacing (as the Fig. 9 edge state has): period =
+    their sum, m = 2."""
+    times = np.cumsum(np.tile([0.1993, 0.2132], 12))
+    ev = [{"t": float(x), "event": "release", "wheel": "L"} for x in times]
+    p = E.periodicity(np.linspace(0, times[-1], 50), ev, event="release", wheel="L", tail=1.0)
+    assert p["m"] == 2 and p["period"] == pytest.approx(0.4125) and p["spread"] < 1e-9

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 NB_DIR = ROOT / "notebooks"
 NOTEBOOKS = sorted(NB_DIR.glob("[0-9][0-9]_*.py"))
 EXPECTED = ["01_fig3_time_histories", "02_fig4_basins", "03_fig9_boundary", "04_design_ef",
-            "05_results_with_xarray"]
+            "05_results_with_xarray", "07_edge_state"]
 CELL_TIMEOUT = 600  # s per cell; compilation alone can take ~40 s on 2 cores
 
 

@@ -42,6 +42,7 @@ class Segment:
     states: list               # the A-side member's states at those times
     separation: np.ndarray     # distance of the pair at those times
     eps: float                 # distance of the pair at the restart
+    states_b: list | None = None   # the B-side member's states (same sample indices)
 
 
 @dataclasses.dataclass
@@ -166,7 +167,7 @@ def edge_track(system: System, a, b, *, eps: float = 1e-10, delta: float = 1e-3,
         d0 = float(d[0])
         ts = np.asarray(ta, dtype=np.float64)
         ts = ts - ts[0] + total           # edge time (a suitcase row's own time is the same)
-        segments.append(Segment(ts[:j], list(xa[:j]), d[:j], d0))
+        segments.append(Segment(ts[:j], list(xa[:j]), d[:j], d0, list(xb[:j])))
         total = float(ts[j])
         if progress:
             progress(f"segment {len(segments)}: t {ta[0]:.3f} -> {ta[j]:.3f} "
@@ -391,19 +392,74 @@ def history_of(system: SuitcaseSystem, states: Sequence[RowState]) -> tuple[dict
 
 
 def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | None = None,
-                tail: float = 0.5) -> dict[str, Any]:
-    """Periods between successive `event`s (of `wheel`) over the last `tail` share of the
-    record: their mean, spread and count.  A periodic orbit has a small relative spread."""
+                tail: float = 0.5, tol: float = 1e-3, max_per_period: int = 4) -> dict[str, Any]:
+    """The period of the record from successive `event`s (of `wheel`) over its last `tail`
+    share: the smallest m (crossings per period, up to `max_per_period`) for which the time
+    from crossing i to crossing i + m is constant within relative `tol` (else the m with the
+    smallest spread).  Returns period, spread (relative std), m, n (periods counted), the
+    crossing times and the periods."""
     times = np.array([e["t"] for e in events if e["event"] == event
                       and (wheel is None or e.get("wheel") == wheel)])
     t = np.asarray(t)
     if t.size:
         times = times[times >= t[0] + (1 - tail) * (t[-1] - t[0])]
-    if times.size < 3:
-        return {"n": int(times.size), "period": math.nan, "spread": math.nan, "times": times}
-    p = np.diff(times)
-    return {"n": int(p.size), "period": float(p.mean()), "spread": float(p.std() / p.mean()),
-            "periods": p, "times": times}
+    best = None
+    for m in range(1, max_per_period + 1):
+        if times.size < m + 2:
+            break
+        p = times[m:] - times[:-m]
+        spread = float(p.std() / p.mean())
+        if best is None or spread < best["spread"] * 0.5:
+            best = {"n": int(p.size), "period": float(p.mean()), "spread": spread, "m": m,
+                    "periods": p, "times": times}
+        if spread < tol:
+            break
+    if best is None:
+        return {"n": int(times.size), "period": math.nan, "spread": math.nan, "m": 0,
+                "times": times, "periods": np.zeros(0)}
+    return best
+
+
+def section_crossings(system: "SuitcaseSystem", states: Sequence["RowState"], wheel: int = 0
+                      ) -> np.ndarray:
+    """Indices of the rows just after the contact element of `wheel` (0 = L, 1 = R) let go
+    (a release: a step that meets the event ends at it, so the row is on the section)."""
+    fl = np.array([s.row[system.col["flags"]][wheel] for s in states]) > 0.5
+    return np.flatnonzero(fl[:-1] & ~fl[1:]) + 1
+
+
+def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int = 0,
+                       per_period: int = 1, lo: float = 1e3, hi: float = 0.3):
+    """The unstable multiplier of the return map, by finite differences on a Poincaré
+    section: at each crossing k of the section (a release of `wheel`) the pair's distance
+    d_k = max |x_a - x_b| (each member at its own crossing); the pair differs along the
+    unstable direction, so d_{k+1}/d_k is the return map's derivative along it.  Fits
+    ln d_k against k over the crossings with d between `lo`*eps and `hi`*delta-ish (the
+    largest distance of the segment times `hi`), pooled over segments; returns (multiplier
+    per period of `per_period` crossings, [(segment, k, d_k)])."""
+    xs, ys, pts = [], [], []
+    xcol = system.col["x"]
+    for g, seg in enumerate(track.segments):
+        if not seg.states_b:
+            continue
+        ia = section_crossings(system, seg.states, wheel)
+        ib = section_crossings(system, seg.states_b, wheel)
+        k = min(ia.size, ib.size)
+        if k < 3:
+            continue
+        d = np.array([np.abs(seg.states[i].row[xcol] - seg.states_b[j].row[xcol]).max()
+                      for i, j in zip(ia[:k], ib[:k])])
+        for n, dk in enumerate(d):
+            pts.append((g, n, float(dk)))
+        ok = (d > lo * max(seg.eps, 1e-300)) & (d < hi * seg.separation.max())
+        if ok.sum() >= 2:
+            kk = np.arange(k)[ok]
+            xs.append(kk - kk.mean())
+            ys.append(np.log(d[ok]) - np.log(d[ok]).mean())
+    if not xs:
+        return math.nan, pts
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    return float(np.exp(per_period * (x * y).sum() / (x * x).sum())), pts
 
 
 def describe_orbit(hist: dict, events: list[dict], t0: float, period: float) -> dict[str, Any]:
@@ -425,3 +481,61 @@ def describe_orbit(hist: dict, events: list[dict], t0: float, period: float) -> 
         "events": [(round(e["t"] - t0, 4), e["event"] if not e.get("impact") else "impact",
                     e.get("wheel", ""), e.get("to", "")) for e in ev],
     }
+
+
+# --------------------------------------------------------------------------- plot
+def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | None = None,
+              fig=None):
+    """The edge trajectory: roll and heading over time over the motion-state strip, and the
+    pair's separation (log) with the restarts.  Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    from ..plot.history import shade_states
+
+    if fig is None:
+        fig = plt.figure(figsize=(9.0, 6.4), layout="constrained")
+    axs = fig.subplots(4, 1, sharex=True, height_ratios=[3, 3, 0.6, 2])
+    t = hist["t"]
+    axs[0].plot(t, np.degrees(hist["alpha"]), lw=0.8, color="C0")
+    axs[0].set_ylabel("roll α [deg]")
+    axs[1].plot(t, np.degrees(hist["chi"]), lw=0.8, color="C1")
+    axs[1].set_ylabel("heading χ [deg]")
+    shade_states(axs[2], t, hist["state"])
+    axs[2].set_yticks([])
+    axs[2].set_ylabel("state", rotation=0, ha="right", va="center")
+    for seg in track.segments:
+        axs[3].semilogy(seg.t, np.maximum(seg.separation, 1e-300), lw=0.8, color="C2")
+        for ax in axs[:2]:
+            ax.axvline(seg.t[0], color="0.6", lw=0.4, ls=":")
+    axs[3].set_ylabel("pair distance")
+    axs[3].set_xlabel("t [s]")
+    if period:
+        axs[0].set_title(f"{title}  (period {period:.4f} s)" if title else
+                         f"period {period:.4f} s", fontsize=9)
+    elif title:
+        axs[0].set_title(title, fontsize=9)
+    for ax in axs[:2]:
+        ax.grid(True, lw=0.3, alpha=0.5)
+    return fig
+
+
+def save_track(path, track: EdgeTrack, system: SuitcaseSystem | None = None, **meta):
+    """The tracked rows (or states), segment bounds and separations in one .npz."""
+    seg_start = np.cumsum([0] + [len(s.states) for s in track.segments])[:-1]
+    states = np.stack([s.row if isinstance(s, RowState) else np.asarray(s)
+                       for s in track.states])
+    np.savez_compressed(path, t=track.t, states=states, seg_start=seg_start,
+                        separation=np.concatenate([s.separation for s in track.segments]),
+                        eps=np.array([s.eps for s in track.segments]),
+                        bisections=track.bisections, classified=track.classified,
+                        **{k: np.asarray(v) for k, v in meta.items()})
+
+
+def load_track(path, rows: bool = True) -> EdgeTrack:
+    z = np.load(path)
+    bounds = list(z["seg_start"]) + [len(z["t"])]
+    segs = []
+    for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        st = [RowState(r) if rows else r for r in z["states"][a:b]]
+        segs.append(Segment(z["t"][a:b], st, z["separation"][a:b], float(z["eps"][i])))
+    return EdgeTrack(segs, int(z["bisections"]), int(z["classified"]))

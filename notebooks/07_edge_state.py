@@ -84,13 +84,18 @@ print(f"beta0* = {beta_star:.15f}; {len(track.segments)} segments, {track.t[-1]:
 #
 # Releases of the left wheel (its contact element leaving the ground) are the Poincaré
 # section; a periodic edge state has a constant time between every m-th of them (m crossings
-# per period).  The unstable multiplier of the return map is measured twice: by finite
-# differences on the section (the pair's distance at successive crossings,
-# `section_multiplier`) and from the pair's exponential separation in time, μ = e^{λT}.
+# per period).  The unstable multiplier of the return map is measured from the exponential
+# separation of a pair started 1e-11 apart on the edge, where their distance is macroscopic
+# (2e-3 .. 3e-2: `pair_growth`), μ = e^{λT}, and, for comparison, by finite differences on the
+# section during tracking (`section_multiplier`).  Below ~1e-4 the pair's distance is
+# dominated by jumps at impacts (event location with a fixed number of iterations), see
+# docs/basins_edge.md.
 
 # %%
 per = E.periodicity(hist["t"], events, event="release", wheel="L", tail=0.6)
-lam = track.growth_rate()
+seg = track.segments[-1]      # the last restart's pair, followed beyond delta
+lam, t_pair, d_pair = E.pair_growth(system, seg.states[0], seg.states_b[0],
+                                    1.0 if TINY else 4.0)
 periodic = per["n"] >= 2 and per["spread"] < 1e-2
 if periodic:
     mu, _ = E.section_multiplier(system, track, wheel=0, per_period=per["m"])

@@ -113,3 +113,10 @@ def test_periodicity_finds_several_crossings_per_period():
     ev = [{"t": float(x), "event": "release", "wheel": "L"} for x in times]
     p = E.periodicity(np.linspace(0, times[-1], 50), ev, event="release", wheel="L", tail=1.0)
     assert p["m"] == 2 and p["period"] == pytest.approx(0.4125) and p["spread"] < 1e-9
+
+
+def test_pair_growth_beyond_delta():
+    s = E.PolarSaddleSystem(dt=0.01)
+    a, b, *_ = E.bisect(s, np.array([0.3, 0.0]), np.array([1.7, 0.0]), 1e-9)
+    lam, t, d = E.pair_growth(s, a, b, 20.0, window=(1e-6, 1e-2))
+    assert lam == pytest.approx(1.0, rel=0.03)

@@ -59,24 +59,27 @@ class EdgeTrack:
     def states(self) -> list:
         return [x for s in self.segments for x in s.states]
 
-    def growth_rate(self, lo: float = 100.0, hi: float = 0.1) -> float:
-        """The pair's exponential separation rate lambda (1/time): least squares of
-        ln(distance) against time over the part of each segment where the distance is between
-        `lo`*eps and `hi`*(final distance), pooled over segments (each with its own offset)."""
-        xs, ys, gs = [], [], []
-        for g, s in enumerate(self.segments):
+    def growth_rate(self, lo: float = 100.0, hi: float = 0.1, jump: float = 0.2) -> float:
+        """The pair's exponential separation rate lambda (1/time), from the smooth stretches of
+        ln(distance): the sum of its increments over the sample steps where it changes by less
+        than `jump`, over the time those steps take, where the distance is between `lo`*eps
+        and `hi` * (the segment's largest distance).  Steps where the distance jumps (for the
+        suitcase: a touch-down that falls in different integration steps for the two members,
+        a discontinuity of the discretised flow, not of the dynamics) are left out."""
+        num = den = 0.0
+        for s in self.segments:
             d = s.separation
             if d.size < 3:
                 continue
-            top = hi * d.max()
-            ok = (d > lo * max(s.eps, 1e-300)) & (d < top) & np.isfinite(d)
-            if ok.sum() >= 3:
-                xs.append(s.t[ok] - s.t[ok].mean())
-                ys.append(np.log(d[ok]) - np.log(d[ok]).mean())
-        if not xs:
-            return math.nan
-        x, y = np.concatenate(xs), np.concatenate(ys)
-        return float((x * y).sum() / (x * x).sum())
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ld = np.log(d)
+            inc, dt = np.diff(ld), np.diff(s.t)
+            mid = np.minimum(d[:-1], d[1:])
+            ok = (np.isfinite(inc) & (np.abs(inc) < jump) & (mid > lo * max(s.eps, 1e-300))
+                  & (np.maximum(d[:-1], d[1:]) < hi * np.nanmax(d[np.isfinite(d)])))
+            num += float(inc[ok].sum())
+            den += float(dt[ok].sum())
+        return num / den if den > 0 else math.nan
 
 
 class System:
@@ -524,7 +527,11 @@ def save_track(path, track: EdgeTrack, system: SuitcaseSystem | None = None, **m
     seg_start = np.cumsum([0] + [len(s.states) for s in track.segments])[:-1]
     states = np.stack([s.row if isinstance(s, RowState) else np.asarray(s)
                        for s in track.states])
-    np.savez_compressed(path, t=track.t, states=states, seg_start=seg_start,
+    extra = {}
+    if all(seg.states_b for seg in track.segments):
+        extra["states_b"] = np.stack([x.row if isinstance(x, RowState) else np.asarray(x)
+                                      for seg in track.segments for x in seg.states_b])
+    np.savez_compressed(path, t=track.t, states=states, seg_start=seg_start, **extra,
                         separation=np.concatenate([s.separation for s in track.segments]),
                         eps=np.array([s.eps for s in track.segments]),
                         bisections=track.bisections, classified=track.classified,
@@ -536,6 +543,36 @@ def load_track(path, rows: bool = True) -> EdgeTrack:
     bounds = list(z["seg_start"]) + [len(z["t"])]
     segs = []
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-        st = [RowState(r) if rows else r for r in z["states"][a:b]]
-        segs.append(Segment(z["t"][a:b], st, z["separation"][a:b], float(z["eps"][i])))
+        wrap = (lambda arr: [RowState(r) if rows else r for r in arr])  # noqa: E731
+        sb = wrap(z["states_b"][a:b]) if "states_b" in z.files else None
+        segs.append(Segment(z["t"][a:b], wrap(z["states"][a:b]), z["separation"][a:b],
+                            float(z["eps"][i]), sb))
     return EdgeTrack(segs, int(z["bisections"]), int(z["classified"]))
+
+
+def pair_growth(system: System, a, b, horizon: float, window: tuple[float, float] = (2e-3, 3e-2),
+                jump: float = 0.2):
+    """The separation rate of a pair started on the edge (e.g. a restart's bracket), measured
+    where the distance is *macroscopic* (inside `window`), beyond the tracking's delta.
+
+    For the suitcase the discretised flow is not smooth at the 1e-5..1e-4 level: a touch-down
+    is located by a fixed number of root-finding iterations, so two members 1e-12 apart can
+    differ by ~1e-4 right after an impact.  Below that level the pair's distance is dominated
+    by these jumps; above it, by the edge state's instability.  Returns (lambda, t, d)."""
+    ta, xa = system.trajectory(a, horizon)
+    tb, xb = system.trajectory(b, horizon)
+    n = min(len(xa), len(xb))
+    d = np.array([system.distance(xa[i], xb[i]) for i in range(n)])
+    t = np.asarray(ta[:n], dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inc = np.diff(np.log(d))
+    lo_, hi_ = window
+    ok = (np.isfinite(inc) & (np.abs(inc) < jump) & (np.minimum(d[:-1], d[1:]) > lo_)
+          & (np.maximum(d[:-1], d[1:]) < hi_))
+    # only up to the first time the pair leaves the window for good
+    if ok.any():
+        last = np.flatnonzero(d > hi_)
+        stop = last[0] if last.size else n
+        ok &= np.arange(n - 1) < stop
+    den = float(np.diff(t)[ok].sum())
+    return (float(inc[ok].sum()) / den if den > 0 else math.nan), t, d

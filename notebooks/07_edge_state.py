@@ -85,8 +85,9 @@ print(f"beta0* = {beta_star:.15f}; {len(track.segments)} segments, {track.t[-1]:
 # Releases of the left wheel (its contact element leaving the ground) are the Poincaré
 # section; a periodic edge state has a constant time between every m-th of them (m crossings
 # per period).  The unstable multiplier of the return map is measured from the exponential
-# separation of a pair started 1e-11 apart on the edge, where their distance is macroscopic
-# (2e-3 .. 3e-2: `pair_growth`), μ = e^{λT}, and, for comparison, by finite differences on the
+# separation of a pair started 1e-11 apart on the edge, followed beyond delta (`pair_growth`):
+# the largest distance in each period grows by μ per period (`pair_multiplier`, where it is
+# between 1e-3 and 5e-2), and, for comparison, by finite differences on the
 # section during tracking (`section_multiplier`).  Below ~1e-4 the pair's distance is
 # dominated by jumps at impacts (event location with a fixed number of iterations), see
 # docs/basins_edge.md.
@@ -98,11 +99,13 @@ lam, t_pair, d_pair = E.pair_growth(system, seg.states[0], seg.states_b[0],
                                     1.0 if TINY else 4.0)
 periodic = per["n"] >= 2 and per["spread"] < 1e-2
 if periodic:
-    mu, _ = E.section_multiplier(system, track, wheel=0, per_period=per["m"])
+    mu, M = E.pair_multiplier(t_pair, d_pair, per["period"])
+    mu_s, _ = E.section_multiplier(system, track, wheel=0, per_period=per["m"])
     print(f"period {per['period']:.4f} s ({per['m']} section crossing(s) per period, relative "
           f"spread {per['spread']:.1e} over {per['n']} periods)")
-    print(f"unstable multiplier: {mu:.3f} (section), {np.exp(lam * per['period']):.3f} "
-          f"(e^(lambda T), lambda = {lam:.3f} 1/s)")
+    print(f"unstable multiplier: {mu:.2f} (largest pair distance per period, growth in "
+          f"1e-3 .. 5e-2; maxima {np.round(M, 5).tolist()}), {mu_s:.2f} (section, during "
+          "tracking)")
     orbit = E.describe_orbit(hist, events, float(per["times"][-per["m"] - 1]), per["period"])
     print(f"roll {np.degrees(orbit['roll_range'][0]):.2f} .. "
           f"{np.degrees(orbit['roll_range'][1]):.2f} deg, heading "

@@ -576,3 +576,21 @@ def pair_growth(system: System, a, b, horizon: float, window: tuple[float, float
         ok &= np.arange(n - 1) < stop
     den = float(np.diff(t)[ok].sum())
     return (float(inc[ok].sum()) / den if den > 0 else math.nan), t, d
+
+
+def pair_multiplier(t, d, period: float, window: tuple[float, float] = (1e-3, 5e-2)):
+    """The unstable multiplier from a pair's distance d(t) (e.g. `pair_growth`'s) and the
+    edge state's period: the largest distance in each period, M_k, grows by mu per period for
+    a pure Floquet mode whatever the phase (the distance oscillates within a period, so a fit
+    in time is not).  Returns (geometric mean of M_{k+1}/M_k where both lie in `window`, M)."""
+    t = np.asarray(t, dtype=np.float64)
+    d = np.asarray(d, dtype=np.float64)
+    k = np.floor((t - t[0]) / period).astype(int)
+    n = int(k.max())                       # the last, incomplete period is left out
+    M = np.array([np.nanmax(np.where(np.isfinite(d[k == i]), d[k == i], np.nan))
+                  for i in range(n)])
+    lo, hi = window
+    ok = (M[:-1] > lo) & (M[:-1] < hi) & (M[1:] > lo) & (M[1:] < hi)
+    if not ok.any():
+        return math.nan, M
+    return float(np.exp(np.mean(np.log(M[1:][ok] / M[:-1][ok])))), M

@@ -63,7 +63,7 @@ res = run_or_reuse(cfg, fresh=TINY, progress=not TINY)
 
 # %%
 params = sj.Params(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, v=V, dt=1e-3, t_end=10.0)
-system = E.SuitcaseSystem(params, "L", classify_time=3.0 if TINY else 15.0)
+system = E.SuitcaseSystem(params, "L", classify_time=15.0)
 opts = (dict(eps=1e-6, delta=1e-3, horizon=1.5, t_total=0.5) if TINY else
         dict(eps=1e-11, delta=1e-3, horizon=10.0, t_total=20.0))
 cache = OUT / f"edge_v{V}_{SIZE}.npz"

@@ -120,3 +120,14 @@ def test_pair_growth_beyond_delta():
     a, b, *_ = E.bisect(s, np.array([0.3, 0.0]), np.array([1.7, 0.0]), 1e-9)
     lam, t, d = E.pair_growth(s, a, b, 20.0, window=(1e-6, 1e-2))
     assert lam == pytest.approx(1.0, rel=0.03)
+
+
+def test_bisection_with_only_undecided_between_is_an_error():
+    class Undecided(E.PolarSaddleSystem):
+        def classify(self, states):
+            lab = super().classify(states)
+            r = np.hypot(*np.asarray(states).T)
+            return np.where(np.abs(r - 1.0) < 0.5, -1, lab)
+
+    with pytest.raises(E.EdgeError, match="undecided"):
+        E.bisect(Undecided(dt=0.01), np.array([0.3, 0.0]), np.array([1.7, 0.0]), 1e-6)

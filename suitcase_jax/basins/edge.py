@@ -135,6 +135,9 @@ def bisect(system: System, a, b, eps: float, *, sections: int = 8, max_rounds: i
                             f"at s = {np.round(full_s, 4).tolist()}")
         hi = cands[0]
         lo = max(i for i in range(hi) if full_l[i] == 0)
+        if not first and (lo, hi) == (0, len(full_l) - 1):
+            raise EdgeError(f"bisection: every state between the bracket's ends is undecided "
+                            f"({full_l}): classify them for longer (classify_time)")
         a, b = full_p[lo], full_p[hi]
         first = False
     return a, b, rounds, classified

@@ -1,12 +1,14 @@
-"""Basins of attraction beyond the grid: refined boundaries, minimal fatal perturbations,
-design charts (docs/basins.md).
+"""Basins of attraction beyond the grid (docs/basins.md): refined boundaries, minimal fatal
+perturbations, design charts, outcome fractions with confidence intervals, edge tracking.
 
 * `refine` — vectorised bisection of every stable/non-stable bracket of a coarse map, all
   brackets of all columns in one engine batch per round (engine-agnostic: a classifier is any
   function of coordinate rows returning outcome codes);
 * `engine` — `EngineClassifier`, the real engine (`batch.run_batch`) as such a classifier;
 * `perturbation` — the minimal fatal perturbation in a scaled norm on (beta0, Omega0[, psi0]);
-* `design` — the critical speed v*(e, f, ...) by bisection in v, and the basin fraction.
+* `design` — the critical speed v*(e, f, ...) by bisection in v, and the basin fraction;
+* `fractions` — Monte-Carlo outcome fractions with Wilson / Clopper-Pearson intervals;
+* `edge` — edge tracking by bisection: a long trajectory on the basin boundary.
 """
 from __future__ import annotations
 
@@ -15,3 +17,16 @@ from .refine import (Brackets, ColumnBrackets, RefinedBoundary, column_brackets,
 
 __all__ = ["Brackets", "ColumnBrackets", "RefinedBoundary", "column_brackets", "is_stable",
            "refine_brackets", "refine_map"]
+
+
+from .fractions import (Sampling, clopper_pearson, load_fractions_config, parse_sampling,
+                        plot_fractions, run_fractions, wilson)
+
+__all__ += ["Sampling", "clopper_pearson", "load_fractions_config", "parse_sampling",
+           "plot_fractions", "run_fractions", "wilson"]
+
+from .edge import (EdgeError, EdgeTrack, PolarSaddleSystem, SuitcaseSystem, bisect,  # noqa: E402
+                   bisect_start, edge_track)
+
+__all__ += ["EdgeError", "EdgeTrack", "PolarSaddleSystem", "SuitcaseSystem", "bisect",
+            "bisect_start", "edge_track"]

@@ -26,6 +26,14 @@ def register(subparsers) -> None:
     p.add_argument("--devices", default="all", metavar="all|N",
                    help="JAX devices to spread the lanes over (default all: on CPU one per "
                         "core); the results do not depend on it")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", default=None, metavar="N",
+                       help="run the tiles as Dask tasks on a local cluster of N worker "
+                            "processes (needs the [dask] extra; --devices then counts each "
+                            "worker's devices, default: the cores shared out)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run the tiles as Dask tasks on the running cluster of this "
+                            "scheduler (tcp://host:8786; needs the [dask] extra)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -42,13 +50,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..batch import resolve_devices
     from ..errors import InputError
 
+    cluster = args.workers is not None or args.scheduler is not None
     try:
-        resolve_devices(args.devices)
+        if cluster:          # the devices of each worker: checked there
+            from ..sweep.distributed import check_devices, check_options, import_distributed
+
+            args.workers = check_options(args.workers, args.scheduler)
+            check_devices(args.devices)
+            import_distributed()
+        else:
+            resolve_devices(args.devices)
     except InputError as exc:
-        raise UserError(f"--devices: {exc}") from None
+        msg = str(exc)
+        raise UserError(msg if msg.startswith("--") else f"--devices: {msg}") from None
     cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
     res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
-                    devices=args.devices)
+                    devices=args.devices, workers=args.workers, scheduler=args.scheduler)
     print(format_summary(res))
     if res.status == "interrupted":
         cmd = ["suitcase-jax", "run", args.config, "--resume"]
@@ -60,6 +77,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             cmd += ["--max-points", str(args.max_points)]
         if args.devices != "all":
             cmd += ["--devices", str(args.devices)]
+        if args.workers is not None:
+            cmd += ["--workers", str(args.workers)]
+        if args.scheduler is not None:
+            cmd += ["--scheduler", args.scheduler]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0

@@ -7,6 +7,7 @@ whose trajectories occupy the engine's lanes).  See docs/sweeps.md for the resum
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -140,16 +141,31 @@ def _stderr(msg: str) -> None:
 
 def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
               progress: bool = True, log: Callable[[str], None] = _stderr,
-              devices=None) -> SweepResult:
+              devices=None, workers: int | None = None, scheduler=None,
+              stats: dict | None = None) -> SweepResult:
     """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md.
 
     The pending tiles are streamed through the engine (`batch.run_tiles`: the batches stay
     full across tiles) on `devices` ("all" local devices by default, or how many); each tile
     is written, then marked done, as it completes.  The results do not depend on `devices`.
+
+    With `workers` (a new Dask LocalCluster of that many worker processes) or `scheduler` (a
+    running cluster: its address, a cluster object or a `distributed.Client`) the tiles are
+    Dask tasks instead (`sweep.distributed`; `devices` then counts each worker's devices);
+    this process still writes the file, through the same loop.  See docs/scaling.md.
+    `stats`, a dict, receives the engine's counters (in process) or the tasks' timings.
     """
     from .. import batch
 
-    batch.resolve_devices(devices)          # a bad value is refused before any work
+    cluster = workers is not None or scheduler is not None
+    if cluster:
+        from . import distributed as dist
+
+        workers = dist.check_options(workers, scheduler)
+        dist.check_devices(devices)         # the number is checked by each worker
+        dist.import_distributed()           # a missing extra is refused before any work
+    else:
+        batch.resolve_devices(devices)      # a bad value is refused before any work
 
     from ..io.paths import check_output_path
 
@@ -173,6 +189,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         log(f"{out} is already complete; nothing to resume")
         return SweepResult(out, "already complete", counts, cfg.n_tiles, cfg.n_tiles, 0, 0.0)
 
+    f = derived = None
     if resume and part.exists():
         f = hdf5.open_for_resume(part, cfg)
     else:
@@ -185,9 +202,31 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                             "--force to start over")
         precheck(cfg)
         derived = derived_tables(cfg)
-        if part.exists():
-            part.unlink()
-        f = hdf5.create(part, cfg, derived)
+
+    try:
+        with contextlib.ExitStack() as stack:
+            client = None
+            if cluster:   # connected before a new file is made: a bad address leaves none
+                client, devices = stack.enter_context(dist.connect(
+                    workers=workers, scheduler=scheduler, devices=devices, log=log))
+            if f is None:
+                if part.exists():
+                    part.unlink()
+                f = hdf5.create(part, cfg, derived)
+            # the file is closed (and, if complete, renamed) before the cluster is
+            return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
+                              devices=devices, client=client, stats=stats)
+    finally:
+        if f is not None:
+            f.close()
+
+
+def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progress: bool,
+               log: Callable[[str], None], devices, client, stats) -> SweepResult:
+    """The pending tiles of the open (partial) file `f`, computed in this process or, with a
+    Dask `client`, on its cluster; written here, each as it arrives; then the file is closed
+    and, if every tile is done, renamed to `out`."""
+    from .. import batch
 
     interrupted = False
     n_computed = 0
@@ -207,10 +246,20 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                             return
                         yield (t, *tile_inputs(cfg, t))
 
-                stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
-                                         batch_size=cfg.batch_size,
-                                         chunk_steps=cfg.chunk_steps, progress=bar.update,
-                                         devices=devices)
+                if client is None:
+                    stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
+                                             batch_size=cfg.batch_size,
+                                             chunk_steps=cfg.chunk_steps,
+                                             progress=bar.update, devices=devices,
+                                             stats=stats)
+                else:
+                    from .distributed import run_tiles as cluster_tiles
+
+                    # every tile is a task; after a Ctrl-C those not yet running are
+                    # cancelled, those running are finished and written
+                    stream = cluster_tiles(client, cfg, pending, stop=lambda: flag.stop,
+                                           progress=bar.update, devices=devices,
+                                           stats=stats, log=log)
                 try:
                     for t, res in stream:
                         missing = [k for k in batch.RESULT_KEYS if k not in res]

@@ -16,7 +16,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 configure_devices(jax, os.environ)
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from .model.params import Params, ParamError  # noqa: E402
 from .outcomes import OUTCOMES, STATES  # noqa: E402

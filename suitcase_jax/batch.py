@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import schema
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -27,9 +28,7 @@ from .model.derived import derive
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import RUNNING, UNDECIDED, state_code
 
-RESULT_KEYS = ("outcome", "overturn_side", "t_outcome", "impacts_L", "impacts_R", "liftoffs",
-               "captures", "energy_jumps", "max_roll", "max_heading", "time_in_state",
-               "final_state")
+RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcase_jax/schema.py
 # Lanes are computed in batches of at least MIN_BATCH: XLA:CPU vectorises the lane axis, and a
 # lane computed on the SIMD path can differ in the last bits from one on the scalar path (and a
 # rocking trajectory amplifies that).  With every batch a multiple of 8, a point gives the same
@@ -282,22 +281,7 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
 
 def results_from_rows(rows: np.ndarray) -> dict[str, np.ndarray]:
     """The per-trajectory results (RESULT_KEYS) from final lane rows (n, width)."""
-    col = lane_columns()
-    r = lambda name: rows[:, col[name]]  # noqa: E731
-    return {
-        "outcome": r("status").astype(np.int8),
-        "overturn_side": r("side").astype(np.int8),
-        "t_outcome": r("t_out").astype(np.float64),
-        "impacts_L": r("impacts")[:, 0].astype(np.int32),
-        "impacts_R": r("impacts")[:, 1].astype(np.int32),
-        "liftoffs": r("liftoffs").astype(np.int32),
-        "captures": r("captures").astype(np.int32),
-        "energy_jumps": r("energy_jumps").astype(np.float64),
-        "max_roll": r("max_roll").astype(np.float64),
-        "max_heading": r("max_heading").astype(np.float64),
-        "time_in_state": r("time_in_state").astype(np.float64),
-        "final_state": r("mode").astype(np.int8),
-    }
+    return schema.results_from_rows(rows, lane_columns())
 
 
 def run_rows(consts: np.ndarray, rows: np.ndarray, *, batch_size=1024, chunk_steps=256,

@@ -23,46 +23,19 @@ from __future__ import annotations
 import datetime as _dt
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import h5py
 import numpy as np
 
-from ..outcomes import OUTCOMES, STATES
+from .. import schema
+from ..outcomes import OUTCOMES
 
 FILE_FORMAT = "suitcase_jax.sweep/1"
-INT8_FILL = np.int8(-127)
-INT32_FILL = np.int32(-2147483647)
-
-# name -> (dtype, units or None, long_name, extra attrs)
-VARIABLES: dict[str, tuple[Any, str | None, str, dict[str, Any]]] = {
-    "outcome": (np.int8, None, "outcome of the trajectory",
-                {"flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
-                 "flag_meanings": " ".join(OUTCOMES)}),
-    "overturn_side": (np.int8, None, "side of overturning (+1 left wheel up, -1 right wheel up)",
-                      {"flag_values": np.array([-1, 0, 1], dtype=np.int8),
-                       "flag_meanings": "right_up none left_up"}),
-    "t_outcome": (np.float64, "s", "time of the outcome (NaN if undecided)", {}),
-    "impacts_L": (np.int32, "1", "number of impacts of the left wheel", {}),
-    "impacts_R": (np.int32, "1", "number of impacts of the right wheel", {}),
-    "liftoffs": (np.int32, "1", "number of wheel lift-offs", {}),
-    "captures": (np.int32, "1", "number of wheel captures", {}),
-    "energy_jumps": (np.float64, "J",
-                     "energy changed by captures and instant switches", {}),
-    "max_roll": (np.float64, "rad", "maximum absolute roll angle", {}),
-    "max_heading": (np.float64, "rad", "maximum absolute heading angle", {}),
-    **{f"time_in_{s}": (np.float64, "s", f"time spent in motion state {s}", {}) for s in STATES},
-    "final_state": (np.int8, None, "motion state at the end of the trajectory",
-                    {"flag_values": np.arange(len(STATES), dtype=np.int8),
-                     "flag_meanings": " ".join(STATES)}),
-}
-DATA_VARS = tuple(VARIABLES)
-DERIVED_META = {
-    "c": ("N s/m", "contact damping coefficient (derived from zeta)"),
-    "J_axle": ("kg m2", "moment of inertia about C, axle axis (box formula)"),
-    "J_length": ("kg m2", "moment of inertia about C, length axis (box formula)"),
-    "J_normal": ("kg m2", "moment of inertia about C, normal axis (box formula)"),
-}
+# the variables, their attributes and fill values are declared in suitcase_jax/schema.py
+VARIABLES = schema.VARIABLES
+DATA_VARS = schema.DATA_VARS
+INT8_FILL, INT32_FILL = schema.INT8_FILL, schema.INT32_FILL
 
 
 def partial_path(path: str | Path) -> Path:
@@ -70,26 +43,54 @@ def partial_path(path: str | Path) -> Path:
     return p.with_name(p.name + ".partial")
 
 
-def _fill(dtype) -> Any:
-    dt = np.dtype(dtype)
-    if dt == np.int8:
-        return INT8_FILL
-    if dt == np.int32:
-        return INT32_FILL
-    return np.float64(np.nan)
+def flat_range_selections(start: int, stop: int, shape: tuple[int, ...]
+                          ) -> Iterator[tuple[tuple[slice, ...], int, int]]:
+    """Cut the C-order flat range ``[start, stop)`` of an array of ``shape`` into hyperslabs.
+
+    Yields ``(selection, a, b)``: ``arr[selection]`` (a box) holds the flat points ``a..b-1``
+    in C order.  At most ``2*len(shape) - 1`` boxes.
+    """
+    if start >= stop:
+        return
+    if len(shape) == 1:
+        yield (slice(start, stop),), start, stop
+        return
+    inner = int(np.prod(shape[1:], dtype=np.int64))
+    i0, r0 = divmod(start, inner)
+    i1, r1 = divmod(stop, inner)  # rows i0..i1-1 full-or-partial, row i1 partial (r1 points)
+    if i0 == i1:  # within one row
+        for sel, a, b in flat_range_selections(r0, r1, shape[1:]):
+            yield (slice(i0, i0 + 1),) + sel, a + i0 * inner, b + i0 * inner
+        return
+    full0 = i0
+    if r0:  # partial head row
+        for sel, a, b in flat_range_selections(r0, inner, shape[1:]):
+            yield (slice(i0, i0 + 1),) + sel, a + i0 * inner, b + i0 * inner
+        full0 = i0 + 1
+    if i1 > full0:  # full rows
+        yield ((slice(full0, i1),) + tuple(slice(0, s) for s in shape[1:]),
+               full0 * inner, i1 * inner)
+    if r1:  # partial tail row
+        for sel, a, b in flat_range_selections(0, r1, shape[1:]):
+            yield (slice(i1, i1 + 1),) + sel, a + i1 * inner, b + i1 * inner
+
+
+def selection_shape(sel: tuple[slice, ...]) -> tuple[int, ...]:
+    return tuple(s.stop - s.start for s in sel)
+
+
+def canonical_json(d: dict[str, Any]) -> str:
+    """The recorded config's encoding (file attribute ``config``; its hash is the config's)."""
+    return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def _flat_write(ds: h5py.Dataset, start: int, stop: int, data: np.ndarray) -> None:
-    from ..sweep.grid import flat_range_selections, selection_shape
-
     for sel, a, b in flat_range_selections(start, stop, ds.shape):
         ds[sel] = data[a - start:b - start].reshape(selection_shape(sel))
 
 
 def flat_read(ds: h5py.Dataset, start: int, stop: int) -> np.ndarray:
     """Points ``start..stop-1`` of the C-order flattened dataset (reads only those)."""
-    from ..sweep.grid import flat_range_selections
-
     out = np.empty(stop - start, dtype=ds.dtype)
     for sel, a, b in flat_range_selections(start, stop, ds.shape):
         out[a - start:b - start] = ds[sel].ravel()
@@ -109,7 +110,7 @@ def device_description() -> str:
 def provenance() -> dict[str, Any]:
     import jax
 
-    from .. import __version__
+    from .._version import __version__
 
     return {
         "suitcase_jax_version": __version__,
@@ -124,8 +125,6 @@ def provenance() -> dict[str, Any]:
 def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]
            ) -> h5py.File:
     """Create the (partial) results file at ``path`` with every dataset at full shape."""
-    from ..sweep.config import canonical_json, long_name_of, units_of
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     f = h5py.File(path, "w", track_order=True, libver="earliest")
@@ -134,8 +133,8 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
         for ax in cfg.axes:
             vals = ax.values.astype(np.int8) if ax.values.dtype == bool else ax.values
             c = f.create_dataset(ax.name, data=vals)
-            c.attrs["units"] = units_of(ax.name)
-            c.attrs["long_name"] = long_name_of(ax.name)
+            c.attrs["units"] = schema.units_of(ax.name)
+            c.attrs["long_name"] = schema.long_name_of(ax.name)
             if ax.values.dtype == bool:
                 c.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
                 c.attrs["flag_meanings"] = "false true"
@@ -147,23 +146,19 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
         tile.attrs["tile_size"] = np.int64(cfg.tile_size)
         tile.make_scale("tile")
 
-        for name, (dtype, units, long_name, extra) in VARIABLES.items():
-            fill = _fill(dtype)
-            ds = f.create_dataset(name, shape=cfg.shape, dtype=dtype, fillvalue=fill)
-            if np.dtype(dtype).kind == "f":
-                ds.attrs["_FillValue"] = np.asarray(fill, dtype=dtype)
-            ds.attrs["long_name"] = long_name
-            if units is not None:
-                ds.attrs["units"] = units
-            for k, v in extra.items():
-                ds.attrs[k] = v
+        for v in schema.RESULTS:
+            ds = f.create_dataset(v.name, shape=cfg.shape, dtype=v.dtype, fillvalue=v.fill)
+            if np.dtype(v.dtype).kind == "f":
+                ds.attrs["_FillValue"] = np.asarray(v.fill, dtype=v.dtype)
+            for k, val in v.attrs().items():
+                ds.attrs[k] = val
             for i, ax in enumerate(cfg.axes):
                 ds.dims[i].attach_scale(coords[ax.name])
         for name, (dims, arr) in derived.items():
             ds = f.create_dataset(name, data=np.asarray(arr, dtype=np.float64))
-            units, long_name = DERIVED_META[name]
-            ds.attrs["units"] = units
-            ds.attrs["long_name"] = long_name
+            meta = schema.DERIVED_FIELDS[name]
+            ds.attrs["units"] = meta.units
+            ds.attrs["long_name"] = meta.long_name
             for i, dn in enumerate(dims):
                 ds.dims[i].attach_scale(coords[dn])
         done = f.create_dataset("done", shape=(cfg.n_tiles,), dtype=np.int8, fillvalue=0)
@@ -241,20 +236,9 @@ def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np
     tile whose flag is on disk always has its data on disk (a kill before the second flush leaves
     the tile pending, and ``--resume`` recomputes it).
     """
-    n = stop - start
-    cols = dict(result)
-    tis = np.asarray(cols.pop("time_in_state"))
-    if tis.shape != (n, len(STATES)):
-        raise RuntimeError(f"run_batch returned time_in_state of shape {tis.shape}, "
-                           f"expected {(n, len(STATES))}")
-    for i, s in enumerate(STATES):
-        cols[f"time_in_{s}"] = tis[:, i]
-    for name in DATA_VARS:
-        arr = np.asarray(cols[name])
-        if arr.shape != (n,):
-            raise RuntimeError(f"run_batch returned {name} of shape {arr.shape}, expected {(n,)}")
+    for name, arr in schema.file_columns(result, stop - start).items():
         ds = f[name]
-        _flat_write(ds, start, stop, arr.astype(ds.dtype, copy=False))
+        _flat_write(ds, start, stop, np.asarray(arr).astype(ds.dtype, copy=False))
     f.flush()            # the data first ...
     f["done"][t] = 1     # ... then the flag
     f.flush()

@@ -5,11 +5,9 @@
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
-
-from .params import Params
 
 
 class Derived(NamedTuple):
@@ -32,7 +30,8 @@ def box_inertia(l, b, f, m):
     return (m * (l**2 + 4 * f**2) / 12, m * (4 * b**2 + 4 * f**2) / 12, m * (l**2 + 4 * b**2) / 12)
 
 
-def derive(p: Params) -> Derived:
+def derive(p: Any) -> Derived:
+    """`p`: a `Params` (model/params.py imports this module, not the other way round)."""
     l, h, b, e, f, m = (jnp.asarray(getattr(p, n), dtype=jnp.float64) for n in "lhbefm")
     d = jnp.sqrt(l**2 - h**2)
     zero = jnp.zeros_like(d)

@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from ..errors import ParamError  # defined with the other input errors; re-exported here
+from .derived import DT_RATE_MAX, box_inertia, contact_rate, derive
 
 # Field name -> (default, unit, description).  The order is the pytree leaf order.
 FIELDS: dict[str, tuple[Any, str, str]] = {
@@ -149,8 +150,6 @@ class Params:
 
     def resolved(self) -> dict[str, float]:
         """The derived defaults made explicit (c from zeta, inertia from the box formula)."""
-        from .derived import derive  # local import: derived depends on this module
-
         d = derive(self)
         return {
             **self.to_dict(),
@@ -198,8 +197,6 @@ def validate(p: Params) -> None:
         _first_bad(n, a[n], a[n] <= 0, "inertia must be positive definite (moments > 0)")
         _first_bad(n, a[n], np.isinf(a[n]), "must be finite (or NaN for the box formula)")
     # triangle inequality of principal moments about C (physical inertia tensor)
-    from .derived import box_inertia
-
     J = [np.where(np.isnan(a[n]), box, a[n]) for n, box in zip(
         ("J_axle", "J_length", "J_normal"), box_inertia(a["l"], a["b"], a["f"], a["m"]))]
     for i, n in enumerate(("J_axle", "J_length", "J_normal")):
@@ -215,8 +212,6 @@ def _check_resolution(a: dict[str, np.ndarray]) -> None:
     A step that cannot gives labels to an unresolved integration (a wheel centimetres in the
     ground under 10^9 N, reported as jackknifed), so it is refused, naming k, m_eff and dt.
     """
-    from .derived import DT_RATE_MAX, contact_rate
-
     m_eff, omega, rate = contact_rate(*(a[n] for n in ("l", "h", "b", "e", "f", "m", "J_axle",
                                                        "J_length", "J_normal", "k", "zeta",
                                                        "c")))

@@ -23,21 +23,16 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserError, parse_assignments
+from ..io.hdf5 import canonical_json
 from ..model.params import FIELDS, Params, ParamError
+from ..schema import (ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, long_name_of,  # noqa: F401
+                      units_of)
+from .grid import point_values, tile_inputs, tile_range
 
 # version of the resolved-config layout recorded in files.  2 (model v4): psi0 is the paper's
 # L/R coordinate (it was the heading in 1), chi0 the heading, and `initial_angle` says which
 FORMAT = 2
 
-INITIAL_NAMES = ("beta0", "omega0", "psi0", "chi0")
-ANGLE_NAMES = ("psi0", "chi0")  # exactly one of them (psi0 = 0 if neither is given)
-INITIAL_UNITS = {"beta0": "rad", "omega0": "rad/s", "psi0": "rad", "chi0": "rad"}
-INITIAL_LONG = {
-    "beta0": "initial tilt angle beta0",
-    "omega0": "initial tilt rate Omega0",
-    "psi0": "initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
-    "chi0": "initial heading chi0",
-}
 INTEGRATION_FIELDS = ("dt", "t_end")  # Params fields that live in [integration]
 PARAM_FIELDS = tuple(n for n in FIELDS if n not in INTEGRATION_FIELDS)
 AXIS_NAMES = tuple(FIELDS) + INITIAL_NAMES
@@ -56,20 +51,7 @@ SWEEP_KEYS = ("name", "mode", "out", "tile_size", "max_points")
 INTEGRATION_KEYS = INTEGRATION_FIELDS + ("batch_size", "chunk_steps")
 AXIS_KEYS = ("start", "stop", "num", "values")
 
-# Which Params fields each derived quantity depends on (box formula, MODEL.md §2; damping from
-# zeta and the effective wheel mass, §3).  Used to tell whether a derived value is one number
-# for the whole sweep or varies along an axis.
-_J_DEPS = {"J_axle": ("l", "f", "m"), "J_length": ("b", "f", "m"), "J_normal": ("l", "b", "m")}
-_C_DEPS = ("k", "zeta", "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal")
-DERIVED = ("c", "J_axle", "J_length", "J_normal")
-
-
-def units_of(name: str) -> str:
-    return INITIAL_UNITS[name] if name in INITIAL_UNITS else FIELDS[name][1]
-
-
-def long_name_of(name: str) -> str:
-    return INITIAL_LONG[name] if name in INITIAL_LONG else FIELDS[name][2]
+DERIVED = DERIVED_NAMES  # c, J_*: declared with what they depend on in suitcase_jax/schema.py
 
 
 @dataclasses.dataclass(frozen=True)
@@ -451,8 +433,6 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
 
 def _validate_grid(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> None:
     """Build the Params of every grid point, tile by tile (memory bounded by the tile size)."""
-    from .grid import tile_inputs
-
     for t in range(cfg.n_tiles):
         try:
             tile_inputs(cfg, t)
@@ -464,8 +444,6 @@ def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, A
                 t: int) -> str:
     """The refusal with the grid point that caused it: the swept values at the first bad point
     of tile t (a fixed value such as params.h can only be wrong together with an axis value)."""
-    from .grid import point_values, tile_range
-
     msg = " ".join(str(exc).split())
     a, b = tile_range(cfg, t)
     for i in range(a, b):  # only on the error path: find the first bad point of the tile
@@ -487,11 +465,10 @@ def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[
     axis_set = set(cfg.axis_names)
     # derived values: one number if none of their inputs is swept, else per point
     derived_on_axes: dict[str, list[str]] = {}
-    deps = {**_J_DEPS, "c": _C_DEPS}
     for n in DERIVED:
         if n in axis_set or not math.isnan(float(cfg.fixed[n])):
             continue  # swept or given explicitly
-        on = [a for a in cfg.axis_names if a in deps[n]]
+        on = [a for a in cfg.axis_names if a in DERIVED_FIELDS[n].depends_on]
         if on:
             derived_on_axes[n] = on
     first = {a.name: a.values[0].item() for a in cfg.axes if a.name in FIELDS}
@@ -526,10 +503,6 @@ def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[
         "axes": axes,
         "derived_on_axes": derived_on_axes,
     }
-
-
-def canonical_json(d: dict[str, Any]) -> str:
-    return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def config_hash(resolved: dict[str, Any]) -> str:

@@ -1,0 +1,159 @@
+"""The package's imports run one way: each module imports only from its own layer or below, and
+no import circle exists (docs/model.md, "Layers").
+
+Imports are read with `ast` from the source, so lazy imports inside functions count as much as
+top-level ones; nothing is imported or run.  Run as a script it prints the graph's upward arrows
+and circles (``python tests/test_structure.py``).
+"""
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+PKG = "suitcase_jax"
+ROOT = Path(__file__).resolve().parent.parent / PKG
+
+# Rank of each layer (a module may import from its rank or lower).  The first name component
+# under the package decides the layer; new subpackages must be placed here.
+LAYERS: dict[str, int] = {
+    "_version": 0, "errors": 0, "_xla": 0, "outcomes": 0,
+    "model": 1, "schema": 1,     # schema: declarations of results, derived fields, initial conditions
+    "integrate": 2,
+    "batch": 3,
+    "simulation": 4, "io": 4,    # io writes/reads files; it knows nothing of sweeps
+    "sweep": 5, "plot": 5, "basins": 5,
+    "cli": 6, "": 6,             # "": the package's __init__ (lazy re-exports of the API)
+}
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_package(mod: str) -> bool:
+    return (ROOT.parent / Path(*mod.split(".")) / "__init__.py").exists()
+
+
+def _exists(mod: str) -> bool:
+    p = ROOT.parent / Path(*mod.split("."))
+    return p.with_suffix(".py").exists() or (p / "__init__.py").exists()
+
+
+def imports_of(path: Path) -> set[str]:
+    """The package modules that ``path`` imports (anywhere in the file)."""
+    mod = module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.split(".")[0] == PKG)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] != PKG:
+                continue
+            # `from pkg import sub` imports the submodule sub; `from mod import name` imports mod
+            subs = [f"{target}.{a.name}" for a in node.names if _exists(f"{target}.{a.name}")]
+            if subs and _is_package(target):
+                out.update(subs)
+                if len(subs) < len(node.names):
+                    out.add(target)
+            else:
+                out.add(target)
+    out.discard(mod)
+    return out
+
+
+def graph() -> dict[str, set[str]]:
+    return {module_name(p): imports_of(p) for p in sorted(ROOT.rglob("*.py"))}
+
+
+def layer(mod: str) -> int:
+    parts = mod.split(".")
+    key = parts[1] if len(parts) > 1 else ""
+    if key not in LAYERS:
+        raise AssertionError(f"{mod}: its layer {key!r} is not in tests/test_structure.py LAYERS")
+    return LAYERS[key]
+
+
+def upward_arrows(g: dict[str, set[str]]) -> list[tuple[str, str]]:
+    return sorted((a, b) for a, bs in g.items() for b in bs if layer(b) > layer(a))
+
+
+def circles(g: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in g.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_every_module_has_a_layer():
+    for mod in graph():
+        layer(mod)
+
+
+def test_imports_point_down_only():
+    up = upward_arrows(graph())
+    assert not up, "imports running up the layers:\n" + "\n".join(f"  {a} -> {b}" for a, b in up)
+
+
+def test_no_import_circle():
+    c = circles(graph())
+    assert not c, "import circles:\n" + "\n".join("  " + " <-> ".join(x) for x in c)
+
+
+def test_the_parser_sees_lazy_and_relative_imports():
+    # the checker itself: an import inside a function and `from .. import x` both count
+    g = graph()
+    assert "suitcase_jax.model.params" in g["suitcase_jax.sweep.config"]
+    assert "suitcase_jax.sweep.config" in g["suitcase_jax.cli.run"]  # imported inside a function
+
+
+if __name__ == "__main__":
+    g = graph()
+    up, c = upward_arrows(g), circles(g)
+    print(f"{len(g)} modules, {sum(map(len, g.values()))} arrows")
+    print(f"arrows up: {len(up)}")
+    for a, b in up:
+        print(f"  {a} -> {b}")
+    print(f"circles: {len(c)}")
+    for x in c:
+        print("  " + " <-> ".join(x))
+    sys.exit(1 if up or c else 0)

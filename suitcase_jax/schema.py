@@ -183,14 +183,17 @@ class InitialCondition:
     units: str
     long_name: str
     default: float | None   # None: must be given (beta0) or is an alternative (chi0)
+    symbol: str             # for figure labels
+    short_name: str         # for figure labels (long_name is a full sentence)
 
 
 INITIAL: tuple[InitialCondition, ...] = (
-    InitialCondition("beta0", "rad", "initial tilt angle beta0", None),
-    InitialCondition("omega0", "rad/s", "initial tilt rate Omega0", 0.0),
+    InitialCondition("beta0", "rad", "initial tilt angle beta0", None, "β₀", "initial tilt"),
+    InitialCondition("omega0", "rad/s", "initial tilt rate Omega0", 0.0, "Ω₀",
+                     "initial tilt rate"),
     InitialCondition("psi0", "rad", "initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
-                     0.0),
-    InitialCondition("chi0", "rad", "initial heading chi0", None),
+                     0.0, "ψ₀", "initial L/R coordinate"),
+    InitialCondition("chi0", "rad", "initial heading chi0", None, "χ₀", "initial heading"),
 )
 INITIAL_CONDITIONS: dict[str, InitialCondition] = {c.name: c for c in INITIAL}
 INITIAL_NAMES: tuple[str, ...] = tuple(INITIAL_CONDITIONS)
@@ -233,6 +236,14 @@ def long_name_of(name: str) -> str:
     if name in INITIAL_CONDITIONS:
         return INITIAL_CONDITIONS[name].long_name
     return FIELDS[name][2]
+
+
+def label_of(name: str) -> str:
+    """``long_name [units]`` of a result variable or derived field (colour-bar labels)."""
+    meta = VARIABLES.get(name) or DERIVED_FIELDS.get(name)
+    if meta is None:
+        return name
+    return meta.long_name + (f" [{meta.units}]" if meta.units not in (None, "1") else "")
 
 
 # --------------------------------------------------------------------------- docs

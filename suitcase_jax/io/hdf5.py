@@ -353,6 +353,10 @@ def describe(path: str | Path) -> str:
             if angle == "psi0" else "chi0 given (the heading)" if angle == "chi0" else
             "psi0 = the heading (a file of model v2-v3, config format 1)"))
         lines += _static_lines(cfg)
+        lines.append("  variables: " + ", ".join(
+            v.name + (f" [{v.units}]" if v.units not in (None, "1") else "")
+            for v in schema.RESULTS if v.name in f) + "; derived per point: " + (
+            ", ".join(d.name for d in schema.DERIVED if d.name in f) or "none"))
         counts = outcome_counts(f)
         total = sum(counts.values())
         lines.append(f"  outcomes ({total} trajectories done):")

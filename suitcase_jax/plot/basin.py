@@ -5,6 +5,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..schema import label_of
 from .colors import (BOUNDARY_COLOR, FILL_COLOR, FILL_NAME, OUTCOME_COLORS, UNKNOWN_COLOR,
                      codes_to_rgba)
 from .data import axis_label, names_of, outcome_codes, prepare_2d
@@ -215,6 +216,7 @@ def plot_map(data, var: str, x: str | None = None, y: str | None = None, *,
     ax.set_ylabel(axis_label(da, yname, absolute=bool(abs_y)))
     if colorbar:
         units = da.attrs.get("units")
-        label = da.attrs.get("long_name", var) + (f" [{units}]" if units and units != "1" else "")
+        label = (da.attrs["long_name"] + (f" [{units}]" if units and units != "1" else "")
+                 if "long_name" in da.attrs else label_of(var))
         ax.figure.colorbar(mesh, ax=ax, label=label)
     return ax

@@ -14,18 +14,18 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import UserError
+from ..schema import INITIAL
 from .colors import code_names
 
-#: symbols of the usual sweep axes, for axis labels
+#: symbols of the usual sweep axes, for axis labels (initial conditions: from the schema)
 SYMBOLS: dict[str, str] = {
-    "v": "v", "beta0": "β₀", "omega0": "Ω₀", "psi0": "ψ₀", "chi0": "χ₀", "f": "f", "e": "e", "h": "h",
-    "l": "l", "b": "b", "m": "m", "k": "k", "zeta": "ζ", "mu": "μ",
+    "v": "v", "f": "f", "e": "e", "h": "h", "l": "l", "b": "b", "m": "m", "k": "k", "zeta": "ζ",
+    "mu": "μ", **{c.name: c.symbol for c in INITIAL},
 }
 
 #: short axis names for figures (a file's long_name is a full sentence)
 SHORT_NAMES: dict[str, str] = {
-    "v": "towing speed", "beta0": "initial tilt", "omega0": "initial tilt rate",
-    "psi0": "initial L/R coordinate", "chi0": "initial heading",
+    "v": "towing speed", **{c.name: c.short_name for c in INITIAL},
     "e": "centre of mass along the length",
     "f": "centre of mass off the wheel plane", "h": "towing height", "l": "length",
     "b": "half track", "m": "mass",

@@ -12,3 +12,27 @@ def as_run_tiles(run_batch):
                                  batch_size=batch_size, chunk_steps=chunk_steps,
                                  progress=progress)
     return run_tiles
+
+
+def fake_results(n: int, **given):
+    """Engine results of ``n`` trajectories with every key the schema declares
+    (`schema.RESULT_KEYS`): those ``given`` as passed, the others zeros of the declared dtype
+    (stacked keys such as ``time_in_state`` as (n, k)).  Fakes state only what they test, and a
+    new result variable needs no change to them."""
+    import numpy as np
+
+    from suitcase_jax import schema
+
+    out = {}
+    for key in schema.RESULT_KEYS:
+        parts = [v for v in schema.RESULTS if v.result_key == key]
+        if key in given:
+            out[key] = given[key]
+        elif parts[0].result is None:
+            out[key] = np.zeros(n, parts[0].dtype)
+        else:
+            out[key] = np.zeros((n, len(parts)), parts[0].dtype)
+    unknown = set(given) - set(out)
+    if unknown:
+        raise KeyError(f"not declared in suitcase_jax/schema.py: {sorted(unknown)}")
+    return out

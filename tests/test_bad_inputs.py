@@ -16,12 +16,15 @@ import numpy as np
 import pytest
 
 import suitcase_jax as sj
+import suitcase_jax.simulation  # noqa: F401  (imported before the tripwires below are set: it binds
+#                                  batch.chunk_program at import, which must not be the tripwire)
 from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
 from suitcase_jax.outcomes import STATES
 from suitcase_jax.sweep import resolve_config, run_sweep
+from helpers import fake_results
 
 GOOD = """
 [sweep]
@@ -49,13 +52,7 @@ def _tripwire(*a, **k):
 
 
 def _fake_results(n: int) -> dict:
-    z = np.zeros(n)
-    return {"outcome": np.zeros(n, np.int8), "overturn_side": np.zeros(n, np.int8),
-            "t_outcome": z + 1, "impacts_L": np.zeros(n, np.int32),
-            "impacts_R": np.zeros(n, np.int32), "liftoffs": np.zeros(n, np.int32),
-            "captures": np.zeros(n, np.int32), "energy_jumps": z, "max_roll": z,
-            "max_heading": z, "time_in_state": np.zeros((n, len(STATES))),
-            "final_state": np.ones(n, np.int8)}
+    return fake_results(n, t_outcome=np.ones(n), final_state=np.ones(n, np.int8))
 
 
 def write_results(path: Path) -> None:

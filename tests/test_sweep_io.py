@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 import suitcase_jax
-from suitcase_jax import OUTCOMES, Params, batch
+from suitcase_jax import OUTCOMES, Params, batch, schema
 from suitcase_jax.cli import main
 from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import load_config, run_sweep
-from helpers import as_run_tiles
+from helpers import as_run_tiles, fake_results
 
 xr = pytest.importorskip("xarray")
 pytest.importorskip("h5netcdf")
@@ -57,7 +57,7 @@ def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, ch
     }
     if progress is not None:
         progress(n)
-    return out
+    return fake_results(n, **out)
 
 
 @pytest.fixture
@@ -154,10 +154,8 @@ def test_xarray_view(tmp_path, fake_engine):
         assert out.attrs["flag_meanings"].split() == list(OUTCOMES)
         assert ds["overturn_side"].attrs["flag_meanings"] == "right_up none left_up"
         assert ds["final_state"].attrs["flag_meanings"].split() == ["B", "L", "R", "N"]
-        expect_vars = {"outcome", "overturn_side", "t_outcome", "impacts_L", "impacts_R",
-                       "liftoffs", "captures", "energy_jumps", "max_roll", "max_heading",
-                       "time_in_B", "time_in_L", "time_in_R", "time_in_N", "final_state",
-                       "done", "c"}
+        expect_vars = set(schema.DATA_VARS) | {"done", "c"}  # every declared variable
+        assert {"outcome", "t_outcome", "time_in_B", "time_in_N", "final_state"} <= expect_vars
         assert set(ds.data_vars) == expect_vars
         for name in expect_vars - {"done", "c"}:
             assert ds[name].dims == ("v", "e"), name

@@ -18,7 +18,7 @@ from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.outcomes import OUTCOMES, STATES
 from suitcase_jax.sweep import load_config, run_sweep
-from helpers import as_run_tiles
+from helpers import as_run_tiles, fake_results
 
 CFG = """
 [sweep]
@@ -60,7 +60,7 @@ def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, ch
     }
     if progress is not None:
         progress(n)
-    return out
+    return fake_results(n, **out)
 
 
 class Engine:

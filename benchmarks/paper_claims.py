@@ -4,7 +4,7 @@
     python benchmarks/paper_claims.py --big            # finer grids (about 4x the work)
     python benchmarks/paper_claims.py --zetas 0.2 --out /tmp/claims.md   # one column only
 
-Every claim is measured with the model's current defaults (MODEL.md v4: contact damping
+Every claim is measured with the model's current defaults (docs/model.md, v4: contact damping
 zeta = 0.2, psi0 the paper's L-state coordinate), then again for each zeta of --zetas (the
 default column is the run with Params().zeta; nothing else changes).  Nothing is tuned here:
 the thresholds below are fixed before looking at the numbers, and a claim that fails is
@@ -291,15 +291,15 @@ WHERE = {
     "C7": "Fig. 4 (three-state): boundary depends on v; repelling region grows with f",
     "C8": "Fig. 4 text: a loop (larger beta0 stable, smaller not)",
 }
-# why a claim fails, when it does (written from the measurements behind MODEL.md v4 §3)
+# why a claim fails, when it does (written from the measurements behind docs/model.md §3 (v4))
 WHY = {
     "C2": "In this model the left wheel unloads as soon as the right wheel touches down (the lag "
           "is in the table; 0-8 ms for any damping and with a Hunt-Crossley element too, "
-          "MODEL.md §3 v4): once R's contact element carries load, the rolling wheel L's "
+          "docs/model.md §3 (v4)): once R's contact element carries load, the rolling wheel L's "
           "normal force falls to zero for geometric reasons, not only through the "
           "Kelvin-Voigt damper's force jump. No damping value changes that; a compliant "
           "rolling wheel or another impact model might.",
-    "C3": "The window is narrow (MODEL.md §3): with more damping the dropped wheel does not "
+    "C3": "The window is narrow (docs/model.md §3): with more damping the dropped wheel does not "
           "bounce several times, with less the Fig. 9 suitcase does not settle.",
     "C4": "No overturned run among those examined rocks with growing amplitude: with strong "
           "damping the suitcase overturns in its first swing or not at all.",
@@ -329,7 +329,7 @@ def render(results: dict[float, dict], default_zeta: float, size_name: str, size
         f"{seconds:.0f} s in all). Do not edit by hand: rerun the command. What each claim "
         "tests and its fixed thresholds: the docstring of `benchmarks/paper_claims.py`.",
         "",
-        f"## With the defaults (MODEL.md v4: zeta = {default_zeta:g}, psi0 the paper's L-state "
+        f"## With the defaults (docs/model.md v4: zeta = {default_zeta:g}, psi0 the paper's L-state "
         "coordinate)",
         "",
         f"{n_pass} of {len(claims)} claims pass.",

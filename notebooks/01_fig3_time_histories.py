@@ -20,10 +20,10 @@
 # One trajectory of the paper's Fig. 3 suitcase (l = 0.58 m, h = 0.553 m, b = 0.16 m,
 # e = 0.3 m, f = 0.1 m, m = 5 kg, towed at v = 1 m/s), started in state L (left wheel
 # rolling, right wheel lifted) with tilt β0 = −0.2 rad, tilt rate Ω0 = 0 and ψ0 = 0.1 rad —
-# the paper's initial condition in its L-state coordinates (MODEL.md §4 v4: the pose is
+# the paper's initial condition in its L-state coordinates (docs/model.md §4 (v4): the pose is
 # Rz(ψ0)·Rot(a_L, β0), so the heading starts at about 0.1 − 0.92·0.2 ≈ −0.08 rad). The
 # geometry is that of `suitcase_jax.Params`' defaults, written out below so that the notebook
-# does not depend on them; the contact damping is the model's default (MODEL.md v4: ζ = 0.2).
+# does not depend on them; the contact damping is the model's default (docs/model.md §3, v4: ζ = 0.2).
 # No sweep config is involved: this is a single `simulate` call.
 #
 # `SIZE` (environment variable `SUITCASE_NOTEBOOK_SIZE`) only changes the simulated time

@@ -24,7 +24,7 @@
 # `chatter`), one map of initial tilt |β0| against towing speed v (to 10 m/s: this suitcase's
 # speed scale d·√(g/l) is 2.5 m/s) per value of f ∈ {0.1, 0.2, 0.3}, for two families of
 # initial conditions: released at rest (Ω0 = 0, the paper's figure) and thrown back towards
-# the ground (Ω0 = 0.5 rad/s). The initial conditions are the paper's (MODEL.md §4 v4): ψ0 = 0
+# the ground (Ω0 = 0.5 rad/s). The initial conditions are the paper's (docs/model.md §4, v4): ψ0 = 0
 # is the L-state coordinate, not the heading.
 #
 # `SIZE = "full"` runs the config as shipped (3 × 2 × 24 × 24 trajectories, written to

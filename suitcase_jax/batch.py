@@ -513,7 +513,7 @@ def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
               stats=None, devices=None) -> dict[str, np.ndarray]:
     """Integrate every (params[i], beta0[i], omega0[i], psi0[i] or chi0[i]) to its outcome.
 
-    psi0: the paper's L/R coordinate (MODEL.md §4 v4); chi0: the heading instead; not both.
+    psi0: the paper's L/R coordinate (docs/model.md §4, v4); chi0: the heading instead; not both.
 
     Returns numpy arrays keyed by `RESULT_KEYS` (see the sweep file schema for meanings).
     `batch_size` is the number of lanes computed side by side (the compiled shape, rounded up

@@ -1,7 +1,7 @@
 """Outcome and motion-state codes shared by the integrator, the sweeps, the files and the plots."""
 from __future__ import annotations
 
-# MODEL.md §6: small integer codes stored in results (flag_values / flag_meanings)
+# docs/model.md §6: small integer codes stored in results (flag_values / flag_meanings)
 # (v4 appended `chatter` and `unresolved`: existing codes never change, files stay readable)
 OUTCOMES: tuple[str, ...] = ("stable", "overturned", "jackknifed", "undecided", "nonfinite",
                              "flight_excluded", "chatter", "unresolved")
@@ -9,7 +9,7 @@ OUTCOMES: tuple[str, ...] = ("stable", "overturned", "jackknifed", "undecided", 
  UNRESOLVED) = range(len(OUTCOMES))
 RUNNING = -1  # internal: trajectory not decided yet
 
-# MODEL.md §4: the four motion states, in lax.switch branch order
+# docs/model.md §4: the four motion states, in lax.switch branch order
 STATES: tuple[str, ...] = ("B", "L", "R", "N")
 STATE_B, STATE_L, STATE_R, STATE_N = range(4)
 

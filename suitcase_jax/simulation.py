@@ -74,7 +74,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
              **overrides: Any) -> SimResult:
     """Simulate one trajectory from (beta0, omega0, psi0) in state `mode`.
 
-    psi0 is the paper's L/R coordinate (Q = Rz(psi0) Rot(a, beta0), MODEL.md §4 v4; 0 if
+    psi0 is the paper's L/R coordinate (Q = Rz(psi0) Rot(a, beta0), docs/model.md §4 (v4); 0 if
     neither angle is given); give the heading chi0 instead to fix the axle's direction — one of
     the two, not both.  Extra keyword arguments override fields of `params` (e.g.
     ``simulate(v=1.5)``).

@@ -1,4 +1,4 @@
-"""Model v4 (MODEL.md §3, §4, §5, §6): psi0 vs chi0, the default damping, beta_tip, chatter."""
+"""Model v4 (docs/model.md §3-§6): psi0 vs chi0, the default damping, beta_tip, chatter."""
 from __future__ import annotations
 
 import math
@@ -47,7 +47,7 @@ def test_psi0_chi0_round_trip(geo):
 
 @pytest.mark.parametrize("geo", [{}, FIG9, {**FIG4, "f": 0.2}], ids=["fig3", "fig9", "fig4"])
 def test_psi0_zero_heading_is_first_order_in_beta0(geo):
-    """psi0 = 0: chi0 = (h / sqrt(l^2 + b^2)) beta0 + O(beta0^2) (MODEL.md §4 v4).
+    """psi0 = 0: chi0 = (h / sqrt(l^2 + b^2)) beta0 + O(beta0^2) (docs/model.md §4, v4).
 
     The factor from the geometry alone: state L turns about a_L = -rho_L/|rho_L| with
     rho_L = (-d, b, -h), |rho_L| = sqrt(l^2 + b^2); a small turn beta about a moves the axle
@@ -61,7 +61,7 @@ def test_psi0_zero_heading_is_first_order_in_beta0(geo):
         for beta in (1e-4, -1e-4, 1e-3):
             chi = float(one_wheel_heading(der, side, beta, 0.0))
             assert chi / beta == pytest.approx(factor, rel=5e-3)
-    # the documented values of MODEL.md §4: 0.92 (Fig. 9 suitcase), 0.57 (Fig. 4)
+    # the documented values of docs/model.md §4: 0.92 (Fig. 9 suitcase), 0.57 (Fig. 4)
     if geo is FIG9:
         assert factor == pytest.approx(0.92, abs=0.005)
 
@@ -227,7 +227,7 @@ def test_chatter_is_the_last_but_one_outcome():
     assert sj.OUTCOMES[6:] == ("chatter", "unresolved")
 
 
-# the three-state variant at low damping (MODEL.md §5 v4): Fig. 4 geometry, f = 0.3, zeta = 0.1,
+# the three-state variant at low damping (docs/model.md §5): Fig. 4 geometry, f = 0.3, zeta = 0.1,
 # at rest (v = 0).  Without the energy rule this run switches L <-> R about 12 times a second
 # with a net energy gain (70 switches and +2.9 J in 6 s, undecided: measured once with the
 # rule switched off and no bound)

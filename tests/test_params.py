@@ -59,17 +59,17 @@ def test_pytree_roundtrip_and_vmap_over_any_field():
 
 
 def test_defaults_and_derived_match_model_md():
-    # MODEL.md §3 quotes m_eff 16.6 kg (Fig. 3) and 23.9 kg (Fig. 9)
+    # docs/model.md §3 quotes m_eff 16.6 kg (Fig. 3) and 23.9 kg (Fig. 9)
     fig3 = derive(Params())
     fig9 = derive(Params(e=0.135, f=0.06, m=7.2))
     assert float(fig3.m_eff) == pytest.approx(16.6, abs=0.05)
     assert float(fig9.m_eff) == pytest.approx(23.9, abs=0.05)
-    # c = 2 zeta sqrt(k m_eff) unless given; MODEL.md v4 default zeta = 0.2
+    # c = 2 zeta sqrt(k m_eff) unless given; default zeta = 0.2 (docs/model.md §3, v4)
     assert float(fig3.c) == pytest.approx(2 * 0.2 * math.sqrt(2e4 * float(fig3.m_eff)))
     assert float(derive(Params(zeta=0.5)).c) == pytest.approx(
         2 * 0.5 * math.sqrt(2e4 * float(fig3.m_eff)))
     assert float(derive(Params(c=100.0)).c) == 100.0
-    # the wheel load of the Fig. 3 suitcase: slightly more than m g (MODEL.md §1: 50.4 N)
+    # the wheel load of the Fig. 3 suitcase: slightly more than m g (docs/model.md §1: 50.4 N)
     from suitcase_jax.model.states import b_forces
     N = b_forces(Params(), fig3, 0.0)[0]
     assert float(N[0] + N[1]) == pytest.approx(50.4, abs=0.05)

@@ -1,4 +1,4 @@
-"""Each motion state's accelerations and forces against independent routes (MODEL.md §7).
+"""Each motion state's accelerations and forces against independent routes (docs/model.md §7).
 
 Routes used here, written independently of the package's derivation:
 - a Cartesian KKT system in omega-space (constraint accelerations of z_P = 0 and no-slip, with
@@ -198,12 +198,12 @@ def test_heading_input_is_the_heading():
         x0 = one_wheel_start_heading(P, der, side, beta, 0.0, 0.0)
         _, psid = one_wheel_omega(P, der, side, x0[0], x0[1], 0.0)
         assert abs(float(psid)) < 1e-14
-        # and the coordinate psi differs from the heading (MODEL.md §4: about 0.9 beta)
+        # and the coordinate psi differs from the heading (docs/model.md §4: about 0.9 beta)
         assert abs(float(x[1]) - 0.1) > 0.5 * abs(beta)
 
 
 def test_psi0_input_is_the_coordinate():
-    """MODEL.md §4 v4: psi0 is the L/R coordinate, Q = Rz(psi0) Rot(a, beta0)."""
+    """docs/model.md §4 (v4): psi0 is the L/R coordinate, Q = Rz(psi0) Rot(a, beta0)."""
     der = derive(P)
     for side, beta in ((LEFT, -0.2), (RIGHT, 0.2)):
         x = one_wheel_start(P, der, side, beta, 0.3, 0.1)

@@ -157,3 +157,43 @@ if __name__ == "__main__":
     for x in c:
         print("  " + " <-> ".join(x))
     sys.exit(1 if up or c else 0)
+
+
+def _code_refs(text: str):
+    """(path, [names]) of every `path.py` or `path.py: name, name` in a page's backticks."""
+    import re
+
+    for m in re.finditer(r"`([\w/]+\.py)(?::\s*([^`]+))?`", text):
+        names = [n.strip().rstrip("*").strip() for n in (m.group(2) or "").split(",")]
+        yield m.group(1), [n for n in names if n]
+
+
+def _resolve(path: str) -> Path | None:
+    repo = ROOT.parent
+    for base in (repo, ROOT):
+        if (base / path).is_file():
+            return base / path
+    return None
+
+
+def test_model_doc_points_into_the_repository():
+    """docs/model.md stands alone: every code reference names a file of this repository and
+    names defined in it, and no citation points outside (the old external MODEL.md)."""
+    import re
+
+    repo = ROOT.parent
+    text = (repo / "docs" / "model.md").read_text(encoding="utf-8")
+    refs = list(_code_refs(text))
+    assert len(refs) > 30
+    for path, names in refs:
+        f = _resolve(path)
+        assert f is not None, f"docs/model.md cites {path}, which is not in the repository"
+        src = f.read_text(encoding="utf-8")
+        for n in names:
+            n = n.replace("`", "")
+            stem = n[:-1] if n.endswith("*") else n
+            assert re.search(rf"\b{re.escape(stem.rstrip('_'))}", src), f"{path} has no {n!r}"
+    for f in [*ROOT.rglob("*.py"), *(repo / "docs").glob("*.md"), repo / "README.md"]:
+        assert "MODEL.md" not in f.read_text(encoding="utf-8"), f"{f} cites MODEL.md"
+    for n in range(1, 8):  # the numbering the citations use
+        assert re.search(rf"^## {n}\. ", text, re.M), f"docs/model.md has no section {n}"

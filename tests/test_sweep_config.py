@@ -106,7 +106,8 @@ def test_overrides(tmp_path):
 
 
 def test_fig4_config_effective_wheel_mass():
-    """fig4.toml: e = 0.5 reproduces MODEL.md's effective wheel mass 2.8 kg at f = 0.05."""
+    """fig4.toml: e = 0.5 gives the effective wheel mass 2.8 kg at f = 0.05 (docs/model.md,
+    choice 11)."""
     from suitcase_jax.sweep.runner import derived_tables
 
     cfg = load_config(REPO / "sweeps" / "fig4.toml", ["axes.f.values=[0.05, 0.2]"])
@@ -251,7 +252,7 @@ def test_resolve_config_from_dict():
 
 
 def test_initial_condition_refused_by_engine_writes_nothing(tmp_path, capsys):
-    """beta0 > 0 in state L puts the right wheel below the ground (MODEL.md §7): refused before
+    """beta0 > 0 in state L puts the right wheel below the ground (docs/model.md §7): refused before
     anything is written, even though Params accepts every grid point."""
     pytest.importorskip("suitcase_jax.integrate.initial")
     p = write(tmp_path, BASE.replace("values = [-0.1, -0.2]", "values = [-0.1, 0.2]"))

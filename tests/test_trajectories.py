@@ -1,4 +1,4 @@
-"""Whole trajectories through the jitted step: invariants, symmetry, events (MODEL.md §7)."""
+"""Whole trajectories through the jitted step: invariants, symmetry, events (docs/model.md §7)."""
 import math
 
 import jax
@@ -165,7 +165,7 @@ def test_three_state_variant_never_flies_and_reports_its_energy_loss():
     r = sj.simulate(P.replace(flight=False), **FIG3)
     assert r.time_in_state["N"] == 0.0
     assert r.outcome in ("stable", "overturned", "jackknifed", "flight_excluded", "undecided")
-    assert r.energy_jumps < 0      # the instant switches are dissipative (MODEL.md §5)
+    assert r.energy_jumps < 0      # the instant switches are dissipative (docs/model.md §5)
 
 
 def test_start_near_ground_is_state_B():

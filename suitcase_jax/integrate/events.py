@@ -1,4 +1,4 @@
-"""Guards and transitions of the hybrid system (MODEL.md §5, §6).
+"""Guards and transitions of the hybrid system (docs/model.md §5, §6).
 
 Guard vector (an event fires when a guard goes from > 0 to <= 0 inside a step):
 
@@ -32,8 +32,8 @@ from ..outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNIN
 N_GUARDS = 6
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
 EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
-# three-state variant (MODEL.md §5 v4): an instant switch may not raise E = kinetic + gravity by
-# more than SWITCH_GAIN_TOL; the (MAX_SWITCHES + 1)-th instant switch ends the run as `chatter`
+# three-state variant (docs/model.md §5, v4): an instant switch may not raise E = kinetic +
+# gravity by more than SWITCH_GAIN_TOL; the (MAX_SWITCHES + 1)-th instant switch ends the run as `chatter`
 SWITCH_GAIN_TOL = 1e-9  # J
 MAX_SWITCHES = 50
 
@@ -101,7 +101,7 @@ def guards(p, mode, flags, N, ob):
 
 
 def map_state(p, der, target, Q, omega):
-    """Coordinates of pose (Q, omega) in state `target` (with the projections of MODEL.md §5)."""
+    """Coordinates of pose (Q, omega) in state `target` (projections: docs/model.md §5)."""
     return jax.lax.switch(BRANCH[target], (
         lambda side: to_B(p, der, Q, omega),
         lambda side: to_one_wheel(p, der, side, Q, omega),
@@ -109,7 +109,7 @@ def map_state(p, der, target, Q, omega):
 
 
 def _no_gain_switch(p, der, instant, target, mapped, ev):
-    """MODEL.md §5 v4: an instant L <-> R switch must not add energy.
+    """docs/model.md §5 (v4): an instant L <-> R switch must not add energy.
 
     If the mapped one-wheel state has E = kinetic + gravitational energy larger than now by
     more than SWITCH_GAIN_TOL, the suitcase goes to B instead (B's map keeps the heading),

@@ -1,4 +1,4 @@
-"""Initial conditions (MODEL.md §4 v4, §7): (beta0, Omega0, psi0) in state L or R, or a heading.
+"""Initial conditions (docs/model.md §4, §7): (beta0, Omega0, psi0) in state L or R, or a heading.
 
 The paper's initial condition is given in the L (or R) phase space: psi0 is the coordinate
 psi of Q = Rz(psi0) Rot(a, beta0).  Instead of psi0 the heading chi0 of that pose may be given
@@ -75,7 +75,7 @@ def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Ca
     m = jnp.asarray(mode, dtype=jnp.int32)
     if free is not None:
         z, zd, F = _free_wheel_obs(p, der, mode, x, free)
-        # a free wheel resting on the ground at the start: a state-B start (MODEL.md §7) with
+        # a free wheel resting on the ground at the start: a state-B start (docs/model.md §7) with
         # the heading of that pose
         near = (jnp.abs(z) <= p.z_capture) & (jnp.abs(zd) < p.v_capture)
         chi0 = start_heading(p, der, mode, beta0, angle0, angle_given)

@@ -156,7 +156,7 @@ def _substep(p, der, s: _Sub, t_stop):
 
 
 def dwell(p, free, engaged, F_raw, zdot, clock, since_lo, elapsed):
-    """The capture rule's clocks over a step of length `elapsed` (MODEL.md §5), elementwise.
+    """The capture rule's clocks over a step of length `elapsed` (docs/model.md §5), elementwise.
 
     A free wheel rests while engaged with a positive spring force and |zdot| < v_capture; its
     dwell clock runs while it rests.  Returns (clock, since_lo, ready to be captured).
@@ -189,7 +189,7 @@ def step(p, der, c: Carry):
     d = d._replace(clock=clock, since_lo=since_lo)
     no_event = jnp.zeros(N_GUARDS, dtype=bool)
     d2, x3 = transition(p, der, d, s.x, e2, ob2, no_event, ready, t2)
-    # stability (MODEL.md §6) and the remaining outcomes
+    # stability (docs/model.md §6) and the remaining outcomes
     in_B = (d2.mode == STATE_B) & (d2.status == RUNNING)
     chi = ob2.chi
     stable = in_B & (_stable_in_B(p, der, chi) | (jnp.abs(chi) <= p.psi_stable))

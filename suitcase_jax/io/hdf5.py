@@ -173,7 +173,7 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
         a["file_format"] = FILE_FORMAT
         a["sweep_name"] = cfg.name
         a["mode"] = cfg.mode
-        # which initial angle the sweep gives (MODEL.md §4 v4): psi0 = the paper's L/R
+        # which initial angle the sweep gives (docs/model.md §4, v4): psi0 = the paper's L/R
         # coordinate, chi0 = the heading
         a["initial_angle"] = cfg.angle_given
         a["config"] = canonical_json(cfg.resolved)

@@ -1,9 +1,9 @@
-"""Contact element of a free wheel (MODEL.md §3): vertical spring–damper and side friction.
+"""Contact element of a free wheel (docs/model.md §3): vertical spring–damper and side friction.
 
 The spring–damper acts while the wheel's contact flag is on; the integrator switches the flag
 at the located instants where the wheel touches down (z = 0) or where the force returns to zero
-(MODEL.md's F = max(0, -k z - c ż) while z < 0).  Inside a step the flag is frozen and the force
-is the smooth (unclipped) law, so RK4 sees a smooth right-hand side between events.
+(docs/model.md §3: F = max(0, -k z - c ż) while z < 0).  Inside a step the flag is frozen and
+the force is the smooth (unclipped) law, so RK4 sees a smooth right-hand side between events.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Quantities derived once per trajectory from `Params` (MODEL.md §1–§3).
+"""Quantities derived once per trajectory from `Params` (docs/model.md §1–§3).
 
 `derive` is a pure JAX function of the parameter pytree: it is evaluated once per lane (inside
 `vmap` for batches) and the result is carried, constant, through the integration.
@@ -26,7 +26,7 @@ class Derived(NamedTuple):
 
 
 def box_inertia(l, b, f, m):
-    """Homogeneous box of length l, width 2b, depth 2f about its centre (MODEL.md §2)."""
+    """Homogeneous box of length l, width 2b, depth 2f about its centre (docs/model.md §2)."""
     return (m * (l**2 + 4 * f**2) / 12, m * (4 * b**2 + 4 * f**2) / 12, m * (l**2 + 4 * b**2) / 12)
 
 

@@ -1,4 +1,5 @@
-"""Mechanical energy in the towing-point frame (MODEL.md §7): kinetic about A, gravity, springs.
+"""Mechanical energy in the towing-point frame (docs/model.md §7): kinetic about A, gravity,
+springs.
 
 The contact springs count with (1/2) k min(z, 0)^2 whenever a wheel is below the ground, engaged
 or not.  With that storage function the clipped spring–damper F = max(0, -k z - c zdot) is

@@ -1,4 +1,4 @@
-"""Rotations, frames and the pose-derived quantities of MODEL.md §1 (heading, roll, heights).
+"""Rotations, frames and the pose-derived quantities of docs/model.md §1 (heading, roll, heights).
 
 Small linear algebra is written out element by element (`mv`, `mm`, `vdot`, ...): under `vmap`
 a 3 x 3 `@` becomes a batched `dot` that XLA:CPU runs as one tiny matrix product per lane and
@@ -125,12 +125,12 @@ def zyx_rates(ang, omega):
 
 
 def heading_t(Q):
-    """chi = atan2(-y_x, y_y) of the axle direction y = Q e_y (MODEL.md §1), tuple Q."""
+    """chi = atan2(-y_x, y_y) of the axle direction y = Q e_y (docs/model.md §1), tuple Q."""
     return jnp.arctan2(-Q[0][1], Q[1][1])
 
 
 def heading(Q):
-    """chi = atan2(-y_x, y_y) of the axle direction y = Q e_y (MODEL.md §1)."""
+    """chi = atan2(-y_x, y_y) of the axle direction y = Q e_y (docs/model.md §1)."""
     y = Q[:, 1]
     return jnp.arctan2(-y[0], y[1])
 

@@ -1,4 +1,4 @@
-"""Model parameters (MODEL.md §1–§6) as a validated, batchable JAX pytree.
+"""Model parameters (docs/model.md §1–§6) as a validated, batchable JAX pytree.
 
 `Params` holds every physical, contact, capture, outcome and integration setting.  It is a
 frozen dataclass registered as a pytree: every field is a leaf, so any of them can be given as
@@ -38,7 +38,7 @@ FIELDS: dict[str, tuple[Any, str, str]] = {
     "g": (9.81, "m/s2", "gravitational acceleration"),
     # contact element
     "k": (2.0e4, "N/m", "contact spring stiffness"),
-    "zeta": (0.2, "1", "contact damping ratio (used when c is NaN; MODEL.md v4)"),
+    "zeta": (0.2, "1", "contact damping ratio (used when c is NaN; docs/model.md §3)"),
     "c": (math.nan, "N s/m", "contact damping coefficient (NaN: from zeta)"),
     "mu": (0.8, "1", "side friction coefficient of a free wheel in compliant contact"),
     "v_slip": (0.1, "m/s", "regularisation speed of the side friction"),
@@ -98,7 +98,8 @@ def _as_float(name: str, value: Any) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """All parameters of MODEL.md with its defaults.  See `FIELDS` for units and meaning."""
+    """All parameters of the model (docs/model.md §1–§7) with their defaults; `FIELDS` gives
+    units and meaning."""
 
     l: Any = FIELDS["l"][0]
     h: Any = FIELDS["h"][0]

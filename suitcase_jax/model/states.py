@@ -1,4 +1,4 @@
-"""The four motion states B, L, R, N (MODEL.md §4) as pure JAX right-hand sides.
+"""The four motion states B, L, R, N (docs/model.md §4) as pure JAX right-hand sides.
 
 Every state works on the same padded state vector x of length 6:
 
@@ -14,7 +14,7 @@ Each RHS returns a `StateEval`: the time derivative, the normal forces of the ro
 and the no-slip multiplier (the constraint forces), and the pose (Q, omega) it used, so that
 guards and diagnostics need no second evaluation.
 
-The equation of motion about A (MODEL.md §2) is written once, in `_moment_terms`:
+The equation of motion about A (docs/model.md §2) is written once, in `_moment_terms`:
     I_A omega_dot + omega x (I_A omega) = m rho_C x g + M_wheels.
 
 Inside, vectors and matrices are tuples of scalars (`vec.py`: elementwise arithmetic that XLA

@@ -1,4 +1,4 @@
-"""Static tilt limits of state L in the paper's coordinate beta (MODEL.md §1, §4, §6).
+"""Static tilt limits of state L in the paper's coordinate beta (docs/model.md §1, §4, §6).
 
 In state L the suitcase turns about the line A-L: Q = Rz(psi) Rot(a_L, beta), and Rz does not
 change heights.  By Rodrigues' formula the height of any body point rho is
@@ -10,7 +10,7 @@ change heights.  By Rodrigues' formula the height of any body point rho is
   beta_tip = atan2(B_C, A_C).  Released at rest beyond it (|beta0| > |beta_tip|) gravity turns
   the suitcase further over; inside it gravity pulls it back towards both wheels.
 - `beta_overturn`: the tilt at which the roll reaches the overturn limit alpha_over (default
-  45 deg, MODEL.md §6): the free wheel R at height 2 b sin(alpha_over) (`beta_lift`).
+  45 deg, docs/model.md §6): the free wheel R at height 2 b sin(alpha_over) (`beta_lift`).
 
 Both are the values of state L (negative: beta < 0 lifts the right wheel); state R mirrors them
 (+|beta|).  Plain NumPy, broadcasting over array parameters: for plots and `info`.

@@ -1,4 +1,4 @@
-"""Maps between the coordinate sets of the motion states (MODEL.md §5).
+"""Maps between the coordinate sets of the motion states (docs/model.md §5).
 
 - `to_N`: any pose -> flight coordinates; exact (orientation and angular velocity preserved).
 - `to_one_wheel`: capture of one wheel (N -> L/R, and the three-state variant's instant switch):
@@ -7,7 +7,7 @@
   {psi_dot(beta, psi) e_z + Omega a_w} in the I_A metric (kinetic-energy projection).
 - `to_B`: capture into B keeps the heading; omega is then the single admissible point.
 - `one_wheel_start`: the paper's initial condition (beta0, Omega0, psi0) of state L or R, with
-  psi0 the coordinate (MODEL.md §4 v4); `one_wheel_start_heading`: the same with the heading chi0
+  psi0 the coordinate (docs/model.md §4); `one_wheel_start_heading`: the same with the heading chi0
   given instead (psi0 solved for).
 """
 from __future__ import annotations

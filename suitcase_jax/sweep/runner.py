@@ -91,7 +91,7 @@ def precheck(cfg: SweepConfig) -> None:
     """Run the engine's own initial-condition check on every tile before anything is written.
 
     `Params` validation already ran for every grid point (config resolution); this adds the
-    engine's refusal of starts with a wheel below the ground (MODEL.md §7), so that such a
+    engine's refusal of starts with a wheel below the ground (docs/model.md §7), so that such a
     config also writes nothing.  Skipped if the engine does not provide the check.
     """
     from .. import batch

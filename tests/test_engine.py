@@ -7,7 +7,8 @@ import pytest
 
 import suitcase_jax as sj
 from suitcase_jax import batch
-from suitcase_jax.integrate.events import Disc, N_GUARDS, observe, transition
+from suitcase_jax.integrate.events import N_GUARDS, observe, transition
+from suitcase_jax.integrate.initial import fresh_disc
 from suitcase_jax.integrate.fast import fast_step
 from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
@@ -150,9 +151,7 @@ def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
     x = jnp.zeros(6).at[1].set(psi)
     ev = evaluate(jnp.int32(STATE_B), p, der, x, jnp.zeros(2, bool))
     ob = observe(p, der, ev.Q, ev.omega)
-    d = Disc(jnp.int32(STATE_B), jnp.zeros(2, bool), jnp.zeros(2), jnp.full(2, 1e9),
-             jnp.int32(RUNNING), jnp.nan, jnp.int32(0), jnp.zeros(2, jnp.int32), jnp.int32(0),
-             jnp.int32(0), jnp.float64(0.0), *([jnp.int32(0)] * (len(Disc._fields) - 11)))
+    d = fresh_disc(STATE_B)
     mask = jnp.zeros(N_GUARDS, bool).at[2].set(True).at[3].set(True)
     d2, x2 = transition(p, der, d, x, ev, ob, mask, jnp.zeros(2, bool), 0.0)
     assert int(d2.mode) == STATE_N

@@ -82,11 +82,32 @@ def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Ca
         x = jnp.where(near, _start(p, der, STATE_B, beta0, omega0, chi0)[0], x)
         m = jnp.where(near, STATE_B, m).astype(jnp.int32)
         flags = flags.at[free].set(~near & (z < 0) & (F > 0))
+    return state_carry(x, m, flags)
+
+
+def fresh_disc(mode, flags=None) -> Disc:
+    """The discrete state of a trajectory that starts now in motion state `mode`: running, no
+    events yet, every dwell clock at 0 and no recent lift-off; `flags` (2,) bool: the free
+    wheels' contact elements engaged (default none)."""
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the
     i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731  chunk's output matches)
-    d = Disc(m, flags, jnp.zeros(2), jnp.full(2, NEVER, dtype=jnp.float64), i32(RUNNING),
-             f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0), f64(0.0), i32(0))
-    return Carry(f64(0.0), x, d, f64(0.0), f64(0.0), jnp.zeros(4), i32(0))
+    flags = jnp.zeros(2, dtype=bool) if flags is None else jnp.asarray(flags, dtype=bool)
+    return Disc(i32(mode), flags, jnp.zeros(2), jnp.full(2, NEVER, dtype=jnp.float64),
+                i32(RUNNING), f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0),
+                f64(0.0), i32(0))
+
+
+def state_carry(x, mode, flags=None) -> Carry:
+    """The carry at t = 0 of a trajectory starting in motion state `mode` (B, L, R or N) at the
+    padded coordinates `x` (6,) of that state (model/states.py), contact flags `flags`.
+
+    The supported way to start anywhere, flight or a wheel on its spring included, which no
+    (beta0, Omega0, psi0) reaches; `initial_carry` ends here too.  Nothing is checked: the
+    coordinates are taken as they are.
+    """
+    f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731
+    return Carry(f64(0.0), f64(x), fresh_disc(mode, flags), f64(0.0), f64(0.0), jnp.zeros(4),
+                 jnp.asarray(0, dtype=jnp.int32))
 
 
 def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:

@@ -112,3 +112,15 @@ def test_errors_on_arrays_give_the_index_and_text_names_the_field():
         Params(k=np.array([2e4, 1e10]))
     with pytest.raises(ParamError, match=r"v='abc'"):
         Params(v="abc")
+
+
+def test_unchecked_builds_the_same_params_without_validation():
+    import dataclasses
+
+    good = dict(v=np.array([0.5, 1.0]), e=0.2, c=None)
+    a, b = Params(**good), Params.unchecked(**good)
+    for f in dataclasses.fields(Params):
+        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)))
+    assert Params.unchecked(v=-1.0).v == -1.0        # no check: for values checked before
+    with pytest.raises(ParamError, match="vee"):
+        Params.unchecked(vee=1.0)

@@ -138,6 +138,24 @@ def test_v_e_grid_lands_in_right_cells(tmp_path, fake_engine):
                           for i, name in enumerate(OUTCOMES)}
 
 
+def test_each_grid_point_is_validated_once(tmp_path, fake_engine, monkeypatch):
+    """`Params` checks every grid point when the config is resolved, tile by tile; the run
+    (pre-check, tiles streamed to the engine) builds the same tiles without checking again."""
+    from suitcase_jax.model import params as params_mod
+
+    calls = []
+    real = params_mod.validate
+    monkeypatch.setattr(params_mod, "validate", lambda p: (calls.append(p), real(p))[1])
+    grid = lambda: [p for p in calls if np.size(p.v) > 1 or np.size(p.e) > 1]  # noqa: E731
+    cfg = load_config(write(tmp_path, VE), out=tmp_path / "ve.h5")
+    assert len(grid()) == cfg.n_tiles                   # one check per tile at load
+    calls.clear()
+    run_sweep(cfg, progress=False)
+    # during the run (default Params() aside) only the derived table of c is checked: the
+    # e axis's 4 values at once
+    assert [np.size(p.e) for p in grid()] == [4] and cfg.derived_on_axes() == {"c": ["e"]}
+
+
 def test_xarray_view(tmp_path, fake_engine):
     cfg = load_config(write(tmp_path, VE), out=tmp_path / "ve.h5")
     run_sweep(cfg, progress=False)

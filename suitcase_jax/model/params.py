@@ -135,6 +135,20 @@ class Params:
         if all(_is_concrete(getattr(self, n)) for n in FIELD_NAMES):
             validate(self)
 
+    @classmethod
+    def unchecked(cls, **fields: Any) -> "Params":
+        """A `Params` built without validation, for values validated already (the grid points
+        of a resolved sweep config, each checked once when the config was resolved).  Unknown
+        names are still refused; None for an optional field still means NaN."""
+        unknown = sorted(set(fields) - set(FIELD_NAMES))
+        if unknown:
+            raise ParamError(f"unknown parameter {unknown[0]!r}; known: {', '.join(FIELD_NAMES)}")
+        obj = object.__new__(cls)
+        for n in FIELD_NAMES:
+            v = fields.get(n, FIELDS[n][0])
+            object.__setattr__(obj, n, math.nan if v is None and n in OPTIONAL_NAN else v)
+        return obj
+
     def replace(self, **changes: Any) -> "Params":
         unknown = sorted(set(changes) - set(FIELD_NAMES))
         if unknown:

@@ -27,13 +27,15 @@ def point_values(cfg, start: int, stop: int) -> dict[str, np.ndarray]:
     return {a.name: a.values[i] for a, i in zip(cfg.axes, idx)}
 
 
-def tile_inputs(cfg, t: int) -> tuple[Params, np.ndarray, np.ndarray, np.ndarray]:
+def tile_inputs(cfg, t: int, *, validate: bool = True
+                ) -> tuple[Params, np.ndarray, np.ndarray, np.ndarray]:
     """The `run_batch` inputs of tile ``t``: (params, beta0, omega0, angle0).
 
     angle0 is psi0 or chi0 as ``cfg.angle_given`` says (pass it to `run_batch` by that name).
 
     Fixed parameters stay scalars (broadcast by the engine); swept ones are arrays of the tile's
-    length.  Raises `ParamError` when a grid point is invalid.
+    length.  Raises `ParamError` when a grid point is invalid.  ``validate=False`` skips the
+    `Params` checks: for a config from `resolve_config`, which validated every point once.
     """
     a, b = tile_range(cfg, t)
     n = b - a
@@ -42,7 +44,7 @@ def tile_inputs(cfg, t: int) -> tuple[Params, np.ndarray, np.ndarray, np.ndarray
     for name, vals in pts.items():
         if name in FIELDS:
             fields[name] = vals
-    params = Params(**fields)
+    params = Params(**fields) if validate else Params.unchecked(**fields)
     ic = []
     for name in ("beta0", "omega0", cfg.angle_given):
         if name in pts:

@@ -90,14 +90,14 @@ def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
 def precheck(cfg: SweepConfig) -> None:
     """Run the engine's own initial-condition check on every tile before anything is written.
 
-    `Params` validation already ran for every grid point (config resolution); this adds the
-    engine's refusal of starts with a wheel below the ground (docs/model.md §7), so that such a
+    `Params` validation already ran for every grid point (config resolution) and is not repeated
+    here or in the run (``tile_inputs(..., validate=False)``); this adds the engine's refusal of starts with a wheel below the ground (docs/model.md §7), so that such a
     config also writes nothing.  Skipped if the engine does not provide the check.
     """
     from .. import batch
 
     for t in range(cfg.n_tiles):
-        params, beta0, omega0, angle0 = tile_inputs(cfg, t)
+        params, beta0, omega0, angle0 = tile_inputs(cfg, t, validate=False)  # checked at load
         try:
             # the engine's compiled initial-state program, at the sweep's batch shape
             batch.prepare_rows(params, cfg.mode, beta0, omega0, batch_size=cfg.batch_size,
@@ -205,7 +205,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                     for t in pending:
                         if flag.stop:
                             return
-                        yield (t, *tile_inputs(cfg, t))
+                        yield (t, *tile_inputs(cfg, t, validate=False))
 
                 stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
                                          batch_size=cfg.batch_size,

@@ -1,5 +1,18 @@
-"""Helpers shared by the test modules."""
+"""Helpers shared by the test modules (conftest.py holds the shared fixtures)."""
 from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+# the paper's Fig. 9 suitcase (Sec. 6; sweeps/quick.toml)
+FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2)
+
+
+def write_config(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
+    """Write the (indented) TOML ``text`` to ``tmp_path / name``."""
+    p = Path(tmp_path) / name
+    p.write_text(textwrap.dedent(text))
+    return p
 
 
 def as_run_tiles(run_batch):

@@ -22,7 +22,6 @@ from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
-from suitcase_jax.outcomes import STATES
 from suitcase_jax.sweep import resolve_config, run_sweep
 from helpers import fake_results
 

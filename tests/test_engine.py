@@ -16,8 +16,9 @@ from suitcase_jax.model.derived import derive
 from suitcase_jax.model.states import evaluate
 from suitcase_jax.model.transitions import to_N
 from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
+import helpers
 
-FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, zeta=0.5)
+FIG9 = dict(helpers.FIG9, zeta=0.5)
 
 
 def _rows(n=16, t_end=2.0, batch_size=16):

@@ -24,8 +24,8 @@ from suitcase_jax.model.states import evaluate as _evaluate
 from suitcase_jax.model.transitions import to_N
 from suitcase_jax.outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING,
                                    STATE_B, STATE_L, STATE_N, STATE_R)
+from helpers import FIG9
 
-FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2)
 P = Params(**FIG9)
 DER = derive(P)
 NO = np.zeros(2, bool)

@@ -16,8 +16,8 @@ from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.model.statics import beta_lift, beta_overturn, beta_tip
 from suitcase_jax.model.transitions import (one_wheel_heading, one_wheel_psi_from_heading,
                                             one_wheel_start, one_wheel_start_heading)
+from helpers import FIG9
 
-FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2)
 FIG4 = dict(l=1.0, h=0.6, b=0.3, m=10.0, e=0.5)
 
 

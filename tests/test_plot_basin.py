@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import matplotlib.pyplot as plt
 from matplotlib.colors import to_rgba
 
 from suitcase_jax.errors import UserError
@@ -27,12 +26,6 @@ def _rule(v, beta0):
     out[6, 4] = 7    # unresolved
     out[2, 6] = -1   # not computed
     return out
-
-
-@pytest.fixture(autouse=True)
-def _close():
-    yield
-    plt.close("all")
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import matplotlib.pyplot as plt
 from matplotlib.colors import to_rgba
 
 from suitcase_jax.errors import UserError
@@ -24,12 +23,6 @@ def edge(v, f=0.0):
 
 def island(v, b):  # a stable loop above the main boundary around v = 1.5
     return ((v - 1.5) / 0.45) ** 2 + ((b - 0.33) / 0.04) ** 2 < 1.0
-
-
-@pytest.fixture(autouse=True)
-def _close():
-    yield
-    plt.close("all")
 
 
 def _map(rule, **axes):

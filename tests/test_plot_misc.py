@@ -19,12 +19,6 @@ from suitcase_jax.cli import plot as cli
 from suitcase_jax.plot.synthetic import synthetic_results
 
 
-@pytest.fixture(autouse=True)
-def _close():
-    yield
-    plt.close("all")
-
-
 # --- history -------------------------------------------------------------------------------
 
 def _history():

@@ -3,7 +3,6 @@ grid order.  No physics runs here."""
 from __future__ import annotations
 
 import math
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import config as C
 from suitcase_jax.sweep.config import load_config, resolve_config
 from suitcase_jax.sweep.grid import point_values, tile_inputs, tile_range
+from helpers import write_config as write
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -40,12 +40,6 @@ num = 3
 [axes.beta0]
 values = [-0.1, -0.2]
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(text))
-    return p
 
 
 def test_base_config_resolves(tmp_path):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import textwrap
 from pathlib import Path
 
 import h5py
@@ -21,6 +20,7 @@ from suitcase_jax.cli import main
 from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import load_config, run_sweep
 from helpers import as_run_tiles, fake_results
+from helpers import write_config as write
 
 xr = pytest.importorskip("xarray")
 pytest.importorskip("h5netcdf")
@@ -93,12 +93,6 @@ start = 0.1
 stop = 0.3
 num = 4
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(text))
-    return p
 
 
 def test_v_e_grid_lands_in_right_cells(tmp_path, fake_engine):

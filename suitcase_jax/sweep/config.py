@@ -14,7 +14,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import json
 import math
 import tomllib
 from pathlib import Path
@@ -25,8 +24,7 @@ import numpy as np
 from ..errors import UserError, parse_assignments
 from ..io.hdf5 import canonical_json
 from ..model.params import FIELDS, Params, ParamError
-from ..schema import (ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, long_name_of,  # noqa: F401
-                      units_of)
+from ..schema import ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, units_of
 from .grid import point_values, tile_inputs, tile_range
 
 # version of the resolved-config layout recorded in files.  2 (model v4): psi0 is the paper's

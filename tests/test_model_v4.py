@@ -121,7 +121,7 @@ def test_sweep_angle_given_recorded():
     cfg = resolve_config(tomllib.loads(SWEEP.format(angle="", axes="").replace(
         "[axes.v]", "[axes.psi0]\nvalues = [0.0, 0.1]\n[axes.v]")))
     assert cfg.angle_given == "psi0" and cfg.resolved["initial_angle"] == "psi0"
-    assert tile_inputs(cfg, 0)[3].tolist() == [0.0, 0.0, 0.1, 0.1]
+    assert tile_inputs(cfg, 0)[1].psi0.tolist() == [0.0, 0.0, 0.1, 0.1]
     cfg = resolve_config(tomllib.loads(SWEEP.format(angle="chi0 = 0.05", axes="")))
     assert cfg.angle_given == "chi0" and cfg.resolved["initial"]["chi0"] == 0.05
     assert "psi0" not in cfg.resolved["initial"]

@@ -143,7 +143,9 @@ def test_grid_order_and_tiles(tmp_path):
     for t in range(cfg.n_tiles):
         a, b = tile_range(cfg, t)
         assert b - a == (4 if t < 2 else 4)
-        params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+        params, ic = tile_inputs(cfg, t)
+        beta0, omega0, psi0 = ic.beta0, ic.omega0, ic.psi0
+        assert ic.chi0 is None and ic.angle_given == "psi0"
         got_v.append(np.broadcast_to(params.v, (b - a,)))
         got_e.append(np.broadcast_to(params.e, (b - a,)))
         got_b.append(beta0)

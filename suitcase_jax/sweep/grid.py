@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..model.params import FIELDS, Params
+from ..schema import Initial
 
 
 def tile_range(cfg, t: int) -> tuple[int, int]:
@@ -27,11 +28,11 @@ def point_values(cfg, start: int, stop: int) -> dict[str, np.ndarray]:
     return {a.name: a.values[i] for a, i in zip(cfg.axes, idx)}
 
 
-def tile_inputs(cfg, t: int, *, validate: bool = True
-                ) -> tuple[Params, np.ndarray, np.ndarray, np.ndarray]:
-    """The `run_batch` inputs of tile ``t``: (params, beta0, omega0, angle0).
+def tile_inputs(cfg, t: int, *, validate: bool = True) -> tuple[Params, Initial]:
+    """The inputs of tile ``t``: (params, initial conditions).
 
-    angle0 is psi0 or chi0 as ``cfg.angle_given`` says (pass it to `run_batch` by that name).
+    The `Initial` holds beta0, omega0 and the one angle ``cfg.angle_given`` names (psi0 or
+    chi0; the other is None), each an array of the tile's length.
 
     Fixed parameters stay scalars (broadcast by the engine); swept ones are arrays of the tile's
     length.  Raises `ParamError` when a grid point is invalid.  ``validate=False`` skips the
@@ -45,10 +46,10 @@ def tile_inputs(cfg, t: int, *, validate: bool = True
         if name in FIELDS:
             fields[name] = vals
     params = Params(**fields) if validate else Params.unchecked(**fields)
-    ic = []
+    ic = {}
     for name in ("beta0", "omega0", cfg.angle_given):
         if name in pts:
-            ic.append(np.asarray(pts[name], dtype=np.float64))
+            ic[name] = np.asarray(pts[name], dtype=np.float64)
         else:
-            ic.append(np.full(n, float(cfg.initial[name]), dtype=np.float64))
-    return params, ic[0], ic[1], ic[2]
+            ic[name] = np.full(n, float(cfg.initial[name]), dtype=np.float64)
+    return params, Initial(**ic)

@@ -97,11 +97,11 @@ def precheck(cfg: SweepConfig) -> None:
     from .. import batch
 
     for t in range(cfg.n_tiles):
-        params, beta0, omega0, angle0 = tile_inputs(cfg, t, validate=False)  # checked at load
+        params, ic = tile_inputs(cfg, t, validate=False)  # Params checked at load
         try:
             # the engine's compiled initial-state program, at the sweep's batch shape
-            batch.prepare_rows(params, cfg.mode, beta0, omega0, batch_size=cfg.batch_size,
-                               **{cfg.angle_given: angle0})
+            batch.prepare_rows(params, cfg.mode, ic.beta0, ic.omega0, batch_size=cfg.batch_size,
+                               psi0=ic.psi0, chi0=ic.chi0)
         except ParamError as exc:
             raise UserError(f"config: {' '.join(str(exc).split())}") from None
 
@@ -205,7 +205,8 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                     for t in pending:
                         if flag.stop:
                             return
-                        yield (t, *tile_inputs(cfg, t, validate=False))
+                        params, ic = tile_inputs(cfg, t, validate=False)
+                        yield t, params, ic.beta0, ic.omega0, ic.angle
 
                 stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
                                          batch_size=cfg.batch_size,

@@ -7,7 +7,8 @@ import pytest
 
 import suitcase_jax as sj
 from suitcase_jax import batch
-from suitcase_jax.integrate.events import Disc, N_GUARDS, observe, transition
+from suitcase_jax.integrate.events import N_GUARDS, observe, transition
+from suitcase_jax.integrate.initial import fresh_disc
 from suitcase_jax.integrate.fast import fast_step
 from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
@@ -15,8 +16,9 @@ from suitcase_jax.model.derived import derive
 from suitcase_jax.model.states import evaluate
 from suitcase_jax.model.transitions import to_N
 from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
+import helpers
 
-FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, zeta=0.5)
+FIG9 = dict(helpers.FIG9, zeta=0.5)
 
 
 def _rows(n=16, t_end=2.0, batch_size=16):
@@ -150,9 +152,7 @@ def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
     x = jnp.zeros(6).at[1].set(psi)
     ev = evaluate(jnp.int32(STATE_B), p, der, x, jnp.zeros(2, bool))
     ob = observe(p, der, ev.Q, ev.omega)
-    d = Disc(jnp.int32(STATE_B), jnp.zeros(2, bool), jnp.zeros(2), jnp.full(2, 1e9),
-             jnp.int32(RUNNING), jnp.nan, jnp.int32(0), jnp.zeros(2, jnp.int32), jnp.int32(0),
-             jnp.int32(0), jnp.float64(0.0), *([jnp.int32(0)] * (len(Disc._fields) - 11)))
+    d = fresh_disc(STATE_B)
     mask = jnp.zeros(N_GUARDS, bool).at[2].set(True).at[3].set(True)
     d2, x2 = transition(p, der, d, x, ev, ob, mask, jnp.zeros(2, bool), 0.0)
     assert int(d2.mode) == STATE_N

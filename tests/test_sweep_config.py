@@ -3,7 +3,6 @@ grid order.  No physics runs here."""
 from __future__ import annotations
 
 import math
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import config as C
 from suitcase_jax.sweep.config import load_config, resolve_config
 from suitcase_jax.sweep.grid import point_values, tile_inputs, tile_range
+from helpers import write_config as write
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -40,12 +40,6 @@ num = 3
 [axes.beta0]
 values = [-0.1, -0.2]
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(text))
-    return p
 
 
 def test_base_config_resolves(tmp_path):
@@ -106,7 +100,8 @@ def test_overrides(tmp_path):
 
 
 def test_fig4_config_effective_wheel_mass():
-    """fig4.toml: e = 0.5 reproduces MODEL.md's effective wheel mass 2.8 kg at f = 0.05."""
+    """fig4.toml: e = 0.5 gives the effective wheel mass 2.8 kg at f = 0.05 (docs/model.md,
+    choice 11)."""
     from suitcase_jax.sweep.runner import derived_tables
 
     cfg = load_config(REPO / "sweeps" / "fig4.toml", ["axes.f.values=[0.05, 0.2]"])
@@ -148,7 +143,9 @@ def test_grid_order_and_tiles(tmp_path):
     for t in range(cfg.n_tiles):
         a, b = tile_range(cfg, t)
         assert b - a == (4 if t < 2 else 4)
-        params, beta0, omega0, psi0 = tile_inputs(cfg, t)
+        params, ic = tile_inputs(cfg, t)
+        beta0, omega0, psi0 = ic.beta0, ic.omega0, ic.psi0
+        assert ic.chi0 is None and ic.angle_given == "psi0"
         got_v.append(np.broadcast_to(params.v, (b - a,)))
         got_e.append(np.broadcast_to(params.e, (b - a,)))
         got_b.append(beta0)
@@ -251,7 +248,7 @@ def test_resolve_config_from_dict():
 
 
 def test_initial_condition_refused_by_engine_writes_nothing(tmp_path, capsys):
-    """beta0 > 0 in state L puts the right wheel below the ground (MODEL.md §7): refused before
+    """beta0 > 0 in state L puts the right wheel below the ground (docs/model.md §7): refused before
     anything is written, even though Params accepts every grid point."""
     pytest.importorskip("suitcase_jax.integrate.initial")
     p = write(tmp_path, BASE.replace("values = [-0.1, -0.2]", "values = [-0.1, 0.2]"))

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import textwrap
 from pathlib import Path
 
 import h5py
@@ -16,11 +15,12 @@ import numpy as np
 import pytest
 
 import suitcase_jax
-from suitcase_jax import OUTCOMES, Params, batch
+from suitcase_jax import OUTCOMES, Params, batch, schema
 from suitcase_jax.cli import main
 from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import load_config, run_sweep
-from helpers import as_run_tiles
+from helpers import as_run_tiles, fake_results
+from helpers import write_config as write
 
 xr = pytest.importorskip("xarray")
 pytest.importorskip("h5netcdf")
@@ -57,7 +57,7 @@ def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, ch
     }
     if progress is not None:
         progress(n)
-    return out
+    return fake_results(n, **out)
 
 
 @pytest.fixture
@@ -93,12 +93,6 @@ start = 0.1
 stop = 0.3
 num = 4
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(textwrap.dedent(text))
-    return p
 
 
 def test_v_e_grid_lands_in_right_cells(tmp_path, fake_engine):
@@ -138,6 +132,24 @@ def test_v_e_grid_lands_in_right_cells(tmp_path, fake_engine):
                           for i, name in enumerate(OUTCOMES)}
 
 
+def test_each_grid_point_is_validated_once(tmp_path, fake_engine, monkeypatch):
+    """`Params` checks every grid point when the config is resolved, tile by tile; the run
+    (pre-check, tiles streamed to the engine) builds the same tiles without checking again."""
+    from suitcase_jax.model import params as params_mod
+
+    calls = []
+    real = params_mod.validate
+    monkeypatch.setattr(params_mod, "validate", lambda p: (calls.append(p), real(p))[1])
+    grid = lambda: [p for p in calls if np.size(p.v) > 1 or np.size(p.e) > 1]  # noqa: E731
+    cfg = load_config(write(tmp_path, VE), out=tmp_path / "ve.h5")
+    assert len(grid()) == cfg.n_tiles                   # one check per tile at load
+    calls.clear()
+    run_sweep(cfg, progress=False)
+    # during the run (default Params() aside) only the derived table of c is checked: the
+    # e axis's 4 values at once
+    assert [np.size(p.e) for p in grid()] == [4] and cfg.derived_on_axes() == {"c": ["e"]}
+
+
 def test_xarray_view(tmp_path, fake_engine):
     cfg = load_config(write(tmp_path, VE), out=tmp_path / "ve.h5")
     run_sweep(cfg, progress=False)
@@ -154,10 +166,8 @@ def test_xarray_view(tmp_path, fake_engine):
         assert out.attrs["flag_meanings"].split() == list(OUTCOMES)
         assert ds["overturn_side"].attrs["flag_meanings"] == "right_up none left_up"
         assert ds["final_state"].attrs["flag_meanings"].split() == ["B", "L", "R", "N"]
-        expect_vars = {"outcome", "overturn_side", "t_outcome", "impacts_L", "impacts_R",
-                       "liftoffs", "captures", "energy_jumps", "max_roll", "max_heading",
-                       "time_in_B", "time_in_L", "time_in_R", "time_in_N", "final_state",
-                       "done", "c"}
+        expect_vars = set(schema.DATA_VARS) | {"done", "c"}  # every declared variable
+        assert {"outcome", "t_outcome", "time_in_B", "time_in_N", "final_state"} <= expect_vars
         assert set(ds.data_vars) == expect_vars
         for name in expect_vars - {"done", "c"}:
             assert ds[name].dims == ("v", "e"), name

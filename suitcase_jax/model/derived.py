@@ -1,15 +1,13 @@
-"""Quantities derived once per trajectory from `Params` (MODEL.md §1–§3).
+"""Quantities derived once per trajectory from `Params` (docs/model.md §1–§3).
 
 `derive` is a pure JAX function of the parameter pytree: it is evaluated once per lane (inside
 `vmap` for batches) and the result is carried, constant, through the integration.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
-
-from .params import Params
 
 
 class Derived(NamedTuple):
@@ -28,11 +26,12 @@ class Derived(NamedTuple):
 
 
 def box_inertia(l, b, f, m):
-    """Homogeneous box of length l, width 2b, depth 2f about its centre (MODEL.md §2)."""
+    """Homogeneous box of length l, width 2b, depth 2f about its centre (docs/model.md §2)."""
     return (m * (l**2 + 4 * f**2) / 12, m * (4 * b**2 + 4 * f**2) / 12, m * (l**2 + 4 * b**2) / 12)
 
 
-def derive(p: Params) -> Derived:
+def derive(p: Any) -> Derived:
+    """`p`: a `Params` (model/params.py imports this module, not the other way round)."""
     l, h, b, e, f, m = (jnp.asarray(getattr(p, n), dtype=jnp.float64) for n in "lhbefm")
     d = jnp.sqrt(l**2 - h**2)
     zero = jnp.zeros_like(d)

@@ -1,4 +1,4 @@
-"""Model parameters (MODEL.md §1–§6) as a validated, batchable JAX pytree.
+"""Model parameters (docs/model.md §1–§6) as a validated, batchable JAX pytree.
 
 `Params` holds every physical, contact, capture, outcome and integration setting.  It is a
 frozen dataclass registered as a pytree: every field is a leaf, so any of them can be given as
@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from ..errors import ParamError  # defined with the other input errors; re-exported here
+from .derived import DT_RATE_MAX, box_inertia, contact_rate, derive
 
 # Field name -> (default, unit, description).  The order is the pytree leaf order.
 FIELDS: dict[str, tuple[Any, str, str]] = {
@@ -37,7 +38,7 @@ FIELDS: dict[str, tuple[Any, str, str]] = {
     "g": (9.81, "m/s2", "gravitational acceleration"),
     # contact element
     "k": (2.0e4, "N/m", "contact spring stiffness"),
-    "zeta": (0.2, "1", "contact damping ratio (used when c is NaN; MODEL.md v4)"),
+    "zeta": (0.2, "1", "contact damping ratio (used when c is NaN; docs/model.md §3)"),
     "c": (math.nan, "N s/m", "contact damping coefficient (NaN: from zeta)"),
     "mu": (0.8, "1", "side friction coefficient of a free wheel in compliant contact"),
     "v_slip": (0.1, "m/s", "regularisation speed of the side friction"),
@@ -97,7 +98,8 @@ def _as_float(name: str, value: Any) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """All parameters of MODEL.md with its defaults.  See `FIELDS` for units and meaning."""
+    """All parameters of the model (docs/model.md §1–§7) with their defaults; `FIELDS` gives
+    units and meaning."""
 
     l: Any = FIELDS["l"][0]
     h: Any = FIELDS["h"][0]
@@ -133,6 +135,20 @@ class Params:
         if all(_is_concrete(getattr(self, n)) for n in FIELD_NAMES):
             validate(self)
 
+    @classmethod
+    def unchecked(cls, **fields: Any) -> "Params":
+        """A `Params` built without validation, for values validated already (the grid points
+        of a resolved sweep config, each checked once when the config was resolved).  Unknown
+        names are still refused; None for an optional field still means NaN."""
+        unknown = sorted(set(fields) - set(FIELD_NAMES))
+        if unknown:
+            raise ParamError(f"unknown parameter {unknown[0]!r}; known: {', '.join(FIELD_NAMES)}")
+        obj = object.__new__(cls)
+        for n in FIELD_NAMES:
+            v = fields.get(n, FIELDS[n][0])
+            object.__setattr__(obj, n, math.nan if v is None and n in OPTIONAL_NAN else v)
+        return obj
+
     def replace(self, **changes: Any) -> "Params":
         unknown = sorted(set(changes) - set(FIELD_NAMES))
         if unknown:
@@ -149,8 +165,6 @@ class Params:
 
     def resolved(self) -> dict[str, float]:
         """The derived defaults made explicit (c from zeta, inertia from the box formula)."""
-        from .derived import derive  # local import: derived depends on this module
-
         d = derive(self)
         return {
             **self.to_dict(),
@@ -198,8 +212,6 @@ def validate(p: Params) -> None:
         _first_bad(n, a[n], a[n] <= 0, "inertia must be positive definite (moments > 0)")
         _first_bad(n, a[n], np.isinf(a[n]), "must be finite (or NaN for the box formula)")
     # triangle inequality of principal moments about C (physical inertia tensor)
-    from .derived import box_inertia
-
     J = [np.where(np.isnan(a[n]), box, a[n]) for n, box in zip(
         ("J_axle", "J_length", "J_normal"), box_inertia(a["l"], a["b"], a["f"], a["m"]))]
     for i, n in enumerate(("J_axle", "J_length", "J_normal")):
@@ -215,8 +227,6 @@ def _check_resolution(a: dict[str, np.ndarray]) -> None:
     A step that cannot gives labels to an unresolved integration (a wheel centimetres in the
     ground under 10^9 N, reported as jackknifed), so it is refused, naming k, m_eff and dt.
     """
-    from .derived import DT_RATE_MAX, contact_rate
-
     m_eff, omega, rate = contact_rate(*(a[n] for n in ("l", "h", "b", "e", "f", "m", "J_axle",
                                                        "J_length", "J_normal", "k", "zeta",
                                                        "c")))

@@ -91,18 +91,18 @@ def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
 def precheck(cfg: SweepConfig) -> None:
     """Run the engine's own initial-condition check on every tile before anything is written.
 
-    `Params` validation already ran for every grid point (config resolution); this adds the
-    engine's refusal of starts with a wheel below the ground (MODEL.md §7), so that such a
+    `Params` validation already ran for every grid point (config resolution) and is not repeated
+    here or in the run (``tile_inputs(..., validate=False)``); this adds the engine's refusal of starts with a wheel below the ground (docs/model.md §7), so that such a
     config also writes nothing.  Skipped if the engine does not provide the check.
     """
     from .. import batch
 
     for t in range(cfg.n_tiles):
-        params, beta0, omega0, angle0 = tile_inputs(cfg, t)
+        params, ic = tile_inputs(cfg, t, validate=False)  # Params checked at load
         try:
             # the engine's compiled initial-state program, at the sweep's batch shape
-            batch.prepare_rows(params, cfg.mode, beta0, omega0, batch_size=cfg.batch_size,
-                               **{cfg.angle_given: angle0})
+            batch.prepare_rows(params, cfg.mode, ic.beta0, ic.omega0, batch_size=cfg.batch_size,
+                               psi0=ic.psi0, chi0=ic.chi0)
         except ParamError as exc:
             raise UserError(f"config: {' '.join(str(exc).split())}") from None
 
@@ -244,7 +244,8 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                     for t in pending:
                         if flag.stop:
                             return
-                        yield (t, *tile_inputs(cfg, t))
+                        params, ic = tile_inputs(cfg, t, validate=False)
+                        yield t, params, ic.beta0, ic.omega0, ic.angle
 
                 if client is None:
                     stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,

@@ -162,7 +162,8 @@ def _worker_setup(cache_dir: str | None) -> None:
     compilation cache, unless the worker has one of its own (JAX_COMPILATION_CACHE_DIR)."""
     import jax
 
-    import suitcase_jax  # noqa: F401  (float64, XLA flags, devices: before JAX's backend)
+    from .. import _xla  # noqa: F401  (importing the package sets float64, XLA flags and
+    #                                    the devices before JAX's backend starts)
 
     if cache_dir and not jax.config.jax_compilation_cache_dir \
             and not os.environ.get("SUITCASE_JAX_NO_CACHE"):
@@ -181,7 +182,8 @@ def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[st
     from .. import batch
     from .grid import tile_inputs
 
-    out = list(batch.run_tiles([(t, *tile_inputs(cfg, t))], cfg.mode,
+    params, ic = tile_inputs(cfg, t, validate=False)   # Params checked at the client's load
+    out = list(batch.run_tiles([(t, params, ic.beta0, ic.omega0, ic.angle)], cfg.mode,
                                angle_given=cfg.angle_given, batch_size=cfg.batch_size,
                                chunk_steps=cfg.chunk_steps, devices=devices))
     if len(out) != 1 or out[0][0] != t:     # pragma: no cover - a bug, never silent

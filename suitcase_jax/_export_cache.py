@@ -48,7 +48,10 @@ def _available() -> bool:
 
 
 def cache_dir() -> str | None:
-    """JAX's persistent cache directory, None when it is off."""
+    """JAX's persistent cache directory, None when it is off (or SUITCASE_JAX_NO_EXPORT_CACHE=1:
+    trace every process, as benchmarks/warm_start.py does for its baseline)."""
+    if os.environ.get("SUITCASE_JAX_NO_EXPORT_CACHE", "0") not in ("", "0"):
+        return None
     return jax.config.jax_compilation_cache_dir or None
 
 

@@ -82,7 +82,7 @@ RESULTS: tuple[Variable, ...] = (
              notes="`undecided`: reached t_end; `unresolved`: stopped by the step cap before "
                    "t_end"),
     Variable("overturn_side", np.int8, None,
-             "side of overturning (+1 left wheel up, -1 right wheel up)", "side",
+             "side of overturning (+1 left wheel up, -1 right wheel up)", "overturn_side",
              flags=((-1, 0, 1), "right_up none left_up")),
     Variable("t_outcome", np.float64, "s", "time of the outcome (NaN if undecided)", "t_out",
              notes="for `unresolved` the time the lane had reached"),

@@ -150,9 +150,9 @@ def _observe_row(crow, row):
     """What a history shows of one lane row: heading, roll, heights, vertical speeds, forces."""
     p, der = unpack_const(crow)
     c = unpack_lane(row).c
-    ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
-    ob = observe(p, der, ev.Q, ev.omega)
-    return ob.chi, ob.alpha, ob.z, ob.zdot, ground_force(c.d.mode, c.d.flags, ev, ob)
+    here = evaluate(c.d.mode, p, der, c.x, c.d.flags)
+    ob = observe(p, der, here.Q, here.omega)
+    return ob.chi, ob.alpha, ob.z, ob.zdot, ground_force(c.d.mode, c.d.flags, here, ob)
 
 
 @functools.lru_cache(maxsize=None)

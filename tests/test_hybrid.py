@@ -169,11 +169,11 @@ def test_the_switch_after_the_last_allowed_one_is_chatter():
 def test_overturn_and_jackknife_decide_the_outcome_once(alpha, side):
     d, x, ev, ob = _at(STATE_N, [0, 0, alpha, 0, 0, 0])
     d2, _ = transition(P, DER, d, x, ev, ob._replace(alpha=jnp.asarray(alpha)), _mask(4), NO, 1.5)
-    assert (int(d2.status), int(d2.side), float(d2.t_out)) == (OVERTURNED, side, 1.5)
+    assert (int(d2.status), int(d2.overturn_side), float(d2.t_out)) == (OVERTURNED, side, 1.5)
     d3, _ = transition(P, DER, d2, x, ev, ob, _mask(5), NO, 2.0)  # decided: stays
     assert (int(d3.status), float(d3.t_out)) == (OVERTURNED, 1.5)
     d4, _ = transition(P, DER, d, x, ev, ob, _mask(5), NO, 2.0)
-    assert int(d4.status) == JACKKNIFED and int(d4.side) == 0
+    assert int(d4.status) == JACKKNIFED and int(d4.overturn_side) == 0
 
 
 # --------------------------------------------------------------------------- capture clocks

@@ -49,7 +49,7 @@ class Disc(NamedTuple):
     since_lo: jnp.ndarray      # (2,) time since the wheel's own lift-off
     status: jnp.ndarray        # int32 outcome code, RUNNING while undecided
     t_out: jnp.ndarray         # time of the outcome
-    side: jnp.ndarray          # int32 overturn side (+1 left up, -1 right up)
+    overturn_side: jnp.ndarray  # int32 side of overturning (+1 left up, -1 right up)
     impacts: jnp.ndarray       # (2,) int32
     liftoffs: jnp.ndarray      # int32
     captures: jnp.ndarray      # int32
@@ -79,10 +79,10 @@ def observe(p, der, Q, omega) -> Observed:
     return ob._replace(z=jnp.stack(ob.z), zdot=jnp.stack(ob.zdot), F_raw=jnp.stack(ob.F_raw))
 
 
-def ground_force(mode, flags, ev, ob):
+def ground_force(mode, flags, here, ob):
     """Vertical ground force on each wheel: N if rolling, the spring–damper force if free."""
     rolling = ROLLING[mode]
-    return jnp.where(rolling, ev.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
+    return jnp.where(rolling, here.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
@@ -110,7 +110,7 @@ def map_state(p, der, target, Q, omega):
         lambda side: to_N(Q, omega)), jnp.clip(target - 1, 0, 1))
 
 
-def _no_gain_switch(p, der, instant, target, mapped, ev):
+def _no_gain_switch(p, der, instant, target, mapped, here):
     """docs/model.md §5 (v4): an instant L <-> R switch must not add energy.
 
     If the mapped one-wheel state has E = kinetic + gravitational energy larger than now by
@@ -119,16 +119,16 @@ def _no_gain_switch(p, der, instant, target, mapped, ev):
     Returns the (target, coordinates) to use; unchanged unless `instant`.
     """
     energy = lambda Q, om: kinetic(der, Q, om) + potential(p, der, Q)  # noqa: E731
-    e_now = energy(ev.Q, ev.omega)
+    e_now = energy(here.Q, here.omega)
     e_one = energy(*pose(target, p, der, mapped))
-    x_B = to_B(p, der, ev.Q, ev.omega)
+    x_B = to_B(p, der, here.Q, here.omega)
     N_B = b_forces(p, der, x_B[1])[0][:2]
     to_b = instant & (e_one > e_now + SWITCH_GAIN_TOL) & jnp.all(N_B > 0)
     return jnp.where(to_b, STATE_B, target), jnp.where(to_b, x_B, mapped)
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
-def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
+def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     """Apply the events in `mask` (guards that fired) and the captures in `ready`.
 
     Returns the new discrete state and coordinates.  Branchless: every candidate is computed
@@ -149,7 +149,7 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     # lift-off target; three-state variant: an entry into N captures the other wheel at once
     other_engaged = jnp.where(mode == STATE_L, flags[RIGHT], flags[LEFT])
     from_one = jnp.where(flight, STATE_N, jnp.where(mode == STATE_L, STATE_R, STATE_L))
-    t_lo = jnp.select(
+    lo_target = jnp.select(
         [mode == STATE_B, (mode == STATE_L) | (mode == STATE_R)],
         [jnp.where(lo[0] & lo[1], STATE_N, jnp.where(lo[0], STATE_R, STATE_L)), from_one],
         STATE_N)
@@ -158,24 +158,24 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
                                     | instant & ~other_engaged)
     # 3. capture of resting free wheels (only at step ends; lift-off has priority)
     rd = ready & ~rolling & ~lo_any
-    t_cap = jnp.select(
+    cap_target = jnp.select(
         [mode == STATE_N],
         [jnp.where(rd[0] & rd[1], STATE_B, jnp.where(rd[0], STATE_L, STATE_R))],
         STATE_B)
     cap_any = rd[0] | rd[1]
-    target = jnp.where(lo_any, t_lo, jnp.where(cap_any, t_cap, mode))
+    target = jnp.where(lo_any, lo_target, jnp.where(cap_any, cap_target, mode))
     # wheels that become rolling: captured ones, or the other wheel of an instant switch
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
     #    B -> N (both wheels lifting at once) maps the pose like any entry into N
-    mapped = map_state(p, der, target, ev.Q, ev.omega)
-    target, mapped = _no_gain_switch(p, der, instant, target, mapped, ev)
+    mapped = map_state(p, der, target, here.Q, here.omega)
+    target, mapped = _no_gain_switch(p, der, instant, target, mapped, here)
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], becomes_rolling)
     x_new = jnp.where((target == mode) | ((mode == STATE_B) & (target != STATE_N)), x, mapped)
     flags_new = flags & ~ROLLING[target]
-    ev_new = evaluate(target, p, der, x_new, flags_new)
+    after = evaluate(target, p, der, x_new, flags_new)
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)
-    ok = jnp.all(jnp.where(becomes_rolling, ev_new.N > 0, True))
+    ok = jnp.all(jnp.where(becomes_rolling, after.N > 0, True))
     projecting = (cap_any & ~lo_any) | instant
     refused = projecting & ~ok
     excluded = excluded | (instant & ~ok)
@@ -184,9 +184,9 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     x_new = jnp.where(keep, x, x_new)
     flags_new = jnp.where(keep, flags, flags_new)
     accepted = projecting & ~keep
-    ob_new = observe(p, der, ev_new.Q, ev_new.omega)
-    e_old = mechanical(p, der, ev.Q, ev.omega, ob.z)
-    e_new = mechanical(p, der, ev_new.Q, ev_new.omega, ob_new.z)
+    ob_after = observe(p, der, after.Q, after.omega)
+    e_old = mechanical(p, der, here.Q, here.omega, ob.z)
+    e_new = mechanical(p, der, after.Q, after.omega, ob_after.z)
     energy_jumps = d.energy_jumps + jnp.where(accepted, e_new - e_old, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
     since_lo = jnp.where(lo, 0.0, d.since_lo)
@@ -197,10 +197,11 @@ def transition(p, der, d: Disc, x, ev, ob, mask, ready, t_now):
     status = jnp.select([d.status != RUNNING, over, jack, excluded, chatter],
                         [d.status, OVERTURNED, JACKKNIFED, FLIGHT_EXCLUDED, CHATTER], RUNNING)
     decided_now = (d.status == RUNNING) & (status != RUNNING)
-    side = jnp.where(decided_now & over, jnp.where(ob.alpha > 0, 1, -1), d.side)
+    overturn_side = jnp.where(decided_now & over, jnp.where(ob.alpha > 0, 1, -1),
+                              d.overturn_side)
     t_out = jnp.where(decided_now, t_now, d.t_out)
     new = Disc(target.astype(jnp.int32), flags_new, clock, since_lo, status.astype(jnp.int32),
-               t_out, side.astype(jnp.int32), impacts,
+               t_out, overturn_side.astype(jnp.int32), impacts,
                d.liftoffs + jnp.sum(lo).astype(jnp.int32),
                d.captures + accepted.astype(jnp.int32), energy_jumps, switches)
     return new, x_new

@@ -20,8 +20,8 @@ def rk4(p, der, mode, flags, x, h):
     def stage(carry, cw):
         k_prev, acc = carry
         c, w = cw
-        ev = evaluate(mode, p, der, x + c * h * k_prev, flags)
-        return (ev.dx, acc + w * ev.dx), ev
+        stage_eval = evaluate(mode, p, der, x + c * h * k_prev, flags)
+        return (stage_eval.dx, acc + w * stage_eval.dx), stage_eval
 
     (_, acc), evs = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)), (_C, _W))
     return x + h * acc, jax.tree_util.tree_map(lambda a: a[0], evs)

@@ -142,12 +142,12 @@ def _substep(p, der, s: _Sub, t_stop):
                      [0.0, _locate(p, der, d, s.x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe)], h)
     x_ev = jnp.where(any_fired, hermite(s.x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
                      jnp.where(jnp.any(late), s.x, x1))
-    ev = evaluate(d.mode, p, der, x_ev, d.flags)
-    ob = observe(p, der, ev.Q, ev.omega)
-    g_ev = guards(p, d.mode, d.flags, ev.N, ob)
+    at_event = evaluate(d.mode, p, der, x_ev, d.flags)
+    ob = observe(p, der, at_event.Q, at_event.omega)
+    g_ev = guards(p, d.mode, d.flags, at_event.N, ob)
     first = jnp.argmin(jnp.where(fired, g_ev, jnp.inf))
     mask = late | (fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
-    d_new, x_new = transition(p, der, d, x_ev, ev, ob, mask, jnp.zeros(2, dtype=bool),
+    d_new, x_new = transition(p, der, d, x_ev, at_event, ob, mask, jnp.zeros(2, dtype=bool),
                               s.t + tau)
     new = _Sub(s.t + tau, x_new, d_new, jnp.maximum(s.max_roll, jnp.abs(ob.alpha)),
                jnp.maximum(s.max_heading, jnp.abs(ob.chi)),
@@ -220,5 +220,5 @@ def lane_cache(p, der, c: Carry):
     Exactly the first RK4 stage and the start guards that `step` computes from the carry, kept
     with the lane so that a step needs no evaluation at its start (see `fast`).
     """
-    ev = evaluate(c.d.mode, p, der, c.x, c.d.flags)
-    return ev.dx, guards(p, c.d.mode, c.d.flags, ev.N, observe(p, der, ev.Q, ev.omega))
+    here = evaluate(c.d.mode, p, der, c.x, c.d.flags)
+    return here.dx, guards(p, c.d.mode, c.d.flags, here.N, observe(p, der, here.Q, here.omega))

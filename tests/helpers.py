@@ -6,6 +6,8 @@ from pathlib import Path
 
 # the paper's Fig. 9 suitcase (Sec. 6; sweeps/quick.toml)
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2)
+# ... as the [params] table of a sweep config
+FIG9_PARAMS = "[params]\n" + "".join(f"{k} = {v}\n" for k, v in FIG9.items())
 
 
 def write_config(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:

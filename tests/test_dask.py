@@ -26,22 +26,16 @@ from suitcase_jax.cli import main
 from suitcase_jax.io import hdf5
 from suitcase_jax.sweep import load_config, run_sweep
 from suitcase_jax.sweep import distributed as dist
+from helpers import FIG9_PARAMS
 from test_sweep_resume import file_content
 
-CFG = """
+CFG = f"""
 [sweep]
 name = "dk"
 mode = "L"
 out = "dk.h5"
 tile_size = 4
-[params]
-l = 0.58
-h = 0.553
-b = 0.16
-e = 0.135
-f = 0.06
-m = 7.2
-[initial]
+{FIG9_PARAMS}[initial]
 omega0 = 0.0
 psi0 = 0.0
 [integration]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import FIG9_PARAMS
 from suitcase_jax.basins import fractions as F
 from suitcase_jax.errors import UserError
 from suitcase_jax.outcomes import OVERTURNED, STABLE
@@ -168,14 +169,7 @@ def _write_config(tmp_path, sampling: str = "") -> Path:
 [sweep]
 name = "frac"
 out = "{tmp_path / 'frac.h5'}"
-[params]
-l = 0.58
-h = 0.553
-b = 0.16
-e = 0.135
-f = 0.06
-m = 7.2
-[integration]
+{FIG9_PARAMS}[integration]
 t_end = 2.0
 batch_size = 8
 [axes.v]

@@ -38,7 +38,8 @@ import numpy as np
 from ..errors import UserError
 from ..io import hdf5
 from ..outcomes import OUTCOMES, STABLE
-from ..sweep.config import SweepConfig, canonical_json, long_name_of, units_of
+from ..schema import long_name_of, units_of
+from ..sweep.config import SweepConfig, canonical_json
 from . import refine as rf
 
 FILE_FORMAT = "suitcase_jax.boundary/1"
@@ -87,18 +88,8 @@ def check_along(cfg: SweepConfig, along: str) -> int:
 
 def read_coarse(path: str | os.PathLike, cfg: SweepConfig) -> np.ndarray:
     """The outcome map of a complete results file of the same config (hash checked)."""
-    import h5py
-
     p = Path(path)
-    try:
-        f = h5py.File(p, "r")
-    except FileNotFoundError:
-        raise UserError(f"coarse map {str(p)!r} does not exist") from None
-    except OSError as exc:
-        raise UserError(f"cannot open coarse map {str(p)!r} as HDF5: {exc}") from None
-    with f:
-        if f.attrs.get("file_format") != hdf5.FILE_FORMAT:
-            raise UserError(f"coarse map {str(p)!r} is not a suitcase_jax sweep file")
+    with hdf5.open_results(p, "coarse map") as f:
         old = str(f.attrs.get("config_sha256", ""))
         if old != cfg.sha256:
             raise UserError(f"coarse map {str(p)!r} is from a different config (hash "

@@ -372,7 +372,7 @@ def to_dataset(res: FractionsResult, cfg=None):
     import xarray as xr
 
     from ..io.hdf5 import provenance
-    from ..sweep.config import long_name_of, units_of
+    from ..schema import long_name_of, units_of
 
     shape = tuple(a.size for a in res.axes)
     dims = tuple(a.name for a in res.axes)

@@ -309,20 +309,29 @@ def _static_lines(cfg) -> list[str]:
     return out
 
 
-def describe(path: str | Path) -> str:
-    """A human-readable description of a results file (for ``suitcase-jax info``)."""
+def open_results(path: str | Path, what: str = "") -> h5py.File:
+    """A sweep results file opened read-only; a clear `UserError` (naming `what` and the path)
+    if it is missing, not HDF5, or not a suitcase_jax sweep file."""
     from ..errors import UserError
 
     path = Path(path)
+    name = f"{what} {str(path)!r}".strip()
     try:
         f = h5py.File(path, "r")
     except FileNotFoundError:
-        raise UserError(f"no such file: {str(path)!r}") from None
+        raise UserError(f"{name} does not exist") from None
     except OSError as exc:
-        raise UserError(f"cannot open {str(path)!r} as HDF5: {exc}") from None
-    with f:
-        if f.attrs.get("file_format") != FILE_FORMAT:
-            raise UserError(f"{str(path)!r} is not a suitcase_jax sweep file")
+        raise UserError(f"cannot open {name} as HDF5: {exc}") from None
+    if f.attrs.get("file_format") != FILE_FORMAT:
+        f.close()
+        raise UserError(f"{name} is not a suitcase_jax sweep file")
+    return f
+
+
+def describe(path: str | Path) -> str:
+    """A human-readable description of a results file (for ``suitcase-jax info``)."""
+    path = Path(path)
+    with open_results(path) as f:
         cfg = read_config(f)
         done = done_mask(f)
         n_tiles = done.size

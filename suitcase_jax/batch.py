@@ -260,12 +260,14 @@ def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
 
 
 def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size=1024, *,
-                 chi0=None):
+                 chi0=None, check: bool = True):
     """Validate every start and build its rows: (constant rows, lane rows) as numpy, (n, .).
 
     psi0 is the paper's L/R coordinate, chi0 the heading: one of them (psi0 = 0 if neither).
     Runs the compiled initial-state program `batch_size` lanes at a time (one shape, compiled
     once); raises `ParamError` naming the first refused start before anything is integrated.
+    `check=False` skips the start-height check (for starts already checked, as the sweep
+    runner's pre-check does for every tile: one validation pass per tile).
     """
     code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
     n = b.size
@@ -282,7 +284,7 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
         z = np.asarray(z)[:k]
         zc = np.asarray(p.z_capture)[:k]
         bad = z < -zc
-        if code != 0 and bad.any():
+        if check and code != 0 and bad.any():
             i = int(np.nonzero(bad)[0][0])
             raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], lo + i, n))
         consts.append(np.asarray(cr)[:k])
@@ -362,13 +364,13 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
 
 
 def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_steps=256,
-              progress=None, stats=None, devices=None):
+              progress=None, stats=None, devices=None, checked=False):
     """`run_batch` for a stream of tiles, the batches kept full across them (`run_stream`).
 
     `tiles`: an iterable of (key, params, beta0, omega0, angle0), angle0 being psi0 or chi0
     as `angle_given` says.  Yields (key, results keyed by RESULT_KEYS) as each tile completes,
-    roughly in order.  Each tile is validated and prepared when the engine first needs its
-    trajectories.
+    roughly in order.  Each tile is validated (unless `checked`: its starts were checked
+    before, see `prepare_rows`) and prepared when the engine first needs its trajectories.
     """
     if angle_given not in ("psi0", "chi0"):
         raise ParamError(f"invalid angle_given={angle_given!r}: use psi0 or chi0")
@@ -376,7 +378,7 @@ def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_ste
     def prepared():
         for key, params, beta0, omega0, angle0 in tiles:
             consts, rows = prepare_rows(params, mode, beta0, omega0, batch_size=batch_size,
-                                        **{angle_given: angle0})
+                                        check=not checked, **{angle_given: angle0})
             yield key, consts, rows
 
     for key, rows in run_stream(prepared(), batch_size=batch_size, chunk_steps=chunk_steps,

@@ -21,7 +21,7 @@ def as_run_tiles(run_batch):
     """A fake of `batch.run_tiles` (the sweep runner's engine) from a fake of `run_batch`: each
     tile's inputs go to `run_batch` in turn, and its results are yielded as the tile's."""
     def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_steps=256,
-                  progress=None, stats=None, devices=None):
+                  progress=None, stats=None, devices=None, checked=False):
         for key, params, beta0, omega0, angle0 in tiles:
             yield key, run_batch(params, beta0, omega0, angle0, mode=mode,
                                  batch_size=batch_size, chunk_steps=chunk_steps,

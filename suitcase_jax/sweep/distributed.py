@@ -174,7 +174,8 @@ def _worker_setup(cache_dir: str | None) -> None:
             pass
 
 
-def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[str, Any]:
+def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None,
+             checked: bool = False) -> dict[str, Any]:
     """The Dask task of tile ``t``: its results (keyed by `batch.RESULT_KEYS`), with the
     seconds the worker spent on it and the worker's process id."""
     t0 = time.perf_counter()
@@ -185,7 +186,8 @@ def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[st
     params, ic = tile_inputs(cfg, t, validate=False)   # Params checked at the client's load
     out = list(batch.run_tiles([(t, params, ic.beta0, ic.omega0, ic.angle)], cfg.mode,
                                angle_given=cfg.angle_given, batch_size=cfg.batch_size,
-                               chunk_steps=cfg.chunk_steps, devices=devices))
+                               chunk_steps=cfg.chunk_steps, devices=devices,
+                               checked=checked))   # checked: by the client's precheck
     if len(out) != 1 or out[0][0] != t:     # pragma: no cover - a bug, never silent
         raise RuntimeError(f"run_tile: the engine returned {len(out)} tiles for tile {t}")
     return {"result": out[0][1], "seconds": time.perf_counter() - t0, "pid": os.getpid()}
@@ -194,8 +196,8 @@ def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[st
 # --------------------------------------------------------------------------- on the client
 def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = lambda: False,
               progress: Callable[[int], Any] | None = None, devices=None,
-              stats: dict | None = None, log: Callable[[str], None] = lambda s: None
-              ) -> Iterator[tuple[int, dict]]:
+              stats: dict | None = None, log: Callable[[str], None] = lambda s: None,
+              checked: bool = False) -> Iterator[tuple[int, dict]]:
     """Run the tiles (indices) of ``cfg`` as tasks on ``client``'s cluster; yields
     (tile, results) in completion order, each tile once.
 
@@ -213,8 +215,8 @@ def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = l
     futures = {}
     for t in tiles:
         key = f"suitcase-{cfg.name}-tile-{t}-{run}"
-        futures[client.submit(run_tile, cfg, t, devices, cache_dir, key=key, priority=-t,
-                              retries=RETRIES)] = t
+        futures[client.submit(run_tile, cfg, t, devices, cache_dir, checked, key=key,
+                              priority=-t, retries=RETRIES)] = t
     if stats is not None:
         stats.update(tiles=0, worker_s=0.0, first_s=None, submitted=time.perf_counter(),
                      pids=set())

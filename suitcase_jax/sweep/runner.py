@@ -92,8 +92,10 @@ def precheck(cfg: SweepConfig) -> None:
     """Run the engine's own initial-condition check on every tile before anything is written.
 
     `Params` validation already ran for every grid point (config resolution) and is not repeated
-    here or in the run (``tile_inputs(..., validate=False)``); this adds the engine's refusal of starts with a wheel below the ground (docs/model.md §7), so that such a
-    config also writes nothing.  Skipped if the engine does not provide the check.
+    here or in the run (``tile_inputs(..., validate=False)``); this adds the engine's refusal
+    of starts with a wheel below the ground (docs/model.md §7), so that such a config also
+    writes nothing.  The run then skips that check (``run_tiles(checked=True)``):
+    one validation pass per tile.  Skipped if the engine does not provide the check.
     """
     from .. import batch
 
@@ -190,6 +192,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         return SweepResult(out, "already complete", counts, cfg.n_tiles, cfg.n_tiles, 0, 0.0)
 
     f = derived = None
+    prechecked = False      # every start checked here: the run does not check them again
     if resume and part.exists():
         f = hdf5.open_for_resume(part, cfg)
     else:
@@ -201,6 +204,7 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
             raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
                             "--force to start over")
         precheck(cfg)
+        prechecked = True
         derived = derived_tables(cfg)
 
     try:
@@ -215,17 +219,20 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
                 f = hdf5.create(part, cfg, derived)
             # the file is closed (and, if complete, renamed) before the cluster is
             return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
-                              devices=devices, client=client, stats=stats)
+                              devices=devices, client=client, stats=stats,
+                              prechecked=prechecked)
     finally:
         if f is not None:
             f.close()
 
 
 def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progress: bool,
-               log: Callable[[str], None], devices, client, stats) -> SweepResult:
+               log: Callable[[str], None], devices, client, stats,
+               prechecked: bool = False) -> SweepResult:
     """The pending tiles of the open (partial) file `f`, computed in this process or, with a
     Dask `client`, on its cluster; written here, each as it arrives; then the file is closed
-    and, if every tile is done, renamed to `out`."""
+    and, if every tile is done, renamed to `out`.  `prechecked`: every start was checked
+    before (`precheck`), the engine does not check them again."""
     from .. import batch
 
     interrupted = False
@@ -252,7 +259,7 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                                              batch_size=cfg.batch_size,
                                              chunk_steps=cfg.chunk_steps,
                                              progress=bar.update, devices=devices,
-                                             stats=stats)
+                                             stats=stats, checked=prechecked)
                 else:
                     from .distributed import run_tiles as cluster_tiles
 
@@ -260,7 +267,7 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                     # cancelled, those running are finished and written
                     stream = cluster_tiles(client, cfg, pending, stop=lambda: flag.stop,
                                            progress=bar.update, devices=devices,
-                                           stats=stats, log=log)
+                                           stats=stats, log=log, checked=prechecked)
                 try:
                     for t, res in stream:
                         missing = [k for k in batch.RESULT_KEYS if k not in res]

@@ -39,7 +39,7 @@ from ..errors import UserError
 from ..io import hdf5
 from ..outcomes import OUTCOMES, STABLE
 from ..schema import long_name_of, units_of
-from ..sweep.config import SweepConfig, canonical_json
+from ..sweep.config import SweepConfig
 from . import refine as rf
 
 FILE_FORMAT = "suitcase_jax.boundary/1"
@@ -285,22 +285,14 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
         v.attrs["long_name"] = "outcome at round_point"
         _flag_attrs(v)
         a = f.attrs
-        a["Conventions"] = "CF-1.8"
-        a["title"] = f"suitcase_jax refined boundary of {cfg.name} along {along}"
-        a["file_format"] = FILE_FORMAT
-        a["sweep_name"] = cfg.name
-        a["mode"] = cfg.mode
+        hdf5.identity_attrs(a, cfg, f"suitcase_jax refined boundary of {cfg.name} along {along}",
+                            FILE_FORMAT)
         a["along"] = along
         a["tol"] = np.float64(tol)
         a["stable_codes"] = np.asarray(tuple(stable), dtype=np.int8)
         a["coarse_source"] = str(coarse) if coarse is not None else "computed"
-        a["config"] = canonical_json(cfg.resolved)
-        a["config_sha256"] = cfg.sha256
-        for key, val in hdf5.provenance().items():
-            a[key] = val
         a["n_rounds"] = np.int64(n_rounds)
         a["rounds_done"] = np.int64(0)
-        a["date_created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         f.flush()
     except BaseException:
         f.close()

@@ -122,6 +122,22 @@ def provenance() -> dict[str, Any]:
     }
 
 
+def identity_attrs(attrs, cfg, title: str, file_format: str) -> None:
+    """The attributes every file made from a sweep config carries: CF conventions, title,
+    format, the sweep's name and start state, the full resolved config and its hash, the
+    provenance (`provenance`) and the creation date."""
+    attrs["Conventions"] = "CF-1.8"
+    attrs["title"] = title
+    attrs["file_format"] = file_format
+    attrs["sweep_name"] = cfg.name
+    attrs["mode"] = cfg.mode
+    attrs["config"] = canonical_json(cfg.resolved)
+    attrs["config_sha256"] = cfg.sha256
+    for k, v in provenance().items():
+        attrs[k] = v
+    attrs["date_created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
 def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]
            ) -> h5py.File:
     """Create the (partial) results file at ``path`` with every dataset at full shape."""
@@ -168,18 +184,10 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
         done.dims[0].attach_scale(tile)
 
         a = f.attrs
-        a["Conventions"] = "CF-1.8"
-        a["title"] = f"suitcase_jax basin sweep {cfg.name}"
-        a["file_format"] = FILE_FORMAT
-        a["sweep_name"] = cfg.name
-        a["mode"] = cfg.mode
+        identity_attrs(a, cfg, f"suitcase_jax basin sweep {cfg.name}", FILE_FORMAT)
         # which initial angle the sweep gives (docs/model.md §4, v4): psi0 = the paper's L/R
         # coordinate, chi0 = the heading
         a["initial_angle"] = cfg.angle_given
-        a["config"] = canonical_json(cfg.resolved)
-        a["config_sha256"] = cfg.sha256
-        for k, v in provenance().items():
-            a[k] = v
         dt = cfg.resolved["integration"].get("dt")
         if dt is not None:
             a["dt"] = np.float64(dt)
@@ -187,7 +195,6 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
             a["dt"] = next(ax.values for ax in cfg.axes if ax.name == "dt").astype(np.float64)
         a["n_points"] = np.int64(cfg.n_points)
         a["n_tiles"] = np.int64(cfg.n_tiles)
-        a["date_created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         f.flush()
     except BaseException:
         f.close()

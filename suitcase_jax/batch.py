@@ -23,19 +23,18 @@ from ._export_cache import compile_on
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
-from .integrate.schedule import run_steps
+from .integrate.schedule import record_lane, run_steps
 from .integrate.stepper import lane_cache
 from .model.derived import derive
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import RUNNING, UNDECIDED, state_code
 
 RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcase_jax/schema.py
-# Lanes are computed in batches of at least MIN_BATCH: XLA:CPU vectorises the lane axis, and a
-# lane computed on the SIMD path can differ in the last bits from one on the scalar path (and a
-# rocking trajectory amplifies that).  With every batch a multiple of 8, a point gives the same
-# numbers in any lane of a batch of the same shape whatever the other lanes hold, and `simulate`
-# (which pads its one lane to MIN_BATCH copies) equals a sweep run with batch_size = 8.  Other
-# batch shapes compile differently and agree only to rounding (docs/model.md, choice 9).
+# Lanes are computed in batches of a multiple of MIN_BATCH lanes, and every block of lanes
+# inside a step has a fixed size (schedule.py), so a point gives the same numbers in any lane
+# of a batch whatever the other lanes hold.  Without FMA contraction (_xla.py) the vectorised
+# and the scalar code agree bit for bit: `simulate` runs its lane alone (schedule.lane_step)
+# and equals a sweep run with batch_size = 8 (tests/test_engine.py; docs/model.md, choice 9).
 MIN_BATCH = 8
 BLOCK = 128        # lanes per block of a motion-state class (schedule.py)
 TAIL_BLOCK = 8     # lanes per block of what is left over after the full blocks
@@ -74,39 +73,33 @@ def init_program(mode: int, angle_given: str = "psi0"):
 
 
 @functools.lru_cache(maxsize=None)
-def _chunk_program(block: int, slow_block: int, tail, record_steps, inner=1):
-    if record_steps is None:
-        return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block,
-                                         tail=tail, inner=inner))
-    return jax.jit(functools.partial(run_steps, n_steps=record_steps, block=block,
-                                     slow_block=slow_block, record=True, tail=tail))
+def _chunk_program(block: int, slow_block: int, tail, inner=1):
+    return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block, tail=tail,
+                                     inner=inner))
 
 
-def chunk_program(n_steps: int, block: int, slow_block: int, record: bool = False,
-                  tail: int | None = TAIL_BLOCK, inner: int = 1):
+def chunk_program(n_steps: int, block: int, slow_block: int, tail: int | None = TAIL_BLOCK,
+                  inner: int = 1):
     """The compiled chunk: (constant rows, lane rows) -> (lane rows, counts) after `n_steps`.
 
-    With `record`, it also returns lane 0's row after every step (`simulate`'s histories).
-    The chunk length is a run-time argument of the non-recording program: one compilation per
-    batch shape whatever `chunk_steps`.  It runs on the device its arguments are on.
+    The chunk length is a run-time argument: one compilation per batch shape whatever
+    `chunk_steps`.  It runs on the device its arguments are on.
     """
-    if record:
-        return _chunk_program(block, slow_block, tail, int(n_steps))
-    fn = _chunk_program(block, slow_block, tail, None, inner)
+    fn = _chunk_program(block, slow_block, tail, inner)
     steps = jnp.asarray(-(-int(n_steps) // inner), dtype=jnp.int32)   # rounds of `inner` steps
     return lambda consts, rows: fn(consts, rows, steps)
 
 
 @functools.lru_cache(maxsize=None)
-def record_program(n_steps: int, block: int, slow_block: int, n_lanes: int,
-                   tail: int | None = TAIL_BLOCK):
-    """The recording chunk program (`chunk_program(..., record=True)`) compiled for a batch of
-    `n_lanes` lanes on the default device (through the exported-program cache)."""
-    fn = _chunk_program(block, slow_block, tail, int(n_steps))
-    specs = (jax.ShapeDtypeStruct((n_lanes, const_width()), jnp.float64),
-             jax.ShapeDtypeStruct((n_lanes, lane_width()), jnp.float64))
-    name = f"record-b{block}-s{slow_block}-t{tail}-n{int(n_steps)}"
-    return compile_on(name, fn, specs, jax.devices()[0])
+def record_program(n_steps: int):
+    """One lane's recording program, compiled on the default device (through the
+    exported-program cache): (constant row, lane row) -> (lane row, the rows after each of
+    `n_steps` steps).  Not vmapped (`schedule.lane_step`): a step computes only its own
+    class's fast step, and the complete step only where that one needs it."""
+    fn = jax.jit(functools.partial(record_lane, n_steps=int(n_steps)))
+    specs = (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
+             jax.ShapeDtypeStruct((lane_width(),), jnp.float64))
+    return compile_on(f"lane-n{int(n_steps)}", fn, specs, jax.devices()[0])
 
 
 def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
@@ -139,7 +132,7 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
 @functools.lru_cache(maxsize=None)
 def _compiled_on(key, device):
     n_lanes, width, const_width, block, slow_block, tail, inner = key
-    fn = _chunk_program(block, slow_block, tail, None, inner)
+    fn = _chunk_program(block, slow_block, tail, inner)
     specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
              jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
              jax.ShapeDtypeStruct((), jnp.int32))

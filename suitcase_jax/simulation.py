@@ -1,4 +1,4 @@
-"""One trajectory, with its time histories — the batch engine's compiled chunk on one lane."""
+"""One trajectory, with its time histories — the engine's step on one lane, not vmapped."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,8 +12,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from .batch import (BLOCK, MIN_BATCH, SLOW_BLOCK, lane_columns, prepare_rows, record_program,
-                    results_from_rows)
+from .batch import MIN_BATCH, lane_columns, prepare_rows, record_program, results_from_rows
 from .integrate.events import ROLLING, ground_force, observe
 from .integrate.initial import resolve_angle
 from .integrate.lanes import unpack_const, unpack_lane
@@ -78,10 +77,11 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     neither angle is given); give the heading chi0 instead to fix the axle's direction — one of
     the two, not both.  Extra keyword arguments override fields of `params` (e.g.
     ``simulate(v=1.5)``).
-    Runs the batch engine's compiled step on a batch of MIN_BATCH lanes of which one is used
-    (the others are finished lanes and cost nothing), so its numbers equal a sweep run with
-    batch_size = MIN_BATCH.  With `record`, the lane's state after every step is kept and the
-    histories and the event log are derived from it.
+    Runs the engine's step on this one lane alone (`schedule.lane_step`: no vmap, so each
+    step computes only its own state's fast step, and the complete step only where something
+    happens); its numbers equal a sweep's run with batch_size = MIN_BATCH, bit for bit.  With
+    `record`, the lane's state after every step is kept and the histories and the event log
+    are derived from it.
     """
     params = Params() if params is None else params
     if overrides:
@@ -123,27 +123,25 @@ def run_lane(crow, row, t_end: float, dt: float, chunk_steps: int = 500, record:
     """Integrate one prepared lane row to its outcome: (final row (1, width), rows after each
     step (steps + 1, width) with the start first, or None).
 
-    The lane runs in a batch of MIN_BATCH lanes whose others are finished and cost nothing.
+    The lane runs alone, not in a batch (`batch.record_program`): each step computes only its
+    own motion state's no-event step, and the complete step only where something happens.
     """
     status = lane_columns()["status"]
-    lane = np.repeat(row[None], MIN_BATCH, axis=0)
-    lane[1:, status] = UNDECIDED              # the other lanes: finished, never computed
-    dev_c = jnp.asarray(np.repeat(crow[None], MIN_BATCH, axis=0))
-    dev_r = jnp.asarray(lane)
+    dev_c = jnp.asarray(crow)
+    dev_r = jnp.asarray(row)
     # always the recording program: one compilation whether or not histories are wanted
-    fn = record_program(chunk_steps, min(BLOCK, MIN_BATCH), SLOW_BLOCK, MIN_BATCH)
+    fn = record_program(chunk_steps)
     n_max = 4 * int(math.ceil(t_end / dt)) + chunk_steps
     recs = [row[None]] if record else []
     steps = 0
     while True:
-        out = fn(dev_c, dev_r)
-        dev_r = out[0]
+        dev_r, rec = fn(dev_c, dev_r)
         if record:
-            recs.append(np.asarray(out[2]))
+            recs.append(np.asarray(rec))
         steps += chunk_steps
-        if int(np.asarray(dev_r[0, status])) != RUNNING or steps >= n_max:
+        if int(np.asarray(dev_r[status])) != RUNNING or steps >= n_max:
             break
-    return np.asarray(dev_r)[:1], (np.vstack(recs) if record else None)
+    return np.asarray(dev_r)[None], (np.vstack(recs) if record else None)
 
 
 def _observe_row(crow, row):
@@ -235,7 +233,10 @@ def _events(rows, zdot, v_capture) -> list[dict[str, Any]]:
     flags = rows[:, col["flags"]] > 0.5
     impacts = rows[:, col["impacts"]]
     status = rows[:, col["status"]].astype(int)
-    for i in range(1, rows.shape[0]):
+    # only rows where the discrete state changed can hold an event
+    keys = np.column_stack([mode, flags, rows[:, col["captures"]], status])
+    changed = np.nonzero(np.any(keys[1:] != keys[:-1], axis=1))[0] + 1
+    for i in changed:
         t = float(rows[i, col["t"]])
         before, after = mode[i - 1], mode[i]
         for w in range(2):

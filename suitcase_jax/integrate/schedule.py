@@ -195,32 +195,63 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     return rows, counts
 
 
-def run_steps(consts, rows, n_steps, block: int, slow_block: int, record: bool = False,
-              tail: int | None = None, inner: int = 1):
-    """`n_steps` rounds of `batch_step`: (rows, counts summed over the rounds[, lane 0's row
-    after each round when `record`]).
+def run_steps(consts, rows, n_steps, block: int, slow_block: int, tail: int | None = None,
+              inner: int = 1):
+    """Up to `n_steps` rounds of `batch_step`: (rows, counts summed over the rounds).
 
-    Without `record`, `n_steps` may be a traced integer (a `fori_loop`: one compiled program
-    for every chunk length); with it, a static one (a `lax.scan` stacking the rows).
+    `n_steps` may be a traced integer: one compiled program for every chunk length.  A while
+    loop, not a fori_loop: a chunk whose lanes have all finished stops at once.
     """
     def advance(carry):
         r, counts = carry
         r, c = batch_step(consts, r, block, slow_block, tail, inner)
         return r, counts + c
 
+    def cond(st):
+        i, (r, _) = st
+        return (i < n_steps) & jnp.any(lane_fields(r)[1] == RUNNING)
+
     init = (rows, jnp.zeros(4, jnp.int64))
-    if not record:
-        # a while loop, not a fori_loop: a chunk whose lanes have all finished stops at once
-        def cond(st):
-            i, (r, _) = st
-            return (i < n_steps) & jnp.any(lane_fields(r)[1] == RUNNING)
+    return jax.lax.while_loop(cond, lambda st: (st[0] + 1, advance(st[1])),
+                              (jnp.asarray(0, jnp.int32), init))[1]
 
-        return jax.lax.while_loop(cond, lambda st: (st[0] + 1, advance(st[1])),
-                                  (jnp.asarray(0, jnp.int32), init))[1]
 
-    def body(carry, _):
-        carry = advance(carry)
-        return carry, carry[0][0]
+def lane_step(crow, row):
+    """One step of one lane, not vmapped: the no-event step of its class, else the complete
+    step from the same starting point (a finished lane is returned unchanged).
 
-    (rows, counts), rec = jax.lax.scan(body, init, None, length=n_steps)
-    return rows, counts, rec
+    The same two routes as `batch_step` in the same order, but without `vmap` its `lax.switch`
+    and `lax.cond` are real branches: a step computes one class's fast step, and the complete
+    step only when that one reports `slow`.  A lane's numbers equal those it gets in a batch
+    (tests/test_engine.py: every field, bit for bit).
+    """
+    p, der = unpack_const(crow)
+    lane = unpack_lane(row)
+    mode, status = lane.c.d.mode, lane.c.d.status
+    one_wheel = (mode == STATE_L) | (mode == STATE_R)
+    branch = jnp.where(status != RUNNING, 3,
+                       jnp.where(one_wheel, 0, jnp.where(mode == STATE_N, 1, 2)))
+
+    def fast(flight):
+        def run(r):
+            new, slow = fast_step(p, der, unpack_lane(r), flight)
+            return pack(new), slow
+        return run
+
+    def skip(slow):
+        return lambda r: (r, jnp.asarray(slow))
+
+    # 0: one wheel, 1: flight, 2: state B (always the complete step), 3: finished
+    trial, slow = jax.lax.switch(branch, [fast(False), fast(True), skip(True), skip(False)],
+                                 row)
+    return jax.lax.cond(slow, lambda r: _slow_row(crow, r), lambda r: trial, row)
+
+
+def record_lane(crow, row, n_steps: int):
+    """`n_steps` steps of one lane (`lane_step`): (row, the rows after each step
+    (n_steps, width))."""
+    def body(r, _):
+        r = lane_step(crow, r)
+        return r, r
+
+    return jax.lax.scan(body, row, None, length=n_steps)

@@ -38,7 +38,7 @@ RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcas
 MIN_BATCH = 8
 BLOCK = 128        # lanes per block of a motion-state class (schedule.py)
 TAIL_BLOCK = 8     # lanes per block of what is left over after the full blocks
-SLOW_BLOCK = 8     # lanes per block of the complete step
+SLOW_BLOCK = 1     # lanes per block of the complete step (1: not vmapped, see schedule._slow_rows)
 INNER = 16         # no-event steps of a block per gather (schedule._fast_rows)
 
 

@@ -131,8 +131,8 @@ def _no_gain_switch(p, der, instant, target, mapped, here):
 def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     """Apply the events in `mask` (guards that fired) and the captures in `ready`.
 
-    Returns the new discrete state and coordinates.  Branchless: every candidate is computed
-    and the result selected.
+    Returns the new discrete state and coordinates.  Branchless but for one `lax.cond` (the
+    maps into a new state, which under `vmap` becomes a select: the same numbers either way).
     """
     mode = d.mode
     rolling = ROLLING[mode]
@@ -167,15 +167,28 @@ def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     # wheels that become rolling: captured ones, or the other wheel of an instant switch
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
-    #    B -> N (both wheels lifting at once) maps the pose like any entry into N
-    mapped = map_state(p, der, target, here.Q, here.omega)
-    target, mapped = _no_gain_switch(p, der, instant, target, mapped, here)
+    #    B -> N (both wheels lifting at once) maps the pose like any entry into N.  Only a
+    #    lane whose state changes needs the maps, the state after and the energies: a real
+    #    branch where the step is not vmapped (a contact toggle or a step end without capture
+    #    keeps its state, and then nothing below reads them)
+    def moved(_):
+        mapped = map_state(p, der, target, here.Q, here.omega)
+        tgt, mapped = _no_gain_switch(p, der, instant, target, mapped, here)
+        x_new = jnp.where((tgt == mode) | ((mode == STATE_B) & (tgt != STATE_N)), x, mapped)
+        after = evaluate(tgt, p, der, x_new, flags & ~ROLLING[tgt])
+        ob_after = observe(p, der, after.Q, after.omega)
+        gain = (mechanical(p, der, after.Q, after.omega, ob_after.z)
+                - mechanical(p, der, here.Q, here.omega, ob.z))
+        return tgt, x_new, after.N, gain
+
+    def stays(_):
+        return target, x, jnp.zeros_like(here.N), jnp.zeros_like(x[0])
+
+    target, x_new, N_after, gain = jax.lax.cond(target != mode, moved, stays, None)
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], becomes_rolling)
-    x_new = jnp.where((target == mode) | ((mode == STATE_B) & (target != STATE_N)), x, mapped)
     flags_new = flags & ~ROLLING[target]
-    after = evaluate(target, p, der, x_new, flags_new)
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)
-    ok = jnp.all(jnp.where(becomes_rolling, after.N > 0, True))
+    ok = jnp.all(jnp.where(becomes_rolling, N_after > 0, True))
     projecting = (cap_any & ~lo_any) | instant
     refused = projecting & ~ok
     excluded = excluded | (instant & ~ok)
@@ -184,10 +197,7 @@ def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     x_new = jnp.where(keep, x, x_new)
     flags_new = jnp.where(keep, flags, flags_new)
     accepted = projecting & ~keep
-    ob_after = observe(p, der, after.Q, after.omega)
-    e_old = mechanical(p, der, here.Q, here.omega, ob.z)
-    e_new = mechanical(p, der, after.Q, after.omega, ob_after.z)
-    energy_jumps = d.energy_jumps + jnp.where(accepted, e_new - e_old, 0.0)
+    energy_jumps = d.energy_jumps + jnp.where(accepted, gain, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
     since_lo = jnp.where(lo, 0.0, d.since_lo)
     switches = d.switches + (instant & ~excluded).astype(jnp.int32)

@@ -138,8 +138,11 @@ def _substep(p, der, s: _Sub, t_stop):
     fired = (g0 > 0) & (g1 <= 0) & ~jnp.any(late)
     any_fired = jnp.any(fired)
     h_safe = jnp.where(h > 0, h, 1.0)
-    tau = jnp.select([jnp.any(late), any_fired],
-                     [0.0, _locate(p, der, d, s.x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe)], h)
+    # the locator only where a guard fired (a real branch where the step is not vmapped)
+    located = jax.lax.cond(
+        any_fired, lambda: _locate(p, der, d, s.x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe),
+        lambda: h_safe)
+    tau = jnp.select([jnp.any(late), any_fired], [0.0, located], h)
     x_ev = jnp.where(any_fired, hermite(s.x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
                      jnp.where(jnp.any(late), s.x, x1))
     at_event = evaluate(d.mode, p, der, x_ev, d.flags)
@@ -192,7 +195,9 @@ def step(p, der, c: Carry):
     # stability (docs/model.md §6) and the remaining outcomes
     in_B = (d2.mode == STATE_B) & (d2.status == RUNNING)
     chi = ob2.chi
-    stable = in_B & (_stable_in_B(p, der, chi) | (jnp.abs(chi) <= p.psi_stable))
+    stable = in_B & (jax.lax.cond(in_B, lambda: _stable_in_B(p, der, chi),
+                                  lambda: jnp.asarray(False))
+                     | (jnp.abs(chi) <= p.psi_stable))
     nonfinite = ~jnp.all(jnp.isfinite(x3))
     n_steps = c.n_steps + 1
     reached = t2 >= p.t_end - 1e-9 * dt

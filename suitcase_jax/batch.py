@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import schema
-from ._export_cache import compile_on
+from ._export_cache import cache_path, compile_on, exported
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -112,6 +112,17 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
     and run the same machine code.
     """
     key = (n_lanes, width, const_width, block, slow_block, tail, inner)
+    if len(devices) > 1 and _stored(key):
+        # a warm start: each device loads the executable from XLA's persistent cache (~2.5 s
+        # each for the chunk program on the 2-core box), C++ work that releases the GIL, so
+        # the devices load side by side.  Cold, the first device compiles alone and the
+        # others then hit the cache (in parallel they would all compile).
+        from concurrent.futures import ThreadPoolExecutor
+
+        fn, specs, name = _chunk_spec(key)
+        exported(name, fn, specs)           # deserialised once, before the threads
+        with ThreadPoolExecutor(len(devices)) as pool:
+            return list(pool.map(lambda device: _compiled_on(key, device), devices))
     first = _compiled_on(key, devices[0])
     programs = [first]
     for device in devices[1:]:
@@ -129,14 +140,26 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
     return programs
 
 
-@functools.lru_cache(maxsize=None)
-def _compiled_on(key, device):
+def _chunk_spec(key):
+    """(jitted chunk program, argument specs, exported-program name) for a program key."""
     n_lanes, width, const_width, block, slow_block, tail, inner = key
-    fn = _chunk_program(block, slow_block, tail, inner)
     specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
              jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
              jax.ShapeDtypeStruct((), jnp.int32))
-    name = f"chunk-b{block}-s{slow_block}-t{tail}-i{inner}"
+    return (_chunk_program(block, slow_block, tail, inner), specs,
+            f"chunk-b{block}-s{slow_block}-t{tail}-i{inner}")
+
+
+def _stored(key) -> bool:
+    """Whether an earlier process stored this chunk program (so XLA's cache has it too)."""
+    _, specs, name = _chunk_spec(key)
+    path = cache_path(name, specs)
+    return path is not None and path.exists()
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_on(key, device):
+    fn, specs, name = _chunk_spec(key)
     return compile_on(name, fn, specs, device)
 
 

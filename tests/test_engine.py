@@ -194,6 +194,28 @@ def test_results_do_not_depend_on_the_number_of_devices():
     assert stats["fast_used"] > 0
 
 
+def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch):
+    """A warm start loads the chunk program on every device at once (threads): each
+    device's program runs there and gives the numbers of the one-device run."""
+    if len(jax.local_devices()) < 2:
+        pytest.skip("one JAX device in this process")
+    from suitcase_jax.integrate.lanes import const_width, lane_width
+
+    consts, rows = _rows(n=8, t_end=0.5, batch_size=8)
+    ref = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
+    monkeypatch.setattr(batch, "_stored", lambda key: True)    # as if warm
+    monkeypatch.setattr(batch, "_compiled_on",
+                        batch._compiled_on.__wrapped__)         # a fresh process: nothing loaded
+    devs = tuple(jax.local_devices()[:2])
+    progs = batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK,
+                                  batch.TAIL_BLOCK, batch.INNER, devs)
+    for prog, dev in zip(progs, devs):
+        out, _ = prog(jax.device_put(consts, dev), jax.device_put(rows, dev),
+                      jnp.asarray(10**4, jnp.int32))
+        assert next(iter(out.devices())) == dev
+        np.testing.assert_array_equal(np.asarray(out), ref)
+
+
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "x", True, 10**6])
 def test_devices_refused_with_the_value(bad):
     with pytest.raises(sj.ParamError, match="devices"):

@@ -1,6 +1,8 @@
 """The hybrid step: RK4 with the state's RHS chosen by lax.switch, events located inside it.
 
-One step from t to t + dt, branchless (the same code for every lane of a batch):
+One step from t to t + dt, the same code for every lane (its `lax.cond`s — the locator only
+where a guard fired, the stability test only in B, the maps of `transition` only where the
+state changes — are real branches for one lane and selects under `vmap`, same numbers):
 
 SUBSTEPS sub-steps, each:
 

@@ -109,7 +109,8 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
     (constant rows, lane rows, rounds) -> (lane rows, counts) of a batch of `n_lanes` lanes on
     that device.  The first device's executable is compiled; the others get copies of it
     (serialised and loaded, as JAX's persistent cache does), so N devices cost one compilation
-    and run the same machine code.
+    and run the same machine code.  When an earlier process stored the program (a warm
+    persistent cache), all devices load it at once.
     """
     key = (n_lanes, width, const_width, block, slow_block, tail, inner)
     if len(devices) > 1 and _stored(key):

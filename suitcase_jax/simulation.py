@@ -19,7 +19,7 @@ from .integrate.lanes import unpack_const, unpack_lane
 from .model.params import FIELD_NAMES, Params, ParamError
 from .model.states import evaluate
 from .outcomes import (JACKKNIFED, OUTCOMES, OVERTURNED, RUNNING, SIDES, STATES, STATE_L,
-                       STATE_R, UNDECIDED)
+                       STATE_R)
 
 HISTORY_KEYS = ("t", "state", "beta", "omega", "psi", "chi", "z_L", "z_R", "N_L", "N_R", "alpha")
 

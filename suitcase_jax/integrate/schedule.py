@@ -33,6 +33,23 @@ from .stepper import lane_cache, step
 TAIL_BLOCKS = 4
 
 
+def _full_blocks(count, size, tail):
+    """Full blocks of `size` for `count` lanes: all of them without `tail`; with it, the
+    remainder goes in tail blocks unless it needs more than TAIL_BLOCKS of them (then one more
+    full block is cheaper)."""
+    full = -(-count // size)
+    if not tail:
+        return full
+    return jnp.where(count - count // size * size > TAIL_BLOCKS * tail, full, count // size)
+
+
+def _classes(mode, status):
+    """(running, one wheel (L/R) and running, in flight (N) and running), elementwise."""
+    running = status == RUNNING
+    return (running, running & ((mode == STATE_L) | (mode == STATE_R)),
+            running & (mode == STATE_N))
+
+
 def _over_blocks(mask, size, body, carry, tail=None):
     """carry = body(indices, carry) for the lanes where `mask`, `size` at a time.
 
@@ -45,11 +62,7 @@ def _over_blocks(mask, size, body, carry, tail=None):
     idx = jnp.nonzero(mask, size=n_lanes, fill_value=n_lanes)[0]
     idx = jnp.concatenate([idx, jnp.full(size, n_lanes, dtype=idx.dtype)])
     count = jnp.sum(mask)
-    full = -(-count // size)
-    if tail:
-        # more than TAIL_BLOCKS small blocks' worth left over: one more full block is cheaper
-        full = jnp.where(count - count // size * size > TAIL_BLOCKS * tail, full,
-                         count // size)
+    full = _full_blocks(count, size, tail)
 
     def loop(width, start):
         def cond(st):
@@ -157,9 +170,7 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     """
     n_lanes = rows.shape[0]
     mode, status = lane_fields(rows)
-    running = status == RUNNING
-    one_wheel = running & ((mode == STATE_L) | (mode == STATE_R))
-    flying = running & (mode == STATE_N)
+    running, one_wheel, flying = _classes(mode, status)
 
     def fast_body(flight):
         def body(idx, carry):
@@ -187,8 +198,8 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     def fast_slots(k):
         if not tail:
             return blocks(k, block)
-        r = k % block
-        return k // block * block + jnp.where(r > TAIL_BLOCKS * tail, block, blocks(r, tail))
+        full = _full_blocks(k, block, tail)
+        return full * block + blocks(jnp.maximum(k - full * block, 0), tail)
 
     counts = jnp.stack([(fast_slots(n_one) + fast_slots(n_fly)) * inner,
                         used.astype(jnp.int64), blocks(n_slow, slow_block), n_slow])
@@ -228,9 +239,8 @@ def lane_step(crow, row):
     p, der = unpack_const(crow)
     lane = unpack_lane(row)
     mode, status = lane.c.d.mode, lane.c.d.status
-    one_wheel = (mode == STATE_L) | (mode == STATE_R)
-    branch = jnp.where(status != RUNNING, 3,
-                       jnp.where(one_wheel, 0, jnp.where(mode == STATE_N, 1, 2)))
+    running, one_wheel, flying = _classes(mode, status)
+    branch = jnp.where(~running, 3, jnp.where(one_wheel, 0, jnp.where(flying, 1, 2)))
 
     def fast(flight):
         def run(r):

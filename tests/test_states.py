@@ -237,3 +237,59 @@ def test_state_B_normal_forces_are_functions_of_heading_only():
     b = b_forces(P, der, -0.2)[0]
     # mirror: N_L(chi) = N_R(-chi)
     np.testing.assert_allclose(a[:2], b[1::-1], rtol=1e-12)
+
+
+# ---------------------------------------------------------------- vec.keep (stored, shared values)
+def test_keep_is_the_identity_bit_for_bit():
+    """x / 1.0 == x for every normal number, signed zero, infinity and NaN.  Subnormals are
+    flushed to zero, as by every arithmetic operation of XLA:CPU (it computes with FTZ/DAZ:
+    x * 1.0 flushes them too), so a kept value reads the same to every later operation."""
+    from suitcase_jax.model import vec as V
+    normal = jnp.array([0.0, -0.0, -3.5e-308, 1.0 / 3.0, -7.25e300, jnp.inf, -jnp.inf, jnp.nan])
+    tiny = jnp.array([1e-310, -2.0 ** -1074])
+    bits = lambda a: np.asarray(a).view(np.int64)  # noqa: E731
+    keep = jax.jit(lambda a, o: V.keep(o, (a, (a, a))))
+    for x in (normal, tiny):
+        one = jnp.ones_like(x)
+        for out in (V.keep(one, (x,))[0], keep(x, one)[1][0]):
+            like = x if x is normal else jax.jit(lambda a, o: a * o)(x, one)
+            assert np.array_equal(bits(out), bits(like))
+
+
+def _compiled_batched_rhs(rhs, one):
+    """The compiled text of `rhs` vmapped over 128 lanes of the Fig. 9 suitcase, `Derived.one`
+    data (`one=None`) or the constant 1.0."""
+    from suitcase_jax.model.states import as_arrays  # noqa: F401  (the tuple RHS's caller)
+    rng = np.random.default_rng(3)
+    X = jnp.asarray(rng.uniform(-0.3, 0.3, (128, 6)))
+
+    def f(x):
+        der = derive(P9)
+        if one is not None:
+            der = der._replace(one=jnp.asarray(one))
+        return rhs(P9, der, tuple(x[i] for i in range(6)))
+
+    if one is None:
+        def g(x, o):
+            der = derive(P9)._replace(one=o)
+            return jax.vmap(lambda xi, oi: rhs(P9, der._replace(one=oi),
+                                               tuple(xi[i] for i in range(6))))(x, o)
+        return jax.jit(g).lower(X, jnp.ones(128)).compile().as_text()
+    return jax.jit(jax.vmap(f)).lower(X).compile().as_text()
+
+
+@pytest.mark.parametrize("state", ["N", "L"])
+def test_keep_makes_xla_compute_the_pose_trigonometry_once(state):
+    """XLA:CPU has no multi-output fusion: without `keep`, every output of the RHS recomputes
+    the pose's sines and cosines in its own fused loop (the flight RHS: 37 of them instead of
+    6).  With `Derived.one` as data each is computed once; with the constant 1.0 (a lane run
+    alone, schedule._alone) the division folds away and nothing is stored."""
+    from suitcase_jax.model.states import rhs_N_t, rhs_one_wheel_t
+    rhs = {"N": lambda p, der, x: rhs_N_t(p, der, x, (True, False)).dx,
+           "L": lambda p, der, x: rhs_one_wheel_t(p, der, x, (False, True), LEFT).dx}[state]
+    trig = lambda text: text.count(" sine(") + text.count(" cosine(")  # noqa: E731
+    kept, folded = _compiled_batched_rhs(rhs, None), _compiled_batched_rhs(rhs, 1.0)
+    n_angles = 3 if state == "N" else 2       # N: yaw, pitch, roll; L: beta, psi
+    # (+1 in N: the angle rates' tan(pitch), which XLA expands into a sine over a cosine)
+    assert trig(kept) <= 2 * n_angles + (state == "N")
+    assert trig(folded) >= 2 * trig(kept)

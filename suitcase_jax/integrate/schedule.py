@@ -139,8 +139,17 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     return jax.vmap(one)(consts, rows)
 
 
-def _slow_row(crow, row):
+def _alone(crow):
+    """(params, derived) of a lane computed alone, not vmapped: `vec.keep`'s divisor is then
+    the constant 1.0, which XLA drops.  One lane's arithmetic is scalar, so a stored value
+    costs a kernel launch of its own and recomputing it next to nothing (`simulate` was
+    10-20 % slower with the stores)."""
     p, der = unpack_const(crow)
+    return p, der._replace(one=jnp.ones((), der.one.dtype))
+
+
+def _slow_row(crow, row, alone=False):
+    p, der = _alone(crow) if alone else unpack_const(crow)
     c, _ = step(p, der, unpack_lane(row).c)
     return pack(Lane(c, *lane_cache(p, der, c)))
 
@@ -149,7 +158,7 @@ def _slow_rows(consts, rows):
     """The complete step of a block of lanes.  A block of one lane is not vmapped: its
     `lax.switch` and `lax.cond` then run one branch, not all of them."""
     if rows.shape[0] == 1:
-        return _slow_row(consts[0], rows[0])[None]
+        return _slow_row(consts[0], rows[0], alone=True)[None]
     return jax.vmap(_slow_row)(consts, rows)
 
 
@@ -236,7 +245,7 @@ def lane_step(crow, row):
     step only when that one reports `slow`.  A lane's numbers equal those it gets in a batch
     (tests/test_engine.py: every field, bit for bit).
     """
-    p, der = unpack_const(crow)
+    p, der = _alone(crow)
     lane = unpack_lane(row)
     mode, status = lane.c.d.mode, lane.c.d.status
     running, one_wheel, flying = _classes(mode, status)
@@ -254,7 +263,7 @@ def lane_step(crow, row):
     # 0: one wheel, 1: flight, 2: state B (always the complete step), 3: finished
     trial, slow = jax.lax.switch(branch, [fast(False), fast(True), skip(True), skip(False)],
                                  row)
-    return jax.lax.cond(slow, lambda r: _slow_row(crow, r), lambda r: trial, row)
+    return jax.lax.cond(slow, lambda r: _slow_row(crow, r, alone=True), lambda r: trial, row)
 
 
 def record_lane(crow, row, n_steps: int):

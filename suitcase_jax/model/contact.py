@@ -45,7 +45,7 @@ def free_wheel_moment_t(p, der, Q, omega, rho_ref, active):
     """
     w = wheel_kinematics_t(p, der, Q, omega, rho_ref)
     F = jnp.where(active, w.F_raw, 0.0)
-    lateral = -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)
+    F, lateral = V.keep(der.one, (F, -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)))
     y = V.col(Q, 1)
     force = (lateral * y[0], lateral * y[1], F + lateral * y[2])
     return V.cross(w.rho, force), w

@@ -51,7 +51,11 @@ def rot_t(axis, angle):
 
     R = I + sin K + (1 - cos) K^2 with K^2 = a a^T - I.
     """
-    s, c1 = jnp.sin(angle), 1 - jnp.cos(angle)
+    return rot_sc(axis, jnp.sin(angle), 1 - jnp.cos(angle))
+
+
+def rot_sc(axis, s, c1):
+    """`rot_t` from s = sin(angle) and c1 = 1 - cos(angle)."""
     x, y, z = axis
     return ((1 + c1 * (x * x - 1), c1 * x * y - s * z, c1 * x * z + s * y),
             (c1 * y * x + s * z, 1 + c1 * (y * y - 1), c1 * y * z - s * x),
@@ -91,8 +95,17 @@ def rotx(a):
 
 def zyx_t(yaw, pitch, roll):
     """Q = Rz(yaw) Ry(pitch) Rx(roll) as a tuple matrix (written out)."""
-    cz, sz, cy, sy, cx, sx = (jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch),
-                              jnp.cos(roll), jnp.sin(roll))
+    return zyx_cs(*zyx_trig(yaw, pitch, roll))
+
+
+def zyx_trig(yaw, pitch, roll):
+    """(cos, sin) of yaw, pitch and roll, in that order: what `zyx_cs` takes."""
+    return (jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch), jnp.cos(roll),
+            jnp.sin(roll))
+
+
+def zyx_cs(cz, sz, cy, sy, cx, sx):
+    """`zyx_t` from the cosines and sines of its angles."""
     return ((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
             (sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx),
             (-sy, cy * sx, cy * cx))
@@ -113,10 +126,14 @@ def matrix_to_zyx(Q):
 
 def zyx_rates_t(yaw, pitch, omega):
     """Z-Y-X angle rates (tuple) from the inertial angular velocity omega (tuple)."""
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return zyx_rates_cs(jnp.cos(yaw), jnp.sin(yaw), jnp.tan(pitch), jnp.cos(pitch), omega)
+
+
+def zyx_rates_cs(c, s, tan_pitch, cos_pitch, omega):
+    """`zyx_rates_t` from cos(yaw), sin(yaw), tan(pitch) and cos(pitch)."""
     w0 = c * omega[0] + s * omega[1]          # Rz(yaw)^T omega
     w1 = -s * omega[0] + c * omega[1]
-    return (omega[2] + w0 * jnp.tan(pitch), w1, w0 / jnp.cos(pitch))
+    return (omega[2] + w0 * tan_pitch, w1, w0 / cos_pitch)
 
 
 def zyx_rates(ang, omega):

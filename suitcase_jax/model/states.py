@@ -29,7 +29,8 @@ import jax.numpy as jnp
 
 from . import vec as V
 from .contact import free_wheel_moment_t
-from .geometry import rot_t, rotz_cs, rotz_t, solve3_columns, zyx_rates_t, zyx_t
+from .geometry import (rot_sc, rot_t, rotz_cs, rotz_t, solve3_columns, zyx_cs, zyx_rates_cs,
+                       zyx_t, zyx_trig)
 
 LEFT, RIGHT = 0, 1
 
@@ -60,7 +61,7 @@ def _moment_terms(p, der, Q, omega):
     I_A = V.sandwich(Q, V.m3(der.I_A))
     rho_C = V.mv(Q, V.v3(der.rho_C))
     M_g = V.scale(p.m, V.cross(rho_C, V.v3(der.gvec)))
-    gyro = V.cross(omega, V.mv(I_A, omega))
+    gyro = V.cross(omega, V.keep(der.one, V.mv(I_A, omega)))
     return I_A, M_g, gyro
 
 
@@ -138,8 +139,9 @@ def _one_wheel_frame(p, der, side, beta, psi):
     denominator does not depend on psi (Rz leaves e_z alone), and du/dbeta = a x u.
     """
     rho_roll, a = _axis_t(der, side)
-    R = rot_t(a, beta)
-    c, s = jnp.cos(psi), jnp.sin(psi)
+    sb, c1b, c, s = V.keep(der.one, (jnp.sin(beta), 1 - jnp.cos(beta), jnp.cos(psi),
+                                     jnp.sin(psi)))
+    R = rot_sc(a, sb, c1b)
     Rz = rotz_cs(c, s)
     Q = V.mm(Rz, R)
     a_w = V.mv(Rz, a)
@@ -179,8 +181,7 @@ def rhs_one_wheel_t(p, der, x, flags, side):
     """State L (side 0) or R (side 1); x indexable, result of tuples (see `as_arrays`)."""
     beta, psi, Omega = x[0], x[1], x[3]
     rho_roll, _ = _axis_t(der, side)
-    Q, a_w, psid, G_b, G_p = jax.lax.optimization_barrier(
-        _one_wheel_frame(p, der, side, beta, psi))
+    Q, a_w, psid, G_b, G_p = V.keep(der.one, _one_wheel_frame(p, der, side, beta, psi))
     # psi_dot = G(beta, psi) and its time derivative G_beta Omega + G_psi psi_dot
     psidd = G_b * Omega + G_p * psid
     omega = V.add(V.scale(psid, EZ), V.scale(Omega, a_w))
@@ -188,7 +189,6 @@ def rhs_one_wheel_t(p, der, x, flags, side):
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
     free = (side != LEFT, side == LEFT)
     M_w = _free_moments(p, der, Q, omega, flags, free)
-    I_A, M_g, gyro, M_w = jax.lax.optimization_barrier((I_A, M_g, gyro, M_w))
     rhs = V.sub(V.sub(V.add(M_g, M_w), gyro), V.mv(I_A, V.add(kappa, V.scale(psidd, EZ))))
     # the axis component decouples: the rolling wheel lies on the axis, its forces have no moment
     Omegad = V.dot(a_w, rhs) / V.dot(a_w, V.mv(I_A, a_w))
@@ -225,15 +225,15 @@ def rhs_N(p, der, x, flags):
 def rhs_N_t(p, der, x, flags):
     """State N; x indexable, result of tuples (see `as_arrays`)."""
     omega = (x[3], x[4], x[5])
-    # The barrier makes XLA:CPU compute the pose's trigonometry and the moments once, instead
-    # of once in every fusion that uses them (fast flight step 13.5 -> 9.3 us per lane)
-    Q = zyx_t(x[0], x[1], x[2])
+    # `keep`: computed once and stored, not again in every fused loop that uses them (vec.py)
+    trig = V.keep(der.one, zyx_trig(x[0], x[1], x[2]))
+    Q = V.keep(der.one, zyx_cs(*trig))
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
     M_w = _free_moments(p, der, Q, omega, flags, (True, True))
-    Q, M_w, M_g, gyro = jax.lax.optimization_barrier((Q, M_w, M_g, gyro))
+    M = V.keep(der.one, V.sub(V.add(M_g, M_w), gyro))
     # I_A^-1 = Q I_A0^-1 Q^T
-    omegad = V.mv(Q, V.mv(V.m3(der.I_A_inv), V.mtv(Q, V.sub(V.add(M_g, M_w), gyro))))
-    rates = zyx_rates_t(x[0], x[1], omega)
+    omegad = V.mv(Q, V.mv(V.m3(der.I_A_inv), V.mtv(Q, M)))
+    rates = zyx_rates_cs(trig[0], trig[1], jnp.tan(x[1]), trig[2], omega)
     z = jnp.zeros_like(x[0])
     return _state_eval(tuple(rates) + tuple(omegad), (z, z), z, Q, omega)
 

@@ -83,3 +83,19 @@ def sandwich(Q, A):
 
 def where(c, a, b):
     return tuple(jnp.where(c, x, y) for x, y in zip(a, b))
+
+
+def keep(one, values):
+    """`values` (a tuple of scalars, vectors or matrices) divided by `one` (= 1.0, exactly).
+
+    XLA:CPU has no multi-output fusion: a value that several outputs use is computed again
+    inside each output's fused loop (the flight RHS's three angular accelerations each
+    recomputed the pose's trigonometry, both wheels' forces and the inertia, ~400 operations
+    apiece).  It does not duplicate an expensive operation such as a division by a per-lane
+    array, so the quotient is computed once, stored, and read by every user.  x / 1.0 == x
+    exactly, so the numbers do not change.  `one` must be data XLA cannot see is 1 (a per-lane
+    array: `Derived.one`); a scalar divisor becomes a multiplication by 1.0, equally exact.
+    """
+    def div(v):
+        return tuple(div(a) for a in v) if isinstance(v, tuple) else v / one
+    return div(values)

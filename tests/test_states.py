@@ -256,26 +256,18 @@ def test_keep_is_the_identity_bit_for_bit():
             assert np.array_equal(bits(out), bits(like))
 
 
-def _compiled_batched_rhs(rhs, one):
-    """The compiled text of `rhs` vmapped over 128 lanes of the Fig. 9 suitcase, `Derived.one`
-    data (`one=None`) or the constant 1.0."""
-    from suitcase_jax.model.states import as_arrays  # noqa: F401  (the tuple RHS's caller)
-    rng = np.random.default_rng(3)
-    X = jnp.asarray(rng.uniform(-0.3, 0.3, (128, 6)))
+def _compiled_batched_rhs(rhs, one_is_data):
+    """The compiled text of `rhs` vmapped over 128 lanes of the Fig. 9 suitcase, with
+    `Derived.one` per-lane data or the constant 1.0."""
+    X = jnp.asarray(np.random.default_rng(3).uniform(-0.3, 0.3, (128, 6)))
 
-    def f(x):
-        der = derive(P9)
-        if one is not None:
-            der = der._replace(one=jnp.asarray(one))
-        return rhs(P9, der, tuple(x[i] for i in range(6)))
+    def batch(x, ones):
+        def lane(xi, oi):
+            der = derive(P9)._replace(one=oi if one_is_data else jnp.ones(()))
+            return rhs(P9, der, tuple(xi[i] for i in range(6)))
+        return jax.vmap(lane)(x, ones)
 
-    if one is None:
-        def g(x, o):
-            der = derive(P9)._replace(one=o)
-            return jax.vmap(lambda xi, oi: rhs(P9, der._replace(one=oi),
-                                               tuple(xi[i] for i in range(6))))(x, o)
-        return jax.jit(g).lower(X, jnp.ones(128)).compile().as_text()
-    return jax.jit(jax.vmap(f)).lower(X).compile().as_text()
+    return jax.jit(batch).lower(X, jnp.ones(128)).compile().as_text()
 
 
 @pytest.mark.parametrize("state", ["N", "L"])
@@ -288,7 +280,7 @@ def test_keep_makes_xla_compute_the_pose_trigonometry_once(state):
     rhs = {"N": lambda p, der, x: rhs_N_t(p, der, x, (True, False)).dx,
            "L": lambda p, der, x: rhs_one_wheel_t(p, der, x, (False, True), LEFT).dx}[state]
     trig = lambda text: text.count(" sine(") + text.count(" cosine(")  # noqa: E731
-    kept, folded = _compiled_batched_rhs(rhs, None), _compiled_batched_rhs(rhs, 1.0)
+    kept, folded = _compiled_batched_rhs(rhs, True), _compiled_batched_rhs(rhs, False)
     n_angles = 3 if state == "N" else 2       # N: yaw, pitch, roll; L: beta, psi
     # (+1 in N: the angle rates' tan(pitch), which XLA expands into a sine over a cosine)
     assert trig(kept) <= 2 * n_angles + (state == "N")

@@ -93,8 +93,9 @@ def keep(one, values):
     recomputed the pose's trigonometry, both wheels' forces and the inertia, ~400 operations
     apiece).  It does not duplicate an expensive operation such as a division by a per-lane
     array, so the quotient is computed once, stored, and read by every user.  x / 1.0 == x
-    exactly, so the numbers do not change.  `one` must be data XLA cannot see is 1 (a per-lane
-    array: `Derived.one`); a scalar divisor becomes a multiplication by 1.0, equally exact.
+    (subnormals are flushed, as by every XLA:CPU operation), so the numbers do not change.
+    `one` must be data XLA cannot see is 1: `Derived.one`, a per-lane array under `vmap`.
+    With the constant 1.0 XLA drops the division and stores nothing (`schedule._alone`).
     """
     def div(v):
         return tuple(div(a) for a in v) if isinstance(v, tuple) else v / one

@@ -120,3 +120,41 @@ def unpack_lane(row) -> Lane:
 def unpack_const(row):
     """Row -> (Params, Derived)."""
     return _const_unravel()[1](row)
+
+
+# XLA:CPU runs the kernels of a computation one after another in the calling thread when none
+# of its buffers is larger than this (ThunkExecutor's `execute_sequential_buffer_threshold`);
+# otherwise it dispatches them as a dataflow graph, ~0.5 us more per kernel on the 2-core box.
+SMALL_BYTES = 512
+
+
+@functools.lru_cache(maxsize=None)
+def _const_pieces():
+    """The constant row cut into pieces of whole leaves, each at most SMALL_BYTES: a list of
+    ((start, stop), unravel of that piece's leaves)."""
+    shapes = jax.tree_util.tree_leaves(_zeros_like_shapes(jax.eval_shape(
+        lambda: _const_unravel()[1](jnp.zeros(const_width())))))
+    pieces, start, stop, group = [], 0, 0, []
+    for leaf in shapes:
+        if group and (stop + leaf.size - start) * 8 > SMALL_BYTES:
+            pieces.append(((start, stop), ravel_pytree(group)[1]))
+            start, group = stop, []
+        group.append(leaf)
+        stop += leaf.size
+    pieces.append(((start, stop), ravel_pytree(group)[1]))
+    return pieces
+
+
+def const_pieces(row) -> tuple:
+    """A constant row as pieces of at most SMALL_BYTES each (`unpack_const_pieces`)."""
+    return tuple(row[a:b] for (a, b), _ in _const_pieces())
+
+
+def unpack_const_pieces(pieces):
+    """`unpack_const` of the row cut by `const_pieces` (the same leaves, the same values): a
+    computation that takes the pieces keeps every buffer small."""
+    leaves = [leaf for piece, (_, unravel) in zip(pieces, _const_pieces())
+              for leaf in unravel(piece)]
+    treedef = jax.tree_util.tree_structure(jax.eval_shape(
+        lambda: _const_unravel()[1](jnp.zeros(const_width()))))
+    return jax.tree_util.tree_unflatten(treedef, leaves)

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from ..outcomes import RUNNING, STATE_L, STATE_N, STATE_R
 from .fast import fast_step
-from .lanes import Lane, pack, unpack_const, unpack_lane
+from .lanes import Lane, const_pieces, pack, unpack_const, unpack_const_pieces, unpack_lane
 from .stepper import lane_cache, step
 
 
@@ -144,21 +144,45 @@ def _alone(crow):
     the constant 1.0, which XLA drops.  One lane's arithmetic is scalar, so a stored value
     costs a kernel launch of its own and recomputing it next to nothing (`simulate` was
     10-20 % slower with the stores)."""
-    p, der = unpack_const(crow)
+    return _one_const(*unpack_const(crow))
+
+
+def _one_const(p, der):
     return p, der._replace(one=jnp.ones((), der.one.dtype))
 
 
-def _slow_row(crow, row, alone=False):
-    p, der = _alone(crow) if alone else unpack_const(crow)
+def _complete(p, der, row):
+    """The complete step of one lane's row, its cache renewed."""
     c, _ = step(p, der, unpack_lane(row).c)
     return pack(Lane(c, *lane_cache(p, der, c)))
 
 
+def _slow_row(crow, row):
+    return _complete(*unpack_const(crow), row)
+
+
+def _complete_alone(crow, row, do, otherwise):
+    """The complete step of one lane (not vmapped) where `do`, else the row `otherwise`.
+
+    The step runs as a conditional whose operands are the lane row and the constant row in
+    pieces (`lanes.const_pieces`), so none of its buffers is larger than lanes.SMALL_BYTES:
+    XLA:CPU then runs its ~600 small kernels one after another instead of through its
+    dataflow executor (1.6x faster per complete step, same numbers; docs/performance.md).
+    """
+    def run(pieces, row, otherwise):
+        return _complete(*_one_const(*unpack_const_pieces(pieces)), row)
+
+    return jax.lax.cond(do, run, lambda pieces, row, otherwise: otherwise,
+                        const_pieces(crow), row, otherwise)
+
+
 def _slow_rows(consts, rows):
     """The complete step of a block of lanes.  A block of one lane is not vmapped: its
-    `lax.switch` and `lax.cond` then run one branch, not all of them."""
+    `lax.switch` and `lax.cond` then run one branch, not all of them (a finished lane is
+    returned unchanged)."""
     if rows.shape[0] == 1:
-        return _slow_row(consts[0], rows[0], alone=True)[None]
+        running = unpack_lane(rows[0]).c.d.status == RUNNING
+        return _complete_alone(consts[0], rows[0], running, rows[0])[None]
     return jax.vmap(_slow_row)(consts, rows)
 
 
@@ -263,7 +287,7 @@ def lane_step(crow, row):
     # 0: one wheel, 1: flight, 2: state B (always the complete step), 3: finished
     trial, slow = jax.lax.switch(branch, [fast(False), fast(True), skip(True), skip(False)],
                                  row)
-    return jax.lax.cond(slow, lambda r: _slow_row(crow, r, alone=True), lambda r: trial, row)
+    return _complete_alone(crow, row, slow, trial)
 
 
 def record_lane(crow, row, n_steps: int):

@@ -36,7 +36,7 @@ RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcas
 # and the scalar code agree bit for bit: `simulate` runs its lane alone (schedule.lane_step)
 # and equals a sweep run with batch_size = 8 (tests/test_engine.py; docs/model.md, choice 9).
 MIN_BATCH = 8
-BLOCK = 128        # lanes per block of a motion-state class (schedule.py)
+BLOCK = 64         # lanes per block of a motion-state class (schedule.py; at most 64: see there)
 TAIL_BLOCK = 8     # lanes per block of what is left over after the full blocks
 SLOW_BLOCK = 1     # lanes per block of the complete step (1: not vmapped, see schedule._slow_rows)
 INNER = 16         # no-event steps of a block per gather (schedule._fast_rows)

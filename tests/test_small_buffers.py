@@ -85,3 +85,17 @@ def test_the_complete_step_of_one_lane_runs_on_small_buffers():
         todo += _called(comps, name, "body") + _called(comps, name, "branch")
         todo += re.findall(r"(?:to_apply|calls|condition)=%([\w.\-]+)", comps[name])
     assert len(seen) > 10          # the step's loops and branches were found and checked
+
+
+def test_the_fast_steps_of_a_block_run_on_small_buffers():
+    """The loop of a block's no-event steps (`_fast_rows`, batch.BLOCK lanes) and the loop
+    of its RK4 stages take and make only arrays of at most SMALL_BYTES."""
+    consts, rows = _rows(batch.BLOCK)
+    for flight in (False, True):
+        text = jax.jit(lambda c, r: schedule._fast_rows(c, r, flight, batch.INNER)).lower(
+            consts, rows).compile().as_text()
+        comps = _computations(text)
+        bodies = [b for name in comps for b in _called(comps, name, "body")]
+        assert len(bodies) >= 2                         # the steps and the RK4 stages
+        for body in bodies:
+            assert _largest_buffer(comps[body]) <= SMALL_BYTES, (flight, body)

@@ -106,6 +106,13 @@ def _restack(scalars, like):
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
+def _split(tree):
+    """A pytree's vector and matrix leaves as (nested) tuples of scalars."""
+    def split(a):
+        return a if a.ndim == 0 else tuple(split(a[i]) for i in range(a.shape[0]))
+    return jax.tree_util.tree_map(split, tree)
+
+
 def _fast_rows(consts, rows, flight, inner: int = 1):
     """Up to `inner` no-event steps of a block of lanes of one class.
 
@@ -119,9 +126,15 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     array per number), not as its stacked vectors: a select or loop carry on a stacked
     (block, 6) array makes XLA fuse the whole step into one loop over lanes x components,
     which branches on the component at every element and cannot be vectorised over lanes.
+    The derived constants' vectors and matrices are split into scalars too (`_split`): with
+    a block of at most 64 lanes every buffer of the step loop is then at most
+    lanes.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
+    dataflow executor (64x map 1.35x faster than blocks of 128 with the stacked constants,
+    same numbers; docs/performance.md).
     """
     def one(crow, row):
         p, der = unpack_const(crow)
+        der = _split(der)
         like = unpack_lane(row)
 
         def body(i, carry):

@@ -120,13 +120,15 @@ def one_wheel_axis(der, side):
 
     `side` may be a traced value: L and R share one compiled branch.
     """
-    left = side == LEFT
-    return jnp.where(left, der.rho_L, der.rho_R), jnp.where(left, der.a_L, der.a_R)
+    rho, a = _axis_t(der, side)
+    return V.arr(rho), V.arr(a)
 
 
 def _axis_t(der, side):
-    rho, a = one_wheel_axis(der, side)
-    return V.v3(rho), V.v3(a)
+    """`one_wheel_axis` as tuples; `der`'s vectors may be arrays or tuples of scalars."""
+    left = side == LEFT
+    return (V.where(left, V.v3(der.rho_L), V.v3(der.rho_R)),
+            V.where(left, V.v3(der.a_L), V.v3(der.a_R)))
 
 
 def _one_wheel_frame(p, der, side, beta, psi):

@@ -20,8 +20,8 @@ def v3(a):
 
 
 def m3(A):
-    """A (3, 3) array -> tuple of rows."""
-    return tuple((A[i, 0], A[i, 1], A[i, 2]) for i in range(3))
+    """A (3, 3) array (or rows of indexables) -> tuple of rows."""
+    return tuple((A[i][0], A[i][1], A[i][2]) for i in range(3))
 
 
 def arr(v):

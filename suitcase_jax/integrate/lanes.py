@@ -130,31 +130,30 @@ SMALL_BYTES = 512
 
 @functools.lru_cache(maxsize=None)
 def _const_pieces():
-    """The constant row cut into pieces of whole leaves, each at most SMALL_BYTES: a list of
-    ((start, stop), unravel of that piece's leaves)."""
-    shapes = jax.tree_util.tree_leaves(_zeros_like_shapes(jax.eval_shape(
-        lambda: _const_unravel()[1](jnp.zeros(const_width())))))
+    """(pieces, treedef): the constant row cut into pieces of whole leaves, each at most
+    SMALL_BYTES (a list of ((start, stop), unravel of that piece's leaves)), and the tree
+    structure of (Params, Derived)."""
+    example = jax.eval_shape(lambda: _const_unravel()[1](jnp.zeros(const_width())))
+    itemsize = jnp.dtype(jnp.float64).itemsize       # rows are float64 (`pack`)
     pieces, start, stop, group = [], 0, 0, []
-    for leaf in shapes:
-        if group and (stop + leaf.size - start) * 8 > SMALL_BYTES:
+    for leaf in jax.tree_util.tree_leaves(_zeros_like_shapes(example)):
+        if group and (stop + leaf.size - start) * itemsize > SMALL_BYTES:
             pieces.append(((start, stop), ravel_pytree(group)[1]))
             start, group = stop, []
         group.append(leaf)
         stop += leaf.size
     pieces.append(((start, stop), ravel_pytree(group)[1]))
-    return pieces
+    return pieces, jax.tree_util.tree_structure(example)
 
 
 def const_pieces(row) -> tuple:
     """A constant row as pieces of at most SMALL_BYTES each (`unpack_const_pieces`)."""
-    return tuple(row[a:b] for (a, b), _ in _const_pieces())
+    return tuple(row[a:b] for (a, b), _ in _const_pieces()[0])
 
 
 def unpack_const_pieces(pieces):
     """`unpack_const` of the row cut by `const_pieces` (the same leaves, the same values): a
     computation that takes the pieces keeps every buffer small."""
-    leaves = [leaf for piece, (_, unravel) in zip(pieces, _const_pieces())
-              for leaf in unravel(piece)]
-    treedef = jax.tree_util.tree_structure(jax.eval_shape(
-        lambda: _const_unravel()[1](jnp.zeros(const_width()))))
+    cuts, treedef = _const_pieces()
+    leaves = [leaf for piece, (_, unravel) in zip(pieces, cuts) for leaf in unravel(piece)]
     return jax.tree_util.tree_unflatten(treedef, leaves)

@@ -129,8 +129,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     The derived constants' vectors and matrices are split into scalars too (`_split`): with
     a block of at most 64 lanes every buffer of the step loop is then at most
     lanes.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
-    dataflow executor (64x map 1.35x faster than blocks of 128 with the stacked constants,
-    same numbers; docs/performance.md).
+    dataflow executor (docs/performance.md, item 20; the same numbers).
     """
     def one(crow, row):
         p, der = unpack_const(crow)
@@ -180,7 +179,8 @@ def _complete_alone(crow, row, do, otherwise):
     The step runs as a conditional whose operands are the lane row and the constant row in
     pieces (`lanes.const_pieces`), so none of its buffers is larger than lanes.SMALL_BYTES:
     XLA:CPU then runs its ~600 small kernels one after another instead of through its
-    dataflow executor (1.6x faster per complete step, same numbers; docs/performance.md).
+    dataflow executor (1.4-1.6x faster per complete step, the same numbers;
+    docs/performance.md, item 20).
     """
     def run(pieces, row, otherwise):
         return _complete(*_one_const(*unpack_const_pieces(pieces)), row)

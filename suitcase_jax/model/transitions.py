@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from .geometry import EZ, heading, matrix_to_zyx, rot, rotz, skew, solve2, zyx_to_matrix
-from .states import LEFT, RIGHT, one_wheel_axis, one_wheel_omega, one_wheel_pose
+from .states import LEFT, one_wheel_axis, one_wheel_omega, one_wheel_pose
 
 NEWTON_ITERATIONS = 3
 

@@ -16,6 +16,17 @@ vectors but no FMA instructions, so every multiply and add is rounded on its own
 numbers do not depend on the program around it (or on whether the CPU has FMA).  It costs
 ~15 % of engine throughput on this project's 2-core box (docs/performance.md).
 
+XLA:CPU runs a program as a sequence of "thunks", one per kernel, and pays a fixed cost per
+kernel (~0.5 us through its dataflow executor once a buffer exceeds 512 bytes, docs/
+performance.md item 20); the engine's steps are hundreds of small kernels each.  A while loop
+whose cost analysis counts fewer bytes accessed than ``xla_cpu_small_while_loop_byte_threshold``
+(default 1 kB) is instead compiled whole into one function ("small while loop hoisting"), with
+no per-kernel cost inside it.  The threshold is raised so far that every loop of the engine is
+hoisted whatever the batch size, except the loops that hold a sort (the pass leaves those in
+pieces): the chunk's outer loop over rounds holds one on purpose (`schedule.run_steps`), since
+the whole chunk as one function took ~75 s to compile.  Same numbers bit for bit; the 64 x 64
+map 2.2x faster on 2 devices, `simulate` 2.3–2.9x (docs/performance.md item 21).
+
 The flags only take effect if JAX has not yet started its backend in this process (they are
 recorded in every results file).  `configure_devices` makes one CPU device per core (see
 there).
@@ -25,7 +36,10 @@ from __future__ import annotations
 import os
 from typing import MutableMapping
 
-ENGINE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_max_isa=AVX")
+# (every loop below this many bytes accessed is compiled as one function; see above)
+HOIST_BYTES = 10**15
+ENGINE_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_max_isa=AVX",
+                f"--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={HOIST_BYTES}")
 
 
 def configure_xla(environ: MutableMapping[str, str]) -> None:

@@ -252,6 +252,18 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     return rows, counts
 
 
+def _not_hoisted(i, n):
+    """i + 1 for a loop counter i < n, through a sort (min(i + 1, n)).
+
+    XLA:CPU compiles a while loop as one function, with no per-kernel cost inside, when its
+    bytes accessed are below a threshold that the package raises so far that every loop
+    qualifies (`_xla.py`), except a loop that holds a sort.  The rounds of a chunk must stay in
+    pieces: their inner loops (the blocks of each class, the complete steps) each become one
+    function, but the whole chunk as one took ~75 s to compile, against ~25 s
+    (docs/performance.md item 21).  tests/test_hoisting.py checks both."""
+    return jax.lax.sort(jnp.stack([i + 1, n]))[0]
+
+
 def run_steps(consts, rows, n_steps, block: int, slow_block: int, tail: int | None = None,
               inner: int = 1):
     """Up to `n_steps` rounds of `batch_step`: (rows, counts summed over the rounds).
@@ -268,9 +280,11 @@ def run_steps(consts, rows, n_steps, block: int, slow_block: int, tail: int | No
         i, (r, _) = st
         return (i < n_steps) & jnp.any(lane_fields(r)[1] == RUNNING)
 
+    def body(st):
+        return _not_hoisted(st[0], n_steps), advance(st[1])
+
     init = (rows, jnp.zeros(4, jnp.int64))
-    return jax.lax.while_loop(cond, lambda st: (st[0] + 1, advance(st[1])),
-                              (jnp.asarray(0, jnp.int32), init))[1]
+    return jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), init))[1]
 
 
 def lane_step(crow, row):

@@ -40,7 +40,7 @@ def map_lanes(n: int, warm_rounds: int):
                                       0.0, chi0=0.0, batch_size=n * n)
     dev = jax.devices()[0]
     prog = batch.device_programs(n * n, lane_width(), const_width(), batch.BLOCK,
-                                 batch.SLOW_BLOCK, batch.TAIL_BLOCK, batch.INNER, (dev,))[0]
+                                 batch.SLOW_BLOCK, batch.INNER, (dev,))[0]
     out, _ = prog(jax.device_put(consts, dev), jax.device_put(rows, dev),
                   jnp.int32(warm_rounds))
     return consts, np.asarray(out)

@@ -37,7 +37,6 @@ RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcas
 # and equals a sweep run with batch_size = 8 (tests/test_engine.py; docs/model.md, choice 9).
 MIN_BATCH = 8
 BLOCK = 64         # lanes per block of a motion-state class (schedule.py; at most 64: see there)
-TAIL_BLOCK = 8     # lanes per block of what is left over after the full blocks
 SLOW_BLOCK = 1     # lanes per block of the complete step (1: not vmapped, see schedule._slow_rows)
 INNER = 16         # no-event steps of a block per gather (schedule._fast_rows)
 
@@ -73,19 +72,17 @@ def init_program(mode: int, angle_given: str = "psi0"):
 
 
 @functools.lru_cache(maxsize=None)
-def _chunk_program(block: int, slow_block: int, tail, inner=1):
-    return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block, tail=tail,
-                                     inner=inner))
+def _chunk_program(block: int, slow_block: int, inner=1):
+    return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block, inner=inner))
 
 
-def chunk_program(n_steps: int, block: int, slow_block: int, tail: int | None = TAIL_BLOCK,
-                  inner: int = 1):
+def chunk_program(n_steps: int, block: int, slow_block: int, inner: int = 1):
     """The compiled chunk: (constant rows, lane rows) -> (lane rows, counts) after `n_steps`.
 
     The chunk length is a run-time argument: one compilation per batch shape whatever
     `chunk_steps`.  It runs on the device its arguments are on.
     """
-    fn = _chunk_program(block, slow_block, tail, inner)
+    fn = _chunk_program(block, slow_block, inner)
     steps = jnp.asarray(-(-int(n_steps) // inner), dtype=jnp.int32)   # rounds of `inner` steps
     return lambda consts, rows: fn(consts, rows, steps)
 
@@ -103,7 +100,7 @@ def record_program(n_steps: int):
 
 
 def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
-                    tail, inner: int, devices: tuple):
+                    inner: int, devices: tuple):
     """The non-recording chunk program, compiled once, loaded on each of `devices`.
 
     (constant rows, lane rows, rounds) -> (lane rows, counts) of a batch of `n_lanes` lanes on
@@ -112,7 +109,7 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
     and run the same machine code.  When an earlier process stored the program (a warm
     persistent cache), all devices load it at once.
     """
-    key = (n_lanes, width, const_width, block, slow_block, tail, inner)
+    key = (n_lanes, width, const_width, block, slow_block, inner)
     if len(devices) > 1 and _stored(key):
         # a warm start: each device loads the executable from XLA's persistent cache (~2.5 s
         # each for the chunk program on the 2-core box), C++ work that releases the GIL, so
@@ -143,12 +140,12 @@ def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow
 
 def _chunk_spec(key):
     """(jitted chunk program, argument specs, exported-program name) for a program key."""
-    n_lanes, width, const_width, block, slow_block, tail, inner = key
+    n_lanes, width, const_width, block, slow_block, inner = key
     specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
              jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
              jax.ShapeDtypeStruct((), jnp.int32))
-    return (_chunk_program(block, slow_block, tail, inner), specs,
-            f"chunk-b{block}-s{slow_block}-t{tail}-i{inner}")
+    return (_chunk_program(block, slow_block, inner), specs,
+            f"chunk-b{block}-s{slow_block}-i{inner}")
 
 
 def _stored(key) -> bool:
@@ -350,7 +347,7 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
     devs = resolve_devices(devices)
     B = batch_lanes(batch_size)
     programs = device_programs(B, lane_width(), const_width(), min(int(block), B),
-                               min(int(slow_block), B), TAIL_BLOCK, INNER, devs)
+                               min(int(slow_block), B), INNER, devs)
     rounds = -(-int(chunk_steps) // INNER)        # a round is up to INNER steps of a lane
     queue = _Queue(iter(tiles), progress, len(devs))
     pools = [_Pool(prog, dev, B, queue, rounds) for prog, dev in zip(programs, devs)]

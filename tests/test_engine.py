@@ -208,7 +208,7 @@ def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch):
                         batch._compiled_on.__wrapped__)         # a fresh process: nothing loaded
     devs = tuple(jax.local_devices()[:2])
     progs = batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK,
-                                  batch.TAIL_BLOCK, batch.INNER, devs)
+                                  batch.INNER, devs)
     for prog, dev in zip(progs, devs):
         out, _ = prog(jax.device_put(consts, dev), jax.device_put(rows, dev),
                       jnp.asarray(10**4, jnp.int32))

@@ -30,8 +30,7 @@ def _computations(text):
 
 
 def _chunk_text(n_lanes=128):
-    key = (n_lanes, lane_width(), const_width(), batch.BLOCK, batch.SLOW_BLOCK, batch.TAIL_BLOCK,
-           batch.INNER)
+    key = (n_lanes, lane_width(), const_width(), batch.BLOCK, batch.SLOW_BLOCK, batch.INNER)
     fn, specs, _ = batch._chunk_spec(key)
     return fn.lower(*specs).compile().as_text()
 

@@ -27,22 +27,6 @@ from .lanes import Lane, const_pieces, pack, unpack_const, unpack_const_pieces, 
 from .stepper import lane_cache, step
 
 
-# At most this many tail blocks per class and round, else one more full block: a block of 8
-# costs 7.4 (one wheel) to 8.8 (flight) us per lane-step, one of 128 2.1 to 2.8 us, so the
-# full block is cheaper above ~36 lanes (fast rounds, 2-core box, same session).
-TAIL_BLOCKS = 4
-
-
-def _full_blocks(count, size, tail):
-    """Full blocks of `size` for `count` lanes: all of them without `tail`; with it, the
-    remainder goes in tail blocks unless it needs more than TAIL_BLOCKS of them (then one more
-    full block is cheaper)."""
-    full = -(-count // size)
-    if not tail:
-        return full
-    return jnp.where(count - count // size * size > TAIL_BLOCKS * tail, full, count // size)
-
-
 def _classes(mode, status):
     """(running, one wheel (L/R) and running, in flight (N) and running), elementwise."""
     running = status == RUNNING
@@ -50,38 +34,26 @@ def _classes(mode, status):
             running & (mode == STATE_N))
 
 
-def _over_blocks(mask, size, body, carry, tail=None):
+def _over_blocks(mask, size, body, carry):
     """carry = body(indices, carry) for the lanes where `mask`, `size` at a time.
 
     `indices` has static length `size`; past the last selected lane it holds B (out of range:
-    gathers must clamp it, scatters drop it).  With `tail`, the lanes left over after the full
-    blocks go in blocks of `tail` lanes instead (`body` then sees both lengths): a nearly empty
-    batch at the end of a run costs a few small blocks per step, not a large one.
+    gathers must clamp it, scatters drop it).
     """
     n_lanes = mask.shape[0]
     idx = jnp.nonzero(mask, size=n_lanes, fill_value=n_lanes)[0]
     idx = jnp.concatenate([idx, jnp.full(size, n_lanes, dtype=idx.dtype)])
-    count = jnp.sum(mask)
-    full = _full_blocks(count, size, tail)
+    full = -(-jnp.sum(mask) // size)
 
-    def loop(width, start):
-        def cond(st):
-            return st[0] < st[1]
+    def cond(st):
+        return st[0] < st[1]
 
-        def step(st):
-            i, stop, c = st
-            return i + 1, stop, body(jax.lax.dynamic_slice(idx, (start + i * width,), (width,)),
-                                     c)
-        return step, cond
+    def step(st):
+        i, stop, c = st
+        return i + 1, stop, body(jax.lax.dynamic_slice(idx, (i * size,), (size,)), c)
 
-    step, cond = loop(size, 0)
     zero = jnp.asarray(0, dtype=idx.dtype)
-    carry = jax.lax.while_loop(cond, step, (zero, full, carry))[2]
-    if tail:
-        step, cond = loop(tail, full * size)
-        rest = -(-(count - full * size) // tail)
-        carry = jax.lax.while_loop(cond, step, (zero, rest, carry))[2]
-    return carry
+    return jax.lax.while_loop(cond, step, (zero, full.astype(idx.dtype), carry))[2]
 
 
 def _scalars(tree):
@@ -205,8 +177,7 @@ def lane_fields(rows):
     return lanes.c.d.mode, lanes.c.d.status
 
 
-def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = None,
-               inner: int = 1):
+def batch_step(consts, rows, block: int, slow_block: int, inner: int = 1):
     """Advance every running lane of `rows` (B, width) by one round; `consts` (B, const width).
 
     A round is up to `inner` no-event steps of each lane (`_fast_rows`), then one complete step
@@ -229,10 +200,9 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
         return body
 
     need = ~(one_wheel | flying) & running           # state B: always the complete step
-    tail = tail if tail and tail < block else None
     used = jnp.asarray(0, jnp.int32)
-    rows, need, used = _over_blocks(one_wheel, block, fast_body(False), (rows, need, used), tail)
-    rows, need, used = _over_blocks(flying, block, fast_body(True), (rows, need, used), tail)
+    rows, need, used = _over_blocks(one_wheel, block, fast_body(False), (rows, need, used))
+    rows, need, used = _over_blocks(flying, block, fast_body(True), (rows, need, used))
 
     def slow_body(idx, rows):
         safe = jnp.minimum(idx, n_lanes - 1)
@@ -241,13 +211,8 @@ def batch_step(consts, rows, block: int, slow_block: int, tail: int | None = Non
     rows = _over_blocks(need, slow_block, slow_body, rows)
     n_one, n_fly, n_slow = (jnp.sum(m).astype(jnp.int64) for m in (one_wheel, flying, need))
     blocks = lambda k, size: -(-k // size) * size  # noqa: E731
-    def fast_slots(k):
-        if not tail:
-            return blocks(k, block)
-        full = _full_blocks(k, block, tail)
-        return full * block + blocks(jnp.maximum(k - full * block, 0), tail)
 
-    counts = jnp.stack([(fast_slots(n_one) + fast_slots(n_fly)) * inner,
+    counts = jnp.stack([(blocks(n_one, block) + blocks(n_fly, block)) * inner,
                         used.astype(jnp.int64), blocks(n_slow, slow_block), n_slow])
     return rows, counts
 
@@ -264,8 +229,7 @@ def _not_hoisted(i, n):
     return jax.lax.sort(jnp.stack([i + 1, n]))[0]
 
 
-def run_steps(consts, rows, n_steps, block: int, slow_block: int, tail: int | None = None,
-              inner: int = 1):
+def run_steps(consts, rows, n_steps, block: int, slow_block: int, inner: int = 1):
     """Up to `n_steps` rounds of `batch_step`: (rows, counts summed over the rounds).
 
     `n_steps` may be a traced integer: one compiled program for every chunk length.  A while
@@ -273,7 +237,7 @@ def run_steps(consts, rows, n_steps, block: int, slow_block: int, tail: int | No
     """
     def advance(carry):
         r, counts = carry
-        r, c = batch_step(consts, r, block, slow_block, tail, inner)
+        r, c = batch_step(consts, r, block, slow_block, inner)
         return r, counts + c
 
     def cond(st):

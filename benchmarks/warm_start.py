@@ -1,5 +1,6 @@
 """Start-up cost of the CLI: the same small sweep cold (empty caches), warm, and warm without
-the exported-program cache (every process traces the engine again: the baseline).
+the stored programs (`suitcase_jax/_program_cache.py`: every process traces the engine again
+and JAX's persistent cache serves each device's compilation: the baseline).
 
     python benchmarks/warm_start.py [--config sweeps/quick.toml] [--repeat 2]
 
@@ -48,15 +49,15 @@ def main(argv=None) -> None:
         for _ in range(a.repeat):
             rows.append(("warm", *run(a.config, cache, out)))
         for _ in range(a.repeat):
-            rows.append(("warm, no exported programs (traces again)",
-                         *run(a.config, cache, out, SUITCASE_JAX_NO_EXPORT_CACHE="1")))
+            rows.append(("warm, no stored programs (traces again)",
+                         *run(a.config, cache, out, SUITCASE_JAX_NO_PROGRAM_CACHE="1")))
     print(f"\n{a.config}, one process per run\n")
     print("| run | wall s | CPU s |\n|---|---|---|")
     for name, wall, cpu in rows:
         print(f"| {name} | {wall:.1f} | {cpu:.1f} |")
     warm = min(r[2] for r in rows if r[0] == "warm")
     base = min(r[2] for r in rows if r[0].startswith("warm, no"))
-    print(f"\nwarm CPU: {warm:.1f} s with exported programs, {base:.1f} s without "
+    print(f"\nwarm CPU: {warm:.1f} s with stored programs, {base:.1f} s without "
           f"({base / warm:.2f}x); cold {rows[0][2]:.1f} s")
 
 

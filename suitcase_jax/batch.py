@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import schema
-from ._export_cache import cache_path, compile_on, exported
+from ._program_cache import programs_on
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -89,110 +89,46 @@ def chunk_program(n_steps: int, block: int, slow_block: int, inner: int = 1):
 
 @functools.lru_cache(maxsize=None)
 def record_program(n_steps: int):
-    """One lane's recording program, compiled on the default device (through the
-    exported-program cache): (constant row, lane row) -> (lane row, the rows after each of
+    """One lane's recording program, compiled on the default device (or loaded: see
+    `_program_cache`): (constant row, lane row) -> (lane row, the rows after each of
     `n_steps` steps).  Not vmapped (`schedule.lane_step`): a step computes only its own
     class's fast step, and the complete step only where that one needs it."""
     fn = jax.jit(functools.partial(record_lane, n_steps=int(n_steps)))
     specs = (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
              jax.ShapeDtypeStruct((lane_width(),), jnp.float64))
-    return compile_on(f"lane-n{int(n_steps)}", fn, specs, jax.devices()[0])
+    return programs_on(f"lane-n{int(n_steps)}", fn, specs, [jax.devices()[0]])[0]
 
 
 def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
                     inner: int, devices: tuple):
-    """The non-recording chunk program, compiled once, loaded on each of `devices`.
+    """The non-recording chunk program on each of `devices`, compiled once.
 
     (constant rows, lane rows, rounds) -> (lane rows, counts) of a batch of `n_lanes` lanes on
-    that device.  The first device's executable is compiled; the others get copies of it
-    (serialised and loaded, as JAX's persistent cache does), so N devices cost one compilation
-    and run the same machine code.  When an earlier process stored the program (a warm
-    persistent cache), all devices load it at once.
+    that device.  The first device's executable is compiled, the others load a copy of it, so N
+    devices cost one compilation and run the same machine code; with JAX's persistent cache on
+    (the CLI) it is stored, and a later process loads it on all devices at once
+    (`_program_cache`).
     """
     key = (n_lanes, width, const_width, block, slow_block, inner)
-    if len(devices) > 1 and _stored(key):
-        # a warm start: each device loads the executable from XLA's persistent cache (~2.5 s
-        # each for the chunk program on the 2-core box), C++ work that releases the GIL, so
-        # the devices load side by side.  Cold, the first device compiles alone and the
-        # others then hit the cache (in parallel they would all compile).
-        from concurrent.futures import ThreadPoolExecutor
-
+    todo = tuple(d for d in devices if (key, d) not in _ON_DEVICE)
+    if todo:
         fn, specs, name = _chunk_spec(key)
-        exported(name, fn, specs)           # deserialised once, before the threads
-        with ThreadPoolExecutor(len(devices)) as pool:
-            return list(pool.map(lambda device: _compiled_on(key, device), devices))
-    first = _compiled_on(key, devices[0])
-    programs = [first]
-    for device in devices[1:]:
-        if jax.config.jax_compilation_cache_dir:
-            # with the persistent cache on, "compiling" for another device of the same kind
-            # is a cache hit (the cache key has the device kind, not the device).  A program
-            # that was itself loaded from the cache must not be serialised again: XLA:CPU
-            # then loses its functions ("Function ... not found" at run time).
-            programs.append(_compiled_on(key, device))
-            continue
-        try:
-            programs.append(_copied_to(key, devices[0], device))
-        except Exception:   # pragma: no cover - JAX changed its serialisation: compile again
-            programs.append(_compiled_on(key, device))
-    return programs
+        _ON_DEVICE.update(((key, d), prog) for d, prog in
+                          zip(todo, programs_on(name, fn, specs, todo)))
+    return [_ON_DEVICE[(key, d)] for d in devices]
+
+
+_ON_DEVICE: dict = {}     # (program key, device) -> the chunk program loaded there
 
 
 def _chunk_spec(key):
-    """(jitted chunk program, argument specs, exported-program name) for a program key."""
+    """(jitted chunk program, argument specs, stored-program name) for a program key."""
     n_lanes, width, const_width, block, slow_block, inner = key
     specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
              jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
              jax.ShapeDtypeStruct((), jnp.int32))
     return (_chunk_program(block, slow_block, inner), specs,
             f"chunk-b{block}-s{slow_block}-i{inner}")
-
-
-def _stored(key) -> bool:
-    """Whether an earlier process stored this chunk program (so XLA's cache has it too)."""
-    _, specs, name = _chunk_spec(key)
-    path = cache_path(name, specs)
-    return path is not None and path.exists()
-
-
-@functools.lru_cache(maxsize=None)
-def _compiled_on(key, device):
-    fn, specs, name = _chunk_spec(key)
-    return compile_on(name, fn, specs, device)
-
-
-@functools.lru_cache(maxsize=None)
-def _copied_to(key, src, dst):
-    return _copy_program(_compiled_on(key, src), src, dst)
-
-
-def _copy_program(compiled, src, dst):
-    """`compiled` (for device `src`) loaded onto device `dst` without compiling it again.
-
-    jax.experimental.serialize_executable's round trip, with the source device's id mapped to
-    the target device (its public loader only maps devices to themselves)."""
-    import io
-
-    from jax.experimental import serialize_executable as se
-
-    from jax._src.lib import xla_client as xc
-
-    options = xc.CompileOptions()
-    options.device_assignment = xc.DeviceAssignment.create(np.array([[dst.id]]))
-
-    class Loader(se._JaxPjrtUnpickler):
-        def persistent_load(self, pid):
-            if pid[0] == "exec":
-                return self.backend.deserialize_executable(pid[1], self.execution_devices,
-                                                           options)
-            return super().persistent_load(pid)
-
-    payload, in_tree, out_tree = se.serialize(compiled)
-    loader = Loader(io.BytesIO(payload), dst.client, [dst])
-    loader.devices_by_id = {src.id: dst, dst.id: dst}
-    unloaded, args_info_flat, no_kwargs = loader.load()
-    return jax.stages.Compiled(unloaded.load(), [], in_tree.unflatten(args_info_flat), out_tree,
-                               no_kwargs=no_kwargs)
 
 
 def resolve_devices(devices=None) -> tuple:

@@ -194,19 +194,24 @@ def test_results_do_not_depend_on_the_number_of_devices():
     assert stats["fast_used"] > 0
 
 
-def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch):
-    """A warm start loads the chunk program on every device at once (threads): each
+def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch, tmp_path):
+    """A warm start loads the stored chunk program on every device at once (threads): each
     device's program runs there and gives the numbers of the one-device run."""
     if len(jax.local_devices()) < 2:
         pytest.skip("one JAX device in this process")
+    from suitcase_jax import _program_cache
     from suitcase_jax.integrate.lanes import const_width, lane_width
 
     consts, rows = _rows(n=8, t_end=0.5, batch_size=8)
     ref = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
-    monkeypatch.setattr(batch, "_stored", lambda key: True)    # as if warm
-    monkeypatch.setattr(batch, "_compiled_on",
-                        batch._compiled_on.__wrapped__)         # a fresh process: nothing loaded
+    monkeypatch.setattr(_program_cache, "cache_dir", lambda: str(tmp_path))
+    monkeypatch.setattr(batch, "_ON_DEVICE", {})               # a fresh process: nothing loaded
     devs = tuple(jax.local_devices()[:2])
+    batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER,
+                          devs[:1])                            # compiled and stored
+    monkeypatch.setattr(batch, "_ON_DEVICE", {})
+    monkeypatch.setattr(_program_cache, "_MEMO", {})
+    monkeypatch.setattr(_program_cache, "compile_for", None)   # a warm start compiles nothing
     progs = batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK,
                                   batch.INNER, devs)
     for prog, dev in zip(progs, devs):

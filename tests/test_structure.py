@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent / PKG
 # Rank of each layer (a module may import from its rank or lower).  The first name component
 # under the package decides the layer; new subpackages must be placed here.
 LAYERS: dict[str, int] = {
-    "_version": 0, "errors": 0, "_xla": 0, "outcomes": 0, "_export_cache": 0,
+    "_version": 0, "errors": 0, "_xla": 0, "outcomes": 0, "_program_cache": 0,
     "model": 1, "schema": 1,     # schema: declarations of results, derived fields, initial conditions
     "integrate": 2,
     "batch": 3,

@@ -5,6 +5,11 @@ its buffers is larger than 512 bytes (its ThunkExecutor's `execute_sequential_bu
 otherwise each kernel goes through a dataflow executor, ~0.5 us more per kernel, and the
 engine's steps are hundreds of small kernels (docs/performance.md, item 20).  These tests read
 the compiled programs: they fail if a change brings a large buffer back into a step loop.
+
+With the package's XLA defaults these loops are now compiled whole (item 21, tests/
+test_hoisting.py) and the executor does not run inside them; the small buffers still count
+where a user turns the defaults off (SUITCASE_JAX_XLA_DEFAULTS=0), and they run faster hoisted
+too (item 21's list: 0.85x without the split constants).
 """
 import re
 

@@ -101,7 +101,9 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     The derived constants' vectors and matrices are split into scalars too (`_split`): with
     a block of at most 64 lanes every buffer of the step loop is then at most
     lanes.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
-    dataflow executor (docs/performance.md, item 20; the same numbers).
+    dataflow executor (docs/performance.md, item 20; the same numbers).  With the package's
+    XLA defaults the block loops are compiled whole anyway (item 21); the split still runs
+    faster there.
     """
     def one(crow, row):
         p, der = unpack_const(crow)

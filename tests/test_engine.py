@@ -34,7 +34,7 @@ def _advance(consts, rows, n_steps):
         p, der = unpack_const(crow)
         c = unpack_lane(row).c
         for _ in range(n_steps):
-            c, _ = step(p, der, c)
+            c = step(p, der, c)
         return pack(Lane(c, *lane_cache(p, der, c)))
     return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(consts), jnp.asarray(rows)))
 
@@ -55,7 +55,7 @@ def both_routes():
             slow = jnp.where(flying, slow_n, slow)
             fast = pack(jax.tree_util.tree_map(lambda a, b: jnp.where(flying, b, a), fast,
                                                fast_n))
-            c, _ = step(p, der, lane.c)
+            c = step(p, der, lane.c)
             new = Lane(c, *lane_cache(p, der, c))
             d0, d1 = lane.c.d, c.d
             changed = ((d0.mode != d1.mode) | jnp.any(d0.flags != d1.flags)

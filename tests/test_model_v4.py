@@ -250,7 +250,7 @@ def _run_three_state(old_rule=False):
     if old_rule:
         def run(crow, row):
             p, der = unpack_const(crow)
-            c = jax.lax.scan(lambda c, _: (step(p, der, c)[0], None), unpack_lane(row).c,
+            c = jax.lax.scan(lambda c, _: (step(p, der, c), None), unpack_lane(row).c,
                              None, length=6200)[0]
             return c
         c = jax.jit(run)(jnp.asarray(consts[0]), jnp.asarray(rows[0]))
@@ -274,13 +274,14 @@ def test_three_state_rule_ends_the_chatter(monkeypatch):
     # the old rule (every instant switch allowed, here with the v4 bound): the run keeps
     # switching and is ended at the 51st switch as `chatter`, not left to run to `undecided`
     monkeypatch.setattr(events, "SWITCH_GAIN_TOL", math.inf)
-    # `transition` is jitted (its trace cached): forget the trace made with the v4 bound, and
-    # again afterwards, so that no later test sees the patched constant
-    events.transition.clear_cache()
+    # `transition_plan` (which applies the rule) is jitted (its trace cached): forget the trace
+    # made with the v4 bound, and again afterwards, so that no later test sees the patched
+    # constant
+    events.transition_plan.clear_cache()
     try:
         c = _run_three_state(old_rule=True)
     finally:
-        events.transition.clear_cache()
+        events.transition_plan.clear_cache()
     assert sj.OUTCOMES[int(c["status"])] == "chatter"
     assert int(c["switches"]) == events.MAX_SWITCHES + 1
     assert 0 < c["t_out"] < CHATTER_CASE["params"]["t_end"]

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..model import vec as V
 from ..model.contact import wheel_kinematics_t
@@ -38,7 +39,7 @@ SWITCH_GAIN_TOL = 1e-9  # J
 MAX_SWITCHES = 50
 
 # rolling wheels (L, R) of each state, in STATES order B, L, R, N
-ROLLING = jnp.array([[True, True], [True, False], [False, True], [False, False]])
+ROLLING = jax.device_put(np.array([[True, True], [True, False], [False, True], [False, False]]))
 
 
 class Disc(NamedTuple):
@@ -127,13 +128,41 @@ def _no_gain_switch(p, der, instant, target, mapped, here):
     return jnp.where(to_b, STATE_B, target), jnp.where(to_b, x_B, mapped)
 
 
-@jax.jit  # trace cache (see model/states.py _b_forces_t)
+class Plan(NamedTuple):
+    """What `transition_plan` decided, before the state after a change is evaluated."""
+    moving: jnp.ndarray           # the state changes: the maps ran, `after` is evaluated
+    after_mode: jnp.ndarray       # the new state, its coordinates and contact flags
+    after_x: jnp.ndarray
+    after_flags: jnp.ndarray
+    flags: jnp.ndarray            # contact flags after the toggles
+    impacts: jnp.ndarray
+    lo: jnp.ndarray               # (2,) rolling wheels lifting off
+    rd: jnp.ndarray               # (2,) free wheels captured
+    instant: jnp.ndarray
+    excluded: jnp.ndarray
+    becomes_rolling: jnp.ndarray
+
+
 def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     """Apply the events in `mask` (guards that fired) and the captures in `ready`.
 
-    Returns the new discrete state and coordinates.  Branchless but for one `lax.cond` (the
-    maps into a new state, which under `vmap` becomes a select: the same numbers either way).
+    Returns the new discrete state and coordinates: `transition_plan`, the state after a
+    change evaluated (only where the state changes: a real branch where the step is not
+    vmapped, a select under `vmap`, the same numbers), then `transition_apply`.  The complete
+    step (`stepper.step`) calls the two parts itself, around its one evaluation site.
     """
+    plan = transition_plan(p, der, d, x, here, ob, mask, ready)
+    after = jax.lax.cond(plan.moving,
+                         lambda: evaluate(plan.after_mode, p, der, plan.after_x,
+                                          plan.after_flags),
+                         lambda: jax.tree_util.tree_map(jnp.zeros_like, here))
+    return transition_apply(p, der, d, x, here, ob, mask, t_now, plan, after)
+
+
+@jax.jit  # trace cache (see model/states.py _b_forces_t)
+def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
+    """The events of `mask` and the captures of `ready` up to the new state's evaluation:
+    the target state and, where it differs from the current one, the mapped coordinates."""
     mode = d.mode
     rolling = ROLLING[mode]
     flight = jnp.asarray(p.flight, dtype=bool)
@@ -170,21 +199,39 @@ def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
     #    B -> N (both wheels lifting at once) maps the pose like any entry into N.  Only a
     #    lane whose state changes needs the maps, the state after and the energies: a real
     #    branch where the step is not vmapped (a contact toggle or a step end without capture
-    #    keeps its state, and then nothing below reads them)
+    #    keeps its state, and then nothing reads them)
     def moved(_):
         mapped = map_state(p, der, target, here.Q, here.omega)
         tgt, mapped = _no_gain_switch(p, der, instant, target, mapped, here)
         x_new = jnp.where((tgt == mode) | ((mode == STATE_B) & (tgt != STATE_N)), x, mapped)
-        after = evaluate(tgt, p, der, x_new, flags & ~ROLLING[tgt])
+        return tgt, x_new
+
+    moving = target != mode
+    tgt, x_new = jax.lax.cond(moving, moved, lambda _: (target, x), None)
+    return Plan(moving, tgt, x_new, flags & ~ROLLING[tgt], flags, impacts, lo, rd,
+                instant, excluded, becomes_rolling)
+
+
+@jax.jit  # trace cache (see model/states.py _b_forces_t)
+def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, after):
+    """`transition` from its plan and `after`, the evaluation of the state after a change
+    (read only where `plan.moving`): the new discrete state and coordinates."""
+    mode = d.mode
+    rolling = ROLLING[mode]
+    lo, rd, instant, flags, impacts = plan.lo, plan.rd, plan.instant, plan.flags, plan.impacts
+    lo_any, cap_any = lo[0] | lo[1], rd[0] | rd[1]
+    excluded, becomes_rolling = plan.excluded, plan.becomes_rolling
+
+    def gained(_):
         ob_after = observe(p, der, after.Q, after.omega)
         gain = (mechanical(p, der, after.Q, after.omega, ob_after.z)
                 - mechanical(p, der, here.Q, here.omega, ob.z))
-        return tgt, x_new, after.N, gain
+        return after.N, gain
 
-    def stays(_):
-        return target, x, jnp.zeros_like(here.N), jnp.zeros_like(x[0])
-
-    target, x_new, N_after, gain = jax.lax.cond(target != mode, moved, stays, None)
+    N_after, gain = jax.lax.cond(plan.moving, gained,
+                                 lambda _: (jnp.zeros_like(here.N), jnp.zeros_like(x[0])), None)
+    target = plan.after_mode
+    x_new = plan.after_x
     becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], becomes_rolling)
     flags_new = flags & ~ROLLING[target]
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)

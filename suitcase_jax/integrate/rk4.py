@@ -2,7 +2,8 @@
 
 The four stages run as a `lax.scan` over the stage coefficients, so the (four-branch) switch
 appears once in the compiled program instead of four times: compile time is dominated by the
-number of RHS call sites.
+number of RHS call sites.  The complete step (`stepper.step`) runs the same stages, with the
+same coefficients and operations, as iterations of its own evaluation loop.
 """
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import jax.numpy as jnp
 
 from ..model.states import evaluate
 
-_C = jnp.array([0.0, 0.5, 0.5, 1.0])   # stage offsets
-_W = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+STAGE_C = jnp.array([0.0, 0.5, 0.5, 1.0])   # stage offsets
+STAGE_W = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0   # weights
 
 
 def rk4(p, der, mode, flags, x, h):
@@ -23,7 +24,8 @@ def rk4(p, der, mode, flags, x, h):
         stage_eval = evaluate(mode, p, der, x + c * h * k_prev, flags)
         return (stage_eval.dx, acc + w * stage_eval.dx), stage_eval
 
-    (_, acc), evs = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)), (_C, _W))
+    (_, acc), evs = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)),
+                                 (STAGE_C, STAGE_W))
     return x + h * acc, jax.tree_util.tree_map(lambda a: a[0], evs)
 
 

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from ..outcomes import RUNNING, STATE_L, STATE_N, STATE_R
 from .fast import fast_step
 from .lanes import Lane, const_pieces, pack, unpack_const, unpack_const_pieces, unpack_lane
-from .stepper import lane_cache, step
+from .stepper import complete_step
 
 
 def _classes(mode, status):
@@ -139,8 +139,7 @@ def _one_const(p, der):
 
 def _complete(p, der, row):
     """The complete step of one lane's row, its cache renewed."""
-    c, _ = step(p, der, unpack_lane(row).c)
-    return pack(Lane(c, *lane_cache(p, der, c)))
+    return pack(Lane(*complete_step(p, der, unpack_lane(row).c)))
 
 
 def _slow_row(crow, row):

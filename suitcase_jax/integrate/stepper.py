@@ -4,33 +4,41 @@ One step from t to t + dt, the same code for every lane (its `lax.cond`s — the
 where a guard fired, the stability test only in B, the maps of `transition` only where the
 state changes — are real branches for one lane and selects under `vmap`, same numbers):
 
-SUBSTEPS sub-steps, each:
-
 1. a trial RK4 step to the step's end with the discrete state frozen (the RHS is then smooth);
 2. guards at both ends; those that went from > 0 to <= 0 fired.  The earliest crossing is
    located by a fixed number of Illinois (regula falsi) iterations (`_locate`);
 3. the state at the event from the step's cubic Hermite dense output, and the transition
-   there (contact on/off, lift-off, outcome).  The next sub-step starts from it.
+   there (contact on/off, lift-off, outcome).  A step that meets an event ends there: the
+   next step starts from it, so no event is applied late and the step grid is not assumed
+   anywhere.
+4. at the step's end: the capture rule's dwell clocks and captures, the stability test in B,
+   undecided/nonfinite.  A decided lane is frozen (its carry passes through unchanged).
 
-If every sub-step ended at an event the step ends early, at the last event: the next step
-starts from there, so no event is applied late and the step grid is not assumed anywhere.
-Then, at the step's end: the capture rule's dwell clocks and captures, the stability test in B,
-undecided/nonfinite.  A decided lane is frozen (its carry passes through unchanged).
+The RHS is evaluated at ten points in order (the four RK4 stages, the trial step's end, the
+event, the state after the event's change, the step's end, the state after a capture, and the
+new point: the lane's cache), each from the results before it.  `step` runs them as the
+iterations of one loop with one evaluation site (`_POINTS`): each iteration evaluates the
+RHS at the point the previous one asked for (or reuses the last evaluation where the point is
+the same, or no evaluation is needed), then hands it to that point's part of the step.  The
+compiled step then holds one copy of the three states' RHS instead of seven (XLA inlines
+every call: compile and load time follow the number of RHS call sites; docs/performance.md
+item 24).  Same operations in the same order as straight-line code: the same numbers.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from ..model.states import b_forces, evaluate, pose
+from ..model.states import StateEval, b_forces, evaluate, pose
 from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED, UNRESOLVED
-from .events import N_GUARDS, ROLLING, Disc, guards, ground_force, observe, transition
-from .rk4 import hermite, rk4
+from .events import (N_GUARDS, ROLLING, Disc, Observed, Plan, guards, observe, transition_apply,
+                     transition_plan)
+from .rk4 import STAGE_C, STAGE_W, hermite
 
 LOCATE_ITERATIONS = 10
-SUBSTEPS = 1        # events located per step: a step that meets an event ends there
 STEP_CAP = 3        # a lane is unresolved after STEP_CAP * t_end / dt steps short of t_end
 STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
 
@@ -43,23 +51,6 @@ class Carry(NamedTuple):
     max_heading: jnp.ndarray
     time_in_state: jnp.ndarray   # (4,)
     n_steps: jnp.ndarray         # steps taken (a safety cap ends a lane that stalls)
-
-
-class Record(NamedTuple):
-    t: jnp.ndarray
-    state: jnp.ndarray
-    x: jnp.ndarray
-    chi: jnp.ndarray
-    alpha: jnp.ndarray
-    z: jnp.ndarray
-    force: jnp.ndarray   # (2,) vertical ground force on L, R
-    flags: jnp.ndarray   # (2,) contact elements engaged
-    ev_t: jnp.ndarray        # (SUBSTEPS,) time of each sub-step's end (an event if ev_mask)
-    ev_mask: jnp.ndarray     # (SUBSTEPS, N_GUARDS) guards applied there
-    ev_flags: jnp.ndarray    # (SUBSTEPS, 2) contact flags before the event
-    ev_zdot: jnp.ndarray     # (SUBSTEPS, 2) wheel vertical speeds at the event
-    ev_mode: jnp.ndarray     # (SUBSTEPS, 2) state before and after
-    capture: jnp.ndarray     # state entered by a capture at the step end, -1 if none
 
 
 def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
@@ -115,6 +106,7 @@ def _stable_in_B(p, der, chi):
 
 
 class _Sub(NamedTuple):
+    """The lane after the step's event (or at its end, if none), before the step-end rules."""
     t: jnp.ndarray
     x: jnp.ndarray
     d: Disc
@@ -123,18 +115,53 @@ class _Sub(NamedTuple):
     time_in_state: jnp.ndarray
 
 
-def _substep(p, der, s: _Sub, t_stop):
-    """Advance to the first event before t_stop (or to t_stop) and apply it.
+class _Point(NamedTuple):
+    """Where the next evaluation is: state, coordinates, contact flags; `reuse`: the last
+    evaluation is already that point's (or the next part does not read it)."""
+    mode: jnp.ndarray
+    x: jnp.ndarray
+    flags: jnp.ndarray
+    reuse: jnp.ndarray
 
-    Guards already violated at the start (an event the previous sub-step's remainder crossed)
-    are applied at once, without moving.
-    """
-    d = s.d
-    h = jnp.maximum(t_stop - s.t, 0.0)
-    x1, e0 = rk4(p, der, d.mode, d.flags, s.x, h)
-    ob0 = observe(p, der, e0.Q, e0.omega)
-    e1 = evaluate(d.mode, p, der, x1, d.flags)
-    g0 = guards(p, d.mode, d.flags, e0.N, ob0)
+
+class _Work(NamedTuple):
+    """The complete step between its evaluation points (`step`)."""
+    c: Carry             # the lane at the step's start
+    h: jnp.ndarray       # length of the trial step
+    at: _Point           # the next evaluation point
+    last: StateEval      # the latest evaluation
+    acc: jnp.ndarray     # RK4: the weighted sum of the stages so far
+    e0: StateEval        # at the step's start (the first stage)
+    tau: jnp.ndarray     # where the sub-step ends: at the event, else h
+    fired: jnp.ndarray   # (N_GUARDS,) guards that crossed inside the trial step
+    late: jnp.ndarray    # (N_GUARDS,) guards already violated at its start
+    d: Disc              # the discrete state a transition starts from
+    x_tr: jnp.ndarray    # the coordinates there
+    here: StateEval      # the evaluation there
+    ob: Observed
+    mask: jnp.ndarray    # (N_GUARDS,) the events applied
+    ready: jnp.ndarray   # (2,) the captures due
+    plan: Plan
+    s: _Sub              # the lane after the event
+    out: Carry           # the step's result
+    g: jnp.ndarray       # (N_GUARDS,) guards at the result
+
+
+def _stage(p, der, i, w: _Work) -> _Work:
+    """Points 0-3: RK4 stage i (rk4.rk4's operations); after the last, the trial step's end."""
+    k = w.last.dx
+    acc = w.acc + STAGE_W[i] * k
+    x = w.c.x
+    point = jnp.where(i == 3, x + w.h * acc,
+                      x + STAGE_C[jnp.minimum(i + 1, 3)] * w.h * k)
+    e0 = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), w.last, w.e0)
+    return w._replace(acc=acc, e0=e0, at=w.at._replace(x=point))
+
+
+def _trial_end(p, der, i, w: _Work) -> _Work:
+    """Point 4, the trial step's end: the guards at both ends and the earliest crossing."""
+    d, x, h, e0, e1, x1 = w.c.d, w.c.x, w.h, w.e0, w.last, w.at.x
+    g0 = guards(p, d.mode, d.flags, e0.N, observe(p, der, e0.Q, e0.omega))
     g1 = guards(p, d.mode, d.flags, e1.N, observe(p, der, e1.Q, e1.omega))
     late = g0 <= 0
     fired = (g0 > 0) & (g1 <= 0) & ~jnp.any(late)
@@ -142,22 +169,133 @@ def _substep(p, der, s: _Sub, t_stop):
     h_safe = jnp.where(h > 0, h, 1.0)
     # the locator only where a guard fired (a real branch where the step is not vmapped)
     located = jax.lax.cond(
-        any_fired, lambda: _locate(p, der, d, s.x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe),
+        any_fired, lambda: _locate(p, der, d, x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe),
         lambda: h_safe)
     tau = jnp.select([jnp.any(late), any_fired], [0.0, located], h)
-    x_ev = jnp.where(any_fired, hermite(s.x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
-                     jnp.where(jnp.any(late), s.x, x1))
-    at_event = evaluate(d.mode, p, der, x_ev, d.flags)
-    ob = observe(p, der, at_event.Q, at_event.omega)
-    g_ev = guards(p, d.mode, d.flags, at_event.N, ob)
-    first = jnp.argmin(jnp.where(fired, g_ev, jnp.inf))
-    mask = late | (fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
-    d_new, x_new = transition(p, der, d, x_ev, at_event, ob, mask, jnp.zeros(2, dtype=bool),
-                              s.t + tau)
-    new = _Sub(s.t + tau, x_new, d_new, jnp.maximum(s.max_roll, jnp.abs(ob.alpha)),
-               jnp.maximum(s.max_heading, jnp.abs(ob.chi)),
-               s.time_in_state.at[d.mode].add(tau))
-    return new, (s.t + tau, mask, d.flags, ob.zdot, jnp.stack([d.mode, d_new.mode]))
+    x_ev = jnp.where(any_fired, hermite(x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
+                     jnp.where(jnp.any(late), x, x1))
+    # no event: the point is x1, whose evaluation is the last one
+    return w._replace(tau=tau, fired=fired, late=late,
+                      at=w.at._replace(x=x_ev, reuse=~(any_fired | jnp.any(late))))
+
+
+def _plan(p, der, i, w: _Work) -> _Work:
+    """Points 5 (the event) and 7 (the step's end): the transition up to the new state."""
+    def at_event(w):
+        here = w.last
+        ob = observe(p, der, here.Q, here.omega)
+        g_ev = guards(p, w.c.d.mode, w.c.d.flags, here.N, ob)
+        first = jnp.argmin(jnp.where(w.fired, g_ev, jnp.inf))
+        mask = w.late | (w.fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
+        return w.c.d, w.at.x, here, ob, mask, jnp.zeros(2, dtype=bool)
+
+    def at_end(w):
+        s, here = w.s, w.last
+        d = s.d
+        ob = observe(p, der, here.Q, here.omega)
+        clock, since_lo, ready = dwell(p, ~ROLLING[d.mode], d.flags, ob.F_raw, ob.zdot,
+                                       d.clock, d.since_lo, s.t - w.c.t)
+        d = d._replace(clock=clock, since_lo=since_lo)
+        return d, s.x, here, ob, jnp.zeros(N_GUARDS, dtype=bool), ready
+
+    d, x, here, ob, mask, ready = jax.lax.cond(i == 5, at_event, at_end, w)
+    plan = transition_plan(p, der, d, x, here, ob, mask, ready)
+    return w._replace(d=d, x_tr=x, here=here, ob=ob, mask=mask, ready=ready, plan=plan,
+                      at=_Point(plan.after_mode, plan.after_x, plan.after_flags, ~plan.moving))
+
+
+def _apply(p, der, i, w: _Work) -> _Work:
+    """Points 6 and 8, the state after a change (or none): the transition applied; after the
+    event, the step's end is next; after the step's end, the step-end rules and the result."""
+    c, d = w.c, w.d
+    t_now = c.t + w.tau
+    d_new, x_new = transition_apply(p, der, d, w.x_tr, w.here, w.ob, w.mask, t_now, w.plan,
+                                    w.last)
+
+    def after_event(w):
+        ob = w.ob
+        s = _Sub(t_now, x_new, d_new, jnp.maximum(c.max_roll, jnp.abs(ob.alpha)),
+                 jnp.maximum(c.max_heading, jnp.abs(ob.chi)),
+                 c.time_in_state.at[c.d.mode].add(w.tau))
+        return w._replace(s=s, at=_Point(d_new.mode, x_new, d_new.flags, jnp.asarray(False)))
+
+    def after_end(w):
+        s, d2, x3 = w.s, d_new, x_new
+        dt = jnp.asarray(p.dt, dtype=jnp.float64)
+        running = c.d.status == RUNNING
+        t2 = s.t
+        # stability (docs/model.md §6) and the remaining outcomes
+        in_B = (d2.mode == STATE_B) & (d2.status == RUNNING)
+        chi = w.ob.chi
+        stable = in_B & (jax.lax.cond(in_B, lambda: _stable_in_B(p, der, chi),
+                                      lambda: jnp.asarray(False))
+                         | (jnp.abs(chi) <= p.psi_stable))
+        nonfinite = ~jnp.all(jnp.isfinite(x3))
+        n_steps = c.n_steps + 1
+        reached = t2 >= p.t_end - 1e-9 * dt
+        capped = n_steps >= STEP_CAP * p.t_end / dt   # stopped before t_end: no physical label
+        status = jnp.select([d2.status != RUNNING, nonfinite, stable, reached, capped],
+                            [d2.status, NONFINITE, STABLE, UNDECIDED, UNRESOLVED], RUNNING)
+        t_out = jnp.where((d2.status == RUNNING) & (status != RUNNING),
+                          jnp.where(status == UNDECIDED, jnp.nan, t2), d2.t_out)
+        d2 = d2._replace(status=status.astype(jnp.int32), t_out=t_out)
+        new = Carry(t2, x3, d2, s.max_roll, s.max_heading, s.time_in_state, n_steps)
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
+        return w._replace(out=out,
+                          at=_Point(out.d.mode, out.x, out.d.flags, jnp.asarray(False)))
+
+    return jax.lax.cond(i == 6, after_event, after_end, w)
+
+
+def _cache(p, der, i, w: _Work) -> _Work:
+    """Point 9, the step's result: its guards (with its derivative: the lane's cache)."""
+    here = w.last
+    return w._replace(g=guards(p, w.out.d.mode, w.out.d.flags, here.N,
+                               observe(p, der, here.Q, here.omega)))
+
+
+# the part of the step that each of the ten evaluation points hands its evaluation to
+_PARTS = (_stage, _trial_end, _plan, _apply, _cache)
+_POINTS = jnp.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4])
+
+
+def _zeros(tree):
+    return jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), tree)
+
+
+def complete_step(p, der, c: Carry):
+    """One step of size dt (see the module docstring): (the new carry, its derivative f0 and
+    guards g0: the lane's cache, as `lane_cache` computes them)."""
+    dt = jnp.asarray(p.dt, dtype=jnp.float64)
+    t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
+    h = jnp.maximum(t_stop - c.t, 0.0)
+    # the loop's carry: every field of _Work, zero until its part of the step sets it
+    here = _zeros(jax.eval_shape(lambda: evaluate(c.d.mode, p, der, c.x, c.d.flags)))
+    ob = _zeros(jax.eval_shape(lambda: observe(p, der, here.Q, here.omega)))
+    mask = jnp.zeros(N_GUARDS, dtype=bool)
+    plan = _zeros(jax.eval_shape(lambda: transition_plan(p, der, c.d, c.x, here, ob, mask,
+                                                         mask[:2])))
+    sub = _Sub(c.t, c.x, c.d, c.max_roll, c.max_heading, c.time_in_state)
+    first = _Point(c.d.mode, c.x + STAGE_C[0] * h * jnp.zeros_like(c.x), c.d.flags,
+                   jnp.asarray(False))
+    w = _Work(c, h, first, here, jnp.zeros_like(c.x), here, jnp.zeros_like(h), mask, mask,
+              c.d, c.x, here, ob, mask, mask[:2], plan, sub, c,
+              jnp.zeros(N_GUARDS, dtype=c.x.dtype))
+
+    def point(i, w):
+        at = w.at
+        last = jax.lax.cond(at.reuse, lambda: w.last,
+                            lambda: evaluate(at.mode, p, der, at.x, at.flags))
+        return jax.lax.switch(_POINTS[i], [functools.partial(f, p, der) for f in _PARTS], i,
+                              w._replace(last=last))
+
+    w = jax.lax.fori_loop(0, _POINTS.shape[0], point, w)
+    return w.out, w.last.dx, w.g
+
+
+def step(p, der, c: Carry) -> Carry:
+    """The complete step's new carry (`complete_step` without the cache)."""
+    return complete_step(p, der, c)[0]
 
 
 def dwell(p, free, engaged, F_raw, zdot, clock, since_lo, elapsed):
@@ -171,54 +309,6 @@ def dwell(p, free, engaged, F_raw, zdot, clock, since_lo, elapsed):
     since_lo = since_lo + elapsed
     ready = resting & (clock >= p.t_dwell - 1e-9) & (since_lo >= p.t_dwell - 1e-9)
     return clock, since_lo, ready
-
-
-def step(p, der, c: Carry):
-    """One step of size dt: SUBSTEPS event-to-event sub-steps, then captures and outcomes."""
-    dt = jnp.asarray(p.dt, dtype=jnp.float64)
-    running = c.d.status == RUNNING
-    t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
-    s = _Sub(c.t, c.x, c.d, c.max_roll, c.max_heading, c.time_in_state)
-    s, sub_log = jax.lax.scan(lambda s, _: _substep(p, der, s, t_stop), s, None,
-                              length=SUBSTEPS)
-    d = s.d
-    # time left over if the sub-steps ended at events: the lane pauses there (the next step
-    # starts at its own t, so no time is lost; the step grid is not assumed anywhere)
-    t2 = s.t
-    e2 = evaluate(d.mode, p, der, s.x, d.flags)
-    ob2 = observe(p, der, e2.Q, e2.omega)
-    rolling = ROLLING[d.mode]
-    elapsed = t2 - c.t
-    clock, since_lo, ready = dwell(p, ~rolling, d.flags, ob2.F_raw, ob2.zdot, d.clock,
-                                   d.since_lo, elapsed)
-    d = d._replace(clock=clock, since_lo=since_lo)
-    no_event = jnp.zeros(N_GUARDS, dtype=bool)
-    d2, x3 = transition(p, der, d, s.x, e2, ob2, no_event, ready, t2)
-    # stability (docs/model.md §6) and the remaining outcomes
-    in_B = (d2.mode == STATE_B) & (d2.status == RUNNING)
-    chi = ob2.chi
-    stable = in_B & (jax.lax.cond(in_B, lambda: _stable_in_B(p, der, chi),
-                                  lambda: jnp.asarray(False))
-                     | (jnp.abs(chi) <= p.psi_stable))
-    nonfinite = ~jnp.all(jnp.isfinite(x3))
-    n_steps = c.n_steps + 1
-    reached = t2 >= p.t_end - 1e-9 * dt
-    capped = n_steps >= STEP_CAP * p.t_end / dt   # stopped before t_end: no physical label
-    status = jnp.select([d2.status != RUNNING, nonfinite, stable, reached, capped],
-                        [d2.status, NONFINITE, STABLE, UNDECIDED, UNRESOLVED], RUNNING)
-    t_out = jnp.where((d2.status == RUNNING) & (status != RUNNING),
-                      jnp.where(status == UNDECIDED, jnp.nan, t2), d2.t_out)
-    d2 = d2._replace(status=status.astype(jnp.int32), t_out=t_out)
-    new = Carry(t2, x3, d2, s.max_roll, s.max_heading, s.time_in_state, n_steps)
-    out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
-    captured = d2.captures > d.captures
-    # the record shows the state after the step's captures (its pose moved by the capture map;
-    # the ground forces are those just before it)
-    ob3 = observe(p, der, *pose(d2.mode, p, der, x3))
-    rec = Record(t2, d2.mode, x3, ob3.chi, ob3.alpha, ob3.z,
-                 ground_force(d.mode, d.flags, e2, ob2), d2.flags, *sub_log,
-                 jnp.where(captured, d2.mode, -1))
-    return out, rec
 
 
 def lane_cache(p, der, c: Carry):

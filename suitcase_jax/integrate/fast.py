@@ -31,34 +31,35 @@ from .stepper import STEP_CAP, Carry, dwell
 W = (1.0 / 6.0, 2.0 / 6.0, 2.0 / 6.0, 1.0 / 6.0)   # the RK4 weights of rk4.py, same values
 
 
-def _axpy(x, a, k):
-    return tuple(xi + a * ki for xi, ki in zip(x, k))
-
-
 def _rk4_cached(rhs, x, k1, h):
     """rk4.rk4's arithmetic (same operations, same order) on tuples, first stage given, and
     the evaluation at the step's end: (x1, rhs(x1)).
 
-    The three remaining stages are the iterations of one loop whose body evaluates the RHS
-    once: XLA:CPU materialises the loop carry, so each stage's derivative is computed once,
-    where straight-line code let it fuse every later stage's arithmetic into each component
-    of x1 again (and compiled three copies of the stage RHS).  The end evaluation stays
-    outside the loop: as a fourth iteration its many outputs (Q, omega, N, ...) would each be
-    materialised by a fusion of its own in every stage.
+    The three remaining stages and the end point are the four iterations of one loop whose
+    body evaluates the RHS once (the last iteration's point is x1 = x + h acc, and it adds
+    nothing to acc): XLA:CPU materialises the loop carry, so each stage's derivative is
+    computed once, where straight-line code let it fuse every later stage's arithmetic into
+    each component of x1 again, and the compiled step holds one copy of the state's RHS
+    (compile and load time follow the number of RHS call sites; docs/performance.md item 24).
     """
-    c = jnp.asarray([0.5, 0.5, 1.0])
-    w = jnp.asarray(W[1:])
+    c = jnp.asarray([0.5, 0.5, 1.0, 0.0])
+    w = jnp.asarray(W[1:] + (0.0,))
 
     def body(j, carry):
-        k, acc = carry
+        k, acc, _, _ = carry
+        end = j == 3
         a = c[j] * h
-        k = rhs(tuple(xi + a * ki for xi, ki in zip(x, k))).dx
-        return k, tuple(s + w[j] * b for s, b in zip(acc, k))
+        point = tuple(jnp.where(end, xi + h * si, xi + a * ki)
+                      for xi, ki, si in zip(x, k, acc))
+        here = rhs(point)
+        acc = tuple(jnp.where(end, s, s + w[j] * b) for s, b in zip(acc, here.dx))
+        return here.dx, acc, point, here
 
     acc = tuple(W[0] * a for a in k1)
-    _, acc = jax.lax.fori_loop(0, 3, body, (k1, acc))
-    x1 = _axpy(x, h, acc)
-    return x1, rhs(x1)
+    zero = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                  jax.eval_shape(lambda: rhs(x)))
+    _, _, x1, end = jax.lax.fori_loop(0, 4, body, (k1, acc, x, zero))
+    return x1, end
 
 
 def _any(bools):

@@ -32,8 +32,18 @@ class Lane(NamedTuple):
     g0: jnp.ndarray   # (N_GUARDS,) guards at the current point
 
 
-def _zeros_like_shapes(tree):
-    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), tree)
+def _raveller(shapes):
+    """(flat size, unravel) of `ravel_pytree` for a pytree of these shapes, found abstractly
+    (`eval_shape`: no XLA compilation, where zeros and a concrete ravel compiled ~20 tiny
+    programs in every process).  The unravel function holds only sizes, shapes and dtypes."""
+    out = {}
+
+    def ravel():
+        flat, out["unravel"] = ravel_pytree(
+            jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes))
+        return flat
+
+    return jax.eval_shape(ravel).shape[0], out["unravel"]
 
 
 @functools.lru_cache(maxsize=None)
@@ -47,8 +57,7 @@ def _lane_unravel():
         c = initial_carry(p, der, 1, 0.0, 0.0, 0.0)
         return Lane(c, *lane_cache(p, der, c))
 
-    flat, unravel = ravel_pytree(_zeros_like_shapes(jax.eval_shape(example)))
-    return flat.size, unravel
+    return _raveller(jax.eval_shape(example))
 
 
 @functools.lru_cache(maxsize=None)
@@ -58,8 +67,7 @@ def _const_unravel():
                                                          else jnp.float64), Params())
         return p, derive(p)
 
-    flat, unravel = ravel_pytree(_zeros_like_shapes(jax.eval_shape(example)))
-    return flat.size, unravel
+    return _raveller(jax.eval_shape(example))
 
 
 @functools.lru_cache(maxsize=None)
@@ -136,13 +144,13 @@ def _const_pieces():
     example = jax.eval_shape(lambda: _const_unravel()[1](jnp.zeros(const_width())))
     itemsize = jnp.dtype(jnp.float64).itemsize       # rows are float64 (`pack`)
     pieces, start, stop, group = [], 0, 0, []
-    for leaf in jax.tree_util.tree_leaves(_zeros_like_shapes(example)):
+    for leaf in jax.tree_util.tree_leaves(example):
         if group and (stop + leaf.size - start) * itemsize > SMALL_BYTES:
-            pieces.append(((start, stop), ravel_pytree(group)[1]))
+            pieces.append(((start, stop), _raveller(group)[1]))
             start, group = stop, []
         group.append(leaf)
         stop += leaf.size
-    pieces.append(((start, stop), ravel_pytree(group)[1]))
+    pieces.append(((start, stop), _raveller(group)[1]))
     return pieces, jax.tree_util.tree_structure(example)
 
 

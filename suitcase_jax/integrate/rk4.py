@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..model.states import evaluate
 
-STAGE_C = jnp.array([0.0, 0.5, 0.5, 1.0])   # stage offsets
-STAGE_W = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0   # weights
+# (device_put: no compilation at import)
+STAGE_C = jax.device_put(np.array([0.0, 0.5, 0.5, 1.0]))   # stage offsets
+STAGE_W = jax.device_put(np.array([1.0, 2.0, 2.0, 1.0]) / 6.0)   # weights
 
 
 def rk4(p, der, mode, flags, x, h):

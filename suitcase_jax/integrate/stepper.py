@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..model.states import StateEval, b_forces, evaluate, pose
 from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED, UNRESOLVED
@@ -256,7 +257,7 @@ def _cache(p, der, i, w: _Work) -> _Work:
 
 # the part of the step that each of the ten evaluation points hands its evaluation to
 _PARTS = (_stage, _trial_end, _plan, _apply, _cache)
-_POINTS = jnp.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4])
+_POINTS = jax.device_put(np.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4]))
 
 
 def _zeros(tree):

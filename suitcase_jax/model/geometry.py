@@ -7,13 +7,16 @@ few loops over the lanes.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import vec as V
 
-EX = jnp.array([1.0, 0.0, 0.0])
-EY = jnp.array([0.0, 1.0, 0.0])
-EZ = jnp.array([0.0, 0.0, 1.0])
+# module constants by device_put, not jnp.array: no XLA compilation at import
+EX = jax.device_put(np.array([1.0, 0.0, 0.0]))
+EY = jax.device_put(np.array([0.0, 1.0, 0.0]))
+EZ = jax.device_put(np.array([0.0, 0.0, 1.0]))
 
 
 def vdot(a, b):

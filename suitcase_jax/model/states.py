@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import vec as V
 from .contact import free_wheel_moment_t
@@ -242,7 +243,7 @@ def rhs_N_t(p, der, x, flags):
 
 RHS = (rhs_B, rhs_L, rhs_R, rhs_N)   # state order = outcomes.STATES
 # lax.switch branches: B, one wheel (L and R share it, the side is data), N
-BRANCH = jnp.array([0, 1, 1, 2])
+BRANCH = jax.device_put(np.array([0, 1, 1, 2]))   # (device_put: no compilation at import)
 
 
 @jax.jit  # trace cache (see _b_forces_t)

@@ -38,11 +38,11 @@ def map_lanes(n: int, warm_rounds: int):
     v, beta0 = grid(n)
     consts, rows = batch.prepare_rows(sj.Params(**FIG9, t_end=10.0).replace(v=v), "L", beta0,
                                       0.0, chi0=0.0, batch_size=n * n)
-    dev = jax.devices()[0]
-    prog = batch.device_programs(n * n, lane_width(), const_width(), batch.BLOCK,
-                                 batch.SLOW_BLOCK, batch.INNER, (dev,))[0]
-    out, _ = prog(jax.device_put(consts, dev), jax.device_put(rows, dev),
-                  jnp.int32(warm_rounds))
+    prog, (rows_at, _, rounds_at) = batch.mesh_program(
+        n * n, lane_width(), const_width(), batch.BLOCK, batch.SLOW_BLOCK, batch.INNER,
+        (jax.devices()[0],))
+    out, _ = prog(jax.device_put(consts, rows_at), jax.device_put(rows, rows_at),
+                  jax.device_put(np.int32(warm_rounds), rounds_at))
     return consts, np.asarray(out)
 
 

@@ -1,39 +1,38 @@
-"""Compiled programs kept on disk beside XLA's persistent compilation cache (warm starts), and
-one compilation shared by every device.
+"""Compiled programs kept on disk beside XLA's persistent compilation cache (warm starts).
 
 XLA's persistent cache keeps compiled executables, but JAX must trace and lower a program to
-find its cache key (several seconds of Python for the engine's chunk program), and its key holds
-the device: with one CPU device per core, each device compiled the chunk program again (~20 s
-each, cold).  This module compiles a program once, on the first device, and keeps the
-executable itself, serialised, under ``$cache_dir/suitcase_jax_programs``; every other device,
-and every later process, loads that (`load`, ~1–2 s, no tracing; the devices side by side).
+find its cache key (several seconds of Python for the engine's chunk program).  This module
+keeps the executable itself, serialised, under ``$cache_dir/suitcase_jax_programs``; a later
+process loads it (`load`, ~1 s for the chunk program, no tracing).  The engine's chunk program
+is one program for all the devices of a batch (`batch.mesh_program`), so it is compiled once
+and loaded once, whatever the number of devices.
 
 - Only when JAX's persistent cache is on (`jax_compilation_cache_dir`, which the CLI sets);
-  otherwise the devices still share one compilation, in memory.
-- The key holds the program's name and argument shapes, the JAX/jaxlib versions, XLA_FLAGS,
-  the x64 setting, the CPU (model and flags: the machine code is the host's) and a digest of
-  every source file of the package, so an edited engine never runs a stale program.
+  otherwise a process keeps its compilations in memory.
+- The key holds the program's name, its arguments' shapes and devices, the JAX/jaxlib
+  versions, XLA_FLAGS, the x64 setting, the CPU (model and flags: the machine code is the
+  host's) and a digest of every source file of the package, so an edited engine never runs a
+  stale program.
 - A damaged or unreadable entry is ignored and rewritten (written atomically, never half).
 - XLA:CPU cannot serialise an executable that JAX itself loaded from its persistent cache (the
   copy fails at run time: "Function ... not found"), so a compilation that JAX's cache served
-  is never copied or stored: each device then compiles (or loads from JAX's cache) its own.
+  is never stored.  Each program is named after its key, and compiled again under a fresh name
+  where JAX's cache served it anyway (`program`).
 - Loaded or compiled, a program computes the same numbers (tests/test_program_cache.py).
 """
 from __future__ import annotations
 
 import functools
 import hashlib
-import io
 import os
 import pickle
 import platform
+import re
 import threading
 import zlib
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
-import numpy as np
 
 SUBDIR = "suitcase_jax_programs"
 
@@ -73,7 +72,10 @@ def cache_dir() -> str | None:
 def _key(name: str, specs) -> str:
     import jaxlib
 
-    parts = [name, repr([(tuple(s.shape), str(s.dtype)) for s in specs]), jax.__version__,
+    shapes = [(tuple(s.shape), str(s.dtype), repr(s.sharding),
+               sorted(d.id for d in s.sharding.device_set) if s.sharding else None)
+              for s in jax.tree_util.tree_leaves(specs)]
+    parts = [name, repr(shapes), jax.__version__,
              jaxlib.__version__, os.environ.get("XLA_FLAGS", ""),
              str(jax.config.jax_enable_x64), machine(), source_digest()]
     return f"{name}-{hashlib.sha256(chr(0).join(parts).encode()).hexdigest()[:32]}"
@@ -102,53 +104,55 @@ def _listening() -> None:
     monitoring.register_event_listener(listen)
 
 
-def compile_for(fn, specs, device):
-    """Jitted `fn` compiled for `specs` on `device`: (compiled, whether JAX's persistent cache
-    served it instead of compiling)."""
+def compile_for(fn, specs):
+    """Jitted `fn` compiled for `specs` (ShapeDtypeStructs with their shardings: the devices it
+    runs on): (compiled, whether JAX's persistent cache served it instead of compiling)."""
     _listening()
-    sharding = jax.sharding.SingleDeviceSharding(device)
-    on_device = [jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding) for s in specs]
     _HITS.on, _HITS.count = True, 0
     try:
-        compiled = fn.lower(*on_device).compile()
+        compiled = fn.lower(*specs).compile()
     finally:
         _HITS.on = False
     return compiled, _HITS.count > 0
 
 
-def dumps(compiled, device) -> bytes:
-    """A freshly compiled program (never one JAX loaded from its cache), serialised."""
+def _devices(specs) -> list:
+    """The devices a program for `specs` runs on, in its order (a mesh's, or the one device)."""
+    sharding = jax.tree_util.tree_leaves(specs)[0].sharding
+    if isinstance(sharding, jax.sharding.NamedSharding):
+        return list(sharding.mesh.devices.flat)
+    return sorted(sharding.device_set, key=lambda d: d.id)
+
+
+def dumps(compiled, devices) -> bytes:
+    """A freshly compiled program (never one JAX loaded from its cache) for `devices`,
+    serialised."""
     from jax.experimental import serialize_executable as se
 
-    payload, in_tree, out_tree = se.serialize(compiled)
-    return zlib.compress(pickle.dumps((device.id, payload, in_tree, out_tree)), 1)
+    return zlib.compress(pickle.dumps(([d.id for d in devices], *se.serialize(compiled))), 1)
 
 
-def load(blob: bytes, device):
-    """The program of `dumps` loaded onto `device` (any device of the same kind): no compilation.
+@functools.lru_cache(maxsize=None)
+def _lapack_ready() -> None:
+    """Set up jaxlib's LAPACK kernels, as lowering a program with a LAPACK call does (e.g.
+    `jnp.linalg.inv` in the initial-state program): a loaded program skips the lowering, and
+    its LAPACK calls then crashed the process (segmentation fault)."""
+    try:
+        from jaxlib import lapack
+        lapack._lapack.initialize()
+    except (ImportError, AttributeError):   # pragma: no cover - another jaxlib layout
+        pass
 
-    jax.experimental.serialize_executable's round trip, with the source device's id mapped to
-    `device` (its public loader only maps devices to themselves)."""
+
+def load(blob: bytes):
+    """The program of `dumps` loaded onto the devices it was compiled for: no compilation."""
     from jax.experimental import serialize_executable as se
 
-    from jax._src.lib import xla_client as xc
-
-    src_id, payload, in_tree, out_tree = pickle.loads(zlib.decompress(blob))
-    options = xc.CompileOptions()
-    options.device_assignment = xc.DeviceAssignment.create(np.array([[device.id]]))
-
-    class Loader(se._JaxPjrtUnpickler):
-        def persistent_load(self, pid):
-            if pid[0] == "exec":
-                return self.backend.deserialize_executable(pid[1], self.execution_devices,
-                                                           options)
-            return super().persistent_load(pid)
-
-    loader = Loader(io.BytesIO(payload), device.client, [device])
-    loader.devices_by_id = {src_id: device, device.id: device}
-    unloaded, args_info_flat, no_kwargs = loader.load()
-    return jax.stages.Compiled(unloaded.load(), [], in_tree.unflatten(args_info_flat), out_tree,
-                               no_kwargs=no_kwargs)
+    ids, payload, in_tree, out_tree = pickle.loads(zlib.decompress(blob))
+    _lapack_ready()
+    by_id = {d.id: d for d in jax.devices()}
+    return se.deserialize_and_load(payload, in_tree, out_tree,
+                                   execution_devices=[by_id[i] for i in ids])
 
 
 def _read(path: Path | None) -> bytes | None:
@@ -173,13 +177,25 @@ def _write(path: Path, blob: bytes) -> None:
 _MEMO: dict[str, bytes] = {}    # this process's serialised programs, by key
 
 
-def programs_on(name: str, fn, specs, devices) -> list:
-    """Jitted `fn` at `specs` on each of `devices` (a list of compiled programs, in order).
+def _named(fn, name: str):
+    """`fn` jitted as a program called `name` (an identifier made of it)."""
+    def program(*args):
+        return fn(*args)
 
-    Compiled or loaded before (in this process, or stored: see the module docstring): every
-    device loads it, side by side (C++ work that releases the GIL).  Otherwise the first device
-    compiles, the others load a copy of its executable, and it is kept for later calls and
-    stored for later processes.
+    program.__name__ = program.__qualname__ = re.sub(r"\W", "_", name)
+    return jax.jit(program)
+
+
+def program(name: str, fn, specs):
+    """`fn` compiled for `specs` (ShapeDtypeStructs with shardings: the devices it runs on).
+
+    Compiled or loaded before (in this process, or stored: see the module docstring), it is
+    loaded; otherwise compiled, kept for later calls and stored for later processes.
+
+    The program is named after its key, so that JAX's persistent cache cannot serve an
+    edited package an executable of the same HLO compiled before (such an executable cannot be
+    copied, and the store would never be filled again).  Where JAX's cache serves it anyway
+    (the store lost its entry), it is compiled once more under a fresh name.
     """
     key, path = _key(name, specs), cache_path(name, specs)
     blob = _MEMO.get(key)
@@ -189,16 +205,23 @@ def programs_on(name: str, fn, specs, devices) -> list:
         _write(path, blob)
     if blob is not None:
         try:
-            if len(devices) == 1:
-                return [load(blob, devices[0])]
-            with ThreadPoolExecutor(len(devices)) as pool:
-                return list(pool.map(lambda device: load(blob, device), devices))
+            return load(blob)
         except Exception:   # damaged entry (or another version's format): compile again
             _MEMO.pop(key, None)
-    first, from_jax_cache = compile_for(fn, specs, devices[0])
-    if from_jax_cache:      # not serialisable (see the module docstring): no copies
-        return [first] + [compile_for(fn, specs, device)[0] for device in devices[1:]]
-    _MEMO[key] = blob = dumps(first, devices[0])
+    compiled, from_jax_cache = compile_for(_named(fn, key), specs)
+    if from_jax_cache:
+        compiled, from_jax_cache = compile_for(_named(fn, f"{key}-{os.urandom(4).hex()}"),
+                                               specs)
+    if from_jax_cache:      # pragma: no cover - not serialisable: not stored
+        return compiled
+    _MEMO[key] = blob = dumps(compiled, _devices(specs))
     if path is not None:
         _write(path, blob)
-    return [first] + [load(blob, device) for device in devices[1:]]
+    return compiled
+
+
+def on_default_device(specs):
+    """`specs` placed on the default device (for `program`)."""
+    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.tree_util.tree_map(
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), specs)

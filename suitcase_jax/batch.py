@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import schema
-from ._program_cache import programs_on
+from ._program_cache import on_default_device, program
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -57,8 +57,9 @@ def lane_params(params: Params, n: int) -> Params:
 
 
 @functools.lru_cache(maxsize=None)
-def init_program(mode: int, angle_given: str = "psi0"):
-    """(params, beta0, omega0, angle0) of a batch -> (constant rows, lane rows, free-wheel z).
+def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH):
+    """(params, beta0, omega0, angle0) of a batch of `n_lanes` -> (constant rows, lane rows,
+    free-wheel z), compiled on the default device (or loaded: see `_program_cache`).
 
     angle0 is psi0 (the L/R coordinate) or chi0 (the heading), as `angle_given` says.
     """
@@ -68,7 +69,13 @@ def init_program(mode: int, angle_given: str = "psi0"):
         z, _ = free_wheel_state(p, der, mode, b, o, s, angle_given)
         return pack((p, der)), pack(Lane(c, *lane_cache(p, der, c))), z
 
-    return jax.jit(jax.vmap(one))
+    lane = jax.ShapeDtypeStruct((int(n_lanes),), jnp.float64)
+    params = jax.tree_util.tree_unflatten(          # the leaves of `lane_params`
+        jax.tree_util.tree_structure(Params()),
+        [jax.ShapeDtypeStruct((int(n_lanes),), bool) if name == "flight" else lane
+         for name in FIELD_NAMES])
+    return program(f"init-m{int(mode)}-{angle_given}-n{int(n_lanes)}", jax.vmap(one),
+                   on_default_device((params, lane, lane, lane)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -93,41 +100,54 @@ def record_program(n_steps: int):
     `_program_cache`): (constant row, lane row) -> (lane row, the rows after each of
     `n_steps` steps).  Not vmapped (`schedule.lane_step`): a step computes only its own
     class's fast step, and the complete step only where that one needs it."""
-    fn = jax.jit(functools.partial(record_lane, n_steps=int(n_steps)))
+    fn = functools.partial(record_lane, n_steps=int(n_steps))
     specs = (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
              jax.ShapeDtypeStruct((lane_width(),), jnp.float64))
-    return programs_on(f"lane-n{int(n_steps)}", fn, specs, [jax.devices()[0]])[0]
+    return program(f"lane-n{int(n_steps)}", fn, on_default_device(specs))
 
 
-def device_programs(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
-                    inner: int, devices: tuple):
-    """The non-recording chunk program on each of `devices`, compiled once.
+def mesh_program(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
+                 inner: int, devices: tuple):
+    """The chunk program of a batch spread over `devices`, compiled (or loaded) once.
 
-    (constant rows, lane rows, rounds) -> (lane rows, counts) of a batch of `n_lanes` lanes on
-    that device.  The first device's executable is compiled, the others load a copy of it, so N
-    devices cost one compilation and run the same machine code; with JAX's persistent cache on
-    (the CLI) it is stored, and a later process loads it on all devices at once
-    (`_program_cache`).
+    (constant rows, lane rows, rounds) -> (lane rows, counts (devices, 4)): the rows are
+    (len(devices) * n_lanes, .), device k holding lanes [k n_lanes, (k + 1) n_lanes), and each
+    device runs `schedule.run_steps` on its own lanes, to its own end (no communication: a
+    `shard_map`).  One program for every device: one compilation and one load (a program per
+    device took a load per device, ~1 s each, docs/performance.md item 25).
     """
-    key = (n_lanes, width, const_width, block, slow_block, inner)
-    todo = tuple(d for d in devices if (key, d) not in _ON_DEVICE)
-    if todo:
-        fn, specs, name = _chunk_spec(key)
-        _ON_DEVICE.update(((key, d), prog) for d, prog in
-                          zip(todo, programs_on(name, fn, specs, todo)))
-    return [_ON_DEVICE[(key, d)] for d in devices]
+    key = (n_lanes, width, const_width, block, slow_block, inner, tuple(devices))
+    if key not in _PROGRAMS:
+        fn, specs, name = _chunk_spec(key[:-1])
+        mesh = jax.sharding.Mesh(np.array(devices), ("lanes",))
+        split = jax.sharding.PartitionSpec("lanes")
+        whole = jax.sharding.PartitionSpec()
+
+        def per_device(consts, rows, rounds):
+            rows, counts = fn(consts, rows, rounds)
+            return rows, counts[None]
+
+        on_mesh = jax.shard_map(per_device, mesh=mesh, in_specs=(split, split, whole),
+                                out_specs=(split, split), check_vma=False)
+        D = len(devices)
+        at = (jax.sharding.NamedSharding(mesh, split), jax.sharding.NamedSharding(mesh, split),
+              jax.sharding.NamedSharding(mesh, whole))
+        specs = tuple(jax.ShapeDtypeStruct((D * s.shape[0],) + s.shape[1:] if s.shape else (),
+                                           s.dtype, sharding=sh) for s, sh in zip(specs, at))
+        _PROGRAMS[key] = (program(f"{name}-d{D}", on_mesh, specs), at)
+    return _PROGRAMS[key]
 
 
-_ON_DEVICE: dict = {}     # (program key, device) -> the chunk program loaded there
+_PROGRAMS: dict = {}     # program key -> (the chunk program on its devices, input shardings)
 
 
 def _chunk_spec(key):
-    """(jitted chunk program, argument specs, stored-program name) for a program key."""
+    """(chunk function, argument specs, stored-program name) for a program key."""
     n_lanes, width, const_width, block, slow_block, inner = key
     specs = (jax.ShapeDtypeStruct((n_lanes, const_width), jnp.float64),
              jax.ShapeDtypeStruct((n_lanes, width), jnp.float64),
              jax.ShapeDtypeStruct((), jnp.int32))
-    return (_chunk_program(block, slow_block, inner), specs,
+    return (functools.partial(run_steps, block=block, slow_block=slow_block, inner=inner), specs,
             f"chunk-b{block}-s{slow_block}-i{inner}")
 
 
@@ -224,7 +244,7 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
     # numpy leaves: picking a group's lanes must not compile a gather per group shape
     lanes = jax.tree_util.tree_map(np.asarray, lane_params(params, n))
     B = batch_lanes(batch_size)
-    fn = init_program(code, given)
+    fn = init_program(code, given, B)
     consts, rows = [], []
     for lo in range(0, n, B):
         sel = np.minimum(np.arange(lo, lo + B), n - 1)   # the last group repeats its last lane
@@ -268,13 +288,14 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
     """Integrate a stream of tiles; yields (key, final rows) as each tile completes.
 
     `tiles` is an iterable of (key, constant rows, lane rows) (`prepare_rows`), read lazily, a
-    tile at a time, as lanes become free.  Each device (`resolve_devices`) keeps a batch of
-    `batch_size` lanes, driven by a thread of its own; after each chunk a batch's finished
-    lanes are read out and refilled with the next waiting trajectories, of this tile or the
-    next, so the batches stay full from the first tile to the last (a tile's slow stragglers
-    run beside the next tile's lanes, not alone).  Every device runs the same compiled
-    program, and a lane's numbers depend on nothing but its own row: the results do not depend
-    on the number of devices, the batch's other lanes or the tiling.  Tiles complete roughly
+    tile at a time, as lanes become free.  Each device (`resolve_devices`) holds `batch_size`
+    lanes of one batch, which one program runs on all of them at once (`mesh_program`), driven
+    by a thread of its own; after each chunk the finished lanes are read out and refilled with
+    the next waiting trajectories (dealt to the devices in turn), of this tile or the next, so
+    the batch stays full from the first tile to the last (a tile's slow stragglers run beside
+    the next tile's lanes, not alone).  Every device runs the same computation, and a lane's
+    numbers depend on nothing but its own row: the results do not depend on the number of
+    devices, the batch's other lanes or the tiling.  Tiles complete roughly
     in order, not exactly.  Stopping the generator (or Ctrl-C) stops the devices after the
     chunk in flight.
     """
@@ -282,35 +303,32 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
         raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
     devs = resolve_devices(devices)
     B = batch_lanes(batch_size)
-    programs = device_programs(B, lane_width(), const_width(), min(int(block), B),
-                               min(int(slow_block), B), INNER, devs)
+    prog, shardings = mesh_program(B, lane_width(), const_width(), min(int(block), B),
+                                   min(int(slow_block), B), INNER, devs)
     rounds = -(-int(chunk_steps) // INNER)        # a round is up to INNER steps of a lane
-    queue = _Queue(iter(tiles), progress, len(devs))
-    pools = [_Pool(prog, dev, B, queue, rounds) for prog, dev in zip(programs, devs)]
-    threads = [threading.Thread(target=pool.run, daemon=True) for pool in pools]
+    queue = _Queue(iter(tiles), progress)
+    pool = _Pool(prog, shardings, B, len(devs), queue, rounds)
+    thread = threading.Thread(target=pool.run, daemon=True)
     try:
-        for t in threads:
-            t.start()
+        thread.start()
         while True:
             with queue.cond:
-                while not queue.completed and any(t.is_alive() for t in threads):
+                while not queue.completed and thread.is_alive():
                     queue.cond.wait(0.2)
                 ready, queue.completed = queue.completed, []
             for tile in ready:
                 yield tile.key, tile.out
-            if not ready and not any(t.is_alive() for t in threads):
+            if not ready and not thread.is_alive():
                 break
-        for pool in pools:
-            if pool.error is not None:
-                raise pool.error
+        if pool.error is not None:
+            raise pool.error
         if queue.open or not queue.exhausted:      # pragma: no cover - a bug, never silent
             raise RuntimeError("run_stream: tiles left unfinished")
     finally:
         queue.stop = True                  # generator closed, Ctrl-C or error: stop the devices
     if stats is not None:
-        counts = sum(pool.counts for pool in pools)
         stats.update(zip(("fast_slots", "fast_used", "slow_slots", "slow_used"),
-                         (int(c) for c in counts)))
+                         (int(c) for c in pool.counts)))
 
 
 def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_steps=256,
@@ -345,28 +363,21 @@ class _Tile:
 
 
 class _Queue:
-    """The tiles being run: trajectories handed out to the devices' pools in order, finished
-    rows collected, completed tiles handed to the consumer.  Shared by the pool threads."""
+    """The tiles being run: trajectories handed out to the batch in order, finished rows
+    collected, completed tiles handed to the consumer.  Shared with the batch's thread."""
 
-    def __init__(self, tiles, progress, n_pools=1):
-        self.tiles, self.progress, self.unfilled = tiles, progress, n_pools
+    def __init__(self, tiles, progress):
+        self.tiles, self.progress = tiles, progress
         self.open: list[_Tile] = []          # tiles with trajectories not yet finished
         self.completed: list[_Tile] = []
         self.exhausted = self.stop = False
         self.lock = threading.Lock()
         self.cond = threading.Condition(self.lock)
 
-    def take(self, k: int, first: bool = False) -> list[tuple[_Tile, np.ndarray]]:
-        """Up to k waiting trajectories, as (tile, indices) pieces.  A pool's `first` fill
-        takes at most its share of those waiting in the open tile, so that the devices start
-        with equal parts of a small run."""
+    def take(self, k: int) -> list[tuple[_Tile, np.ndarray]]:
+        """Up to k waiting trajectories, as (tile, indices) pieces."""
         out = []
         with self.lock:
-            if first:
-                self._open_one()
-                waiting = sum(t.rows.shape[0] - t.next for t in self.open)
-                k = min(k, max(-(-waiting // max(self.unfilled, 1)), 1))
-                self.unfilled -= 1
             while k > 0 and not self.stop:
                 tile = next((t for t in self.open if t.next < t.rows.shape[0]), None)
                 if tile is None:
@@ -395,7 +406,7 @@ class _Queue:
                 self.open.append(tile)
 
     def finish(self, tile: _Tile, idx: np.ndarray, rows: np.ndarray) -> None:
-        tile.out[idx] = rows                 # each trajectory is finished by one pool only
+        tile.out[idx] = rows                 # each trajectory is finished once
         with self.lock:
             tile.remaining -= idx.size
             if tile.remaining == 0:
@@ -407,11 +418,14 @@ class _Queue:
 
 
 class _Pool:
-    """One device's batch of lanes, refilled from the queue between chunks."""
+    """The batch: `per_device` lanes on each of `n_devices` devices, refilled from the queue
+    between chunks."""
 
-    def __init__(self, program, device, B, queue, rounds):
-        self.program, self.device, self.B, self.queue = program, device, B, queue
-        self.rounds = jax.device_put(np.int32(rounds), device)
+    def __init__(self, program, shardings, per_device, n_devices, queue, rounds):
+        self.program, self.queue, self.per_device = program, queue, per_device
+        self.rows_at, _, rounds_at = shardings
+        self.B = per_device * n_devices
+        self.rounds = jax.device_put(np.int32(rounds), rounds_at)
         self.counts = np.zeros(4, dtype=np.int64)
         self.error = None
 
@@ -427,15 +441,18 @@ class _Pool:
 
     def _run(self) -> None:
         status = lane_columns()["status"]
-        put = lambda a: jax.device_put(a, self.device)  # noqa: E731
+        put = lambda a: jax.device_put(a, self.rows_at)  # noqa: E731
         tile = np.full(self.B, None, dtype=object)      # each lane's tile and index in it
         index = np.zeros(self.B, dtype=np.int64)
         lane_rows = lane_consts = None
 
-        def fill(free, first=False):
+        def fill(free):
             nonlocal lane_rows, lane_consts
+            # the devices in turn (lane j of each device, then lane j + 1): a small run, or
+            # the last trajectories, are shared out evenly
+            free = free[np.lexsort((free // self.per_device, free % self.per_device))]
             taken = 0
-            for t, idx in self.queue.take(free.size, first):
+            for t, idx in self.queue.take(free.size):
                 lanes = free[taken:taken + idx.size]
                 taken += idx.size
                 if lane_rows is None:                   # shapes from the first tile
@@ -448,12 +465,12 @@ class _Pool:
             tile[free[taken:]] = None
             return taken
 
-        if not fill(np.arange(self.B), first=True):
+        if not fill(np.arange(self.B)):
             return
         dev_rows, dev_consts = put(lane_rows), put(lane_consts)
         while not self.queue.stop:
             dev_rows, c = self.program(dev_consts, dev_rows, self.rounds)
-            self.counts += np.asarray(c)
+            self.counts += np.asarray(c).sum(axis=0)
             lane_rows = np.array(dev_rows)
             busy = tile != None  # noqa: E711
             done = busy & (lane_rows[:, status] != RUNNING)

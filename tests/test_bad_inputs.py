@@ -72,7 +72,7 @@ def work(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(batch, "init_program", _tripwire)
     monkeypatch.setattr(batch, "chunk_program", _tripwire)
-    monkeypatch.setattr(batch, "device_programs", _tripwire)
+    monkeypatch.setattr(batch, "mesh_program", _tripwire)
     Path("good.toml").write_text(textwrap.dedent(GOOD))
     write_results(tmp_path / "results.h5")
     Path("existing.h5").write_bytes(b"an earlier result")

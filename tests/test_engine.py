@@ -88,22 +88,44 @@ def test_fast_step_hands_every_event_to_the_complete_step(both_routes):
     assert np.all(slow[events])
 
 
+def test_lane_layout_equals_a_traced_start_and_its_cache():
+    """lanes.lane_shapes declares the lane's fields without tracing a RHS: they must be those
+    of a real start (initial_carry) and its cache (lane_cache), leaf by leaf."""
+    from suitcase_jax.integrate.initial import initial_carry
+    from suitcase_jax.integrate.lanes import lane_shapes
+    from suitcase_jax.model.derived import derive
+
+    def start(mode):
+        p = sj.Params()
+        der = derive(p)
+        c = initial_carry(p, der, mode, -0.2, 0.1, 0.3)
+        return Lane(c, *lane_cache(p, der, c))
+
+    for mode in (0, 1, 2):
+        traced = jax.eval_shape(lambda: start(mode))
+        assert (jax.tree_util.tree_structure(traced)
+                == jax.tree_util.tree_structure(lane_shapes()))
+        for a, b in zip(jax.tree_util.tree_leaves(traced),
+                        jax.tree_util.tree_leaves(lane_shapes())):
+            assert (a.shape, a.dtype) == (b.shape, b.dtype)
+
+
 def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
     shapes = []
-    real = batch.device_programs
+    real = batch.mesh_program
 
     def spy(*a, **k):
-        def wrap(fn):
-            def wrapped(c, r, n):
-                shapes.append(r.shape)
-                return fn(c, r, n)
-            return wrapped
-        return [wrap(fn) for fn in real(*a, **k)]
+        fn, shardings = real(*a, **k)
 
-    monkeypatch.setattr(batch, "device_programs", spy)
+        def wrapped(c, r, n):
+            shapes.append(r.shape)
+            return fn(c, r, n)
+        return wrapped, shardings
+
+    monkeypatch.setattr(batch, "mesh_program", spy)
     for n in (3, 16, 21, 40):
         consts, rows = _rows(n=n, t_end=0.5)
-        batch.run_rows(consts, rows, batch_size=16, chunk_steps=64)
+        batch.run_rows(consts, rows, batch_size=16, chunk_steps=64, devices=1)
     # a batch never shrinks (the old engine went down to 4 lanes, below MIN_BATCH = 8)
     assert set(shapes) == {(16, rows.shape[1])}
     assert batch.batch_lanes(5) == 8 and batch.batch_lanes(1000) == 1000
@@ -194,9 +216,11 @@ def test_results_do_not_depend_on_the_number_of_devices():
     assert stats["fast_used"] > 0
 
 
-def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch, tmp_path):
-    """A warm start loads the stored chunk program on every device at once (threads): each
-    device's program runs there and gives the numbers of the one-device run."""
+def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkeypatch,
+                                                                          tmp_path):
+    """The chunk program spans the devices (one compilation, one load): compiled, stored, and
+    loaded by a fresh process without compiling, each device's lanes give the numbers of the
+    one-device run, and stay on their device."""
     if len(jax.local_devices()) < 2:
         pytest.skip("one JAX device in this process")
     from suitcase_jax import _program_cache
@@ -205,20 +229,22 @@ def test_programs_loaded_side_by_side_run_on_their_devices(monkeypatch, tmp_path
     consts, rows = _rows(n=8, t_end=0.5, batch_size=8)
     ref = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
     monkeypatch.setattr(_program_cache, "cache_dir", lambda: str(tmp_path))
-    monkeypatch.setattr(batch, "_ON_DEVICE", {})               # a fresh process: nothing loaded
     devs = tuple(jax.local_devices()[:2])
-    batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER,
-                          devs[:1])                            # compiled and stored
-    monkeypatch.setattr(batch, "_ON_DEVICE", {})
+    key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
+    monkeypatch.setattr(batch, "_PROGRAMS", {})                # a fresh process: nothing loaded
+    batch.mesh_program(*key)                                   # compiled and stored
+    monkeypatch.setattr(batch, "_PROGRAMS", {})
     monkeypatch.setattr(_program_cache, "_MEMO", {})
     monkeypatch.setattr(_program_cache, "compile_for", None)   # a warm start compiles nothing
-    progs = batch.device_programs(8, lane_width(), const_width(), 8, batch.SLOW_BLOCK,
-                                  batch.INNER, devs)
-    for prog, dev in zip(progs, devs):
-        out, _ = prog(jax.device_put(consts, dev), jax.device_put(rows, dev),
-                      jnp.asarray(10**4, jnp.int32))
-        assert next(iter(out.devices())) == dev
-        np.testing.assert_array_equal(np.asarray(out), ref)
+    prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)
+    both = np.concatenate([rows, rows[::-1]])                  # device 1 gets them reversed
+    out, counts = prog(jax.device_put(np.concatenate([consts, consts[::-1]]), rows_at),
+                       jax.device_put(both, rows_at), jax.device_put(np.int32(10**4), rounds_at))
+    assert {s.device for s in out.addressable_shards} == set(devs)
+    assert np.asarray(counts).shape == (2, 4)
+    out = np.asarray(out)
+    np.testing.assert_array_equal(out[:8], ref)
+    np.testing.assert_array_equal(out[8:], ref[::-1])
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "x", True, 10**6])

@@ -30,9 +30,12 @@ def _computations(text):
 
 
 def _chunk_text(n_lanes=128):
-    key = (n_lanes, lane_width(), const_width(), batch.BLOCK, batch.SLOW_BLOCK, batch.INNER)
-    fn, specs, _ = batch._chunk_spec(key)
-    return fn.lower(*specs).compile().as_text()
+    """The compiled chunk program the engine runs (one device)."""
+    import jax
+
+    prog, _ = batch.mesh_program(n_lanes, lane_width(), const_width(), batch.BLOCK,
+                                 batch.SLOW_BLOCK, batch.INNER, (jax.devices()[0],))
+    return prog.as_text()
 
 
 def test_the_threshold_is_among_the_engine_flags():

@@ -47,17 +47,22 @@ def _raveller(shapes):
 
 
 @functools.lru_cache(maxsize=None)
+def lane_shapes() -> Lane:
+    """A lane's fields as shapes and dtypes: those of a fresh carry (`initial.state_carry`,
+    which every start returns) and of the cache `lane_cache` returns, f0 (6,) and g0
+    (N_GUARDS,) float64 (tests/test_engine.py checks them against a traced start).  No RHS is
+    traced: the traced start took ~1.6 s of every process."""
+    from .events import N_GUARDS
+    from .initial import state_carry
+
+    c = jax.eval_shape(lambda: state_carry(jnp.zeros(6), 1))
+    return Lane(c, jax.ShapeDtypeStruct((6,), jnp.float64),
+                jax.ShapeDtypeStruct((N_GUARDS,), jnp.float64))
+
+
+@functools.lru_cache(maxsize=None)
 def _lane_unravel():
-    from .initial import initial_carry
-    from .stepper import lane_cache
-
-    def example():
-        p = Params()
-        der = derive(p)
-        c = initial_carry(p, der, 1, 0.0, 0.0, 0.0)
-        return Lane(c, *lane_cache(p, der, c))
-
-    return _raveller(jax.eval_shape(example))
+    return _raveller(lane_shapes())
 
 
 @functools.lru_cache(maxsize=None)
@@ -77,16 +82,7 @@ def lane_columns() -> dict[str, int | slice]:
     Names are the fields of `Carry`, of its discrete part `Disc` (e.g. "status", "mode") and
     the cache ("f0", "g0"); numpy code reads results straight from the rows with them.
     """
-    from .initial import initial_carry
-    from .stepper import lane_cache
-
-    def example():
-        p = Params()
-        der = derive(p)
-        c = initial_carry(p, der, 1, 0.0, 0.0, 0.0)
-        return Lane(c, *lane_cache(p, der, c))
-
-    shapes = jax.eval_shape(example)
+    shapes = lane_shapes()
     out: dict[str, int | slice] = {}
     start = 0
 

@@ -195,7 +195,8 @@ def program(name: str, fn, specs):
     The program is named after its key, so that JAX's persistent cache cannot serve an
     edited package an executable of the same HLO compiled before (such an executable cannot be
     copied, and the store would never be filled again).  Where JAX's cache serves it anyway
-    (the store lost its entry), it is compiled once more under a fresh name.
+    (the store lost its entry), it is compiled once more under a fresh name, to be stored;
+    with the store off (SUITCASE_JAX_NO_PROGRAM_CACHE=1), JAX's executable is used as it is.
     """
     key, path = _key(name, specs), cache_path(name, specs)
     blob = _MEMO.get(key)
@@ -209,6 +210,8 @@ def program(name: str, fn, specs):
         except Exception:   # damaged entry (or another version's format): compile again
             _MEMO.pop(key, None)
     compiled, from_jax_cache = compile_for(_named(fn, key), specs)
+    if from_jax_cache and path is None:    # nothing to store: JAX's cache is all there is
+        return compiled
     if from_jax_cache:
         compiled, from_jax_cache = compile_for(_named(fn, f"{key}-{os.urandom(4).hex()}"),
                                                specs)

@@ -118,3 +118,16 @@ def test_programs_are_named_after_their_key(cache_dir, compiles):
     P.program("poly", _poly_fn(), SPECS)
     assert compiles[0].startswith("poly_") and compiles[0][5:] == \
         P._key("poly", SPECS).split("-", 1)[1]
+
+
+def test_with_the_store_off_a_program_from_jax_s_cache_is_used_as_it_is(monkeypatch, compiles):
+    """Nothing to store: JAX's persistent cache serving the program is the warm start (the
+    baseline of benchmarks/warm_start.py), not a reason to compile again."""
+    monkeypatch.setattr(P, "cache_dir", lambda: None)
+    monkeypatch.setattr(P, "_MEMO", {})
+    real = P.compile_for
+    monkeypatch.setattr(P, "compile_for", lambda fn, specs: (real(fn, specs)[0], True))
+    x = jnp.arange(8.0)
+    prog = P.program("poly", _poly_fn(), SPECS)
+    assert len(compiles) == 1 and not P._MEMO
+    np.testing.assert_array_equal(np.asarray(prog(x)), np.asarray(jax.jit(_poly_fn())(x)))

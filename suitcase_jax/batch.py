@@ -67,14 +67,22 @@ def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH)
         der = derive(p)
         c = initial_carry(p, der, mode, b, o, s, angle_given)
         z, _ = free_wheel_state(p, der, mode, b, o, s, angle_given)
-        return pack((p, der)), pack(Lane(c, *lane_cache(p, der, c))), z
+        return (p, der), c, z
+
+    def init(p, b, o, s):
+        const, c, z = jax.vmap(one)(p, b, o, s)
+        # the cache a lane at a time: not vmapped, lane_cache's lax.switch is a real branch,
+        # and the program compiles ~1 s faster than with all three states' RHS vmapped (the
+        # same numbers)
+        f0, g0 = jax.lax.map(lambda a: lane_cache(*a[0], a[1]), (const, c))
+        return jax.vmap(pack)(const), jax.vmap(lambda *a: pack(Lane(*a)))(c, f0, g0), z
 
     lane = jax.ShapeDtypeStruct((int(n_lanes),), jnp.float64)
     params = jax.tree_util.tree_unflatten(          # the leaves of `lane_params`
         jax.tree_util.tree_structure(Params()),
         [jax.ShapeDtypeStruct((int(n_lanes),), bool) if name == "flight" else lane
          for name in FIELD_NAMES])
-    return program(f"init-m{int(mode)}-{angle_given}-n{int(n_lanes)}", jax.vmap(one),
+    return program(f"init-m{int(mode)}-{angle_given}-n{int(n_lanes)}", init,
                    on_default_device((params, lane, lane, lane)))
 
 

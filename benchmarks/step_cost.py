@@ -58,8 +58,12 @@ def measure(B: int):
     fast = jax.jit(lambda c, r: jax.lax.fori_loop(
         0, REPS, lambda i, r: _fast_rows(c, r, False)[0] * 1.0, r))
     t_fast = per(_timed(fast, C, R))
-    chunk = batch.chunk_program(REPS, min(batch.BLOCK, B), batch.SLOW_BLOCK, inner=batch.INNER)
-    t_step = per(_timed(lambda c, r: chunk(c, r)[0], C, R))
+    chunk, (rows_at, _, rounds_at) = batch.mesh_program(
+        B, R.shape[1], C.shape[1], min(batch.BLOCK, B), batch.SLOW_BLOCK, batch.INNER,
+        (jax.devices()[0],))
+    rounds = jax.device_put(np.int32(-(-REPS // batch.INNER)), rounds_at)
+    t_step = per(_timed(lambda c, r: chunk(jax.device_put(c, rows_at), jax.device_put(r, rows_at),
+                                           rounds)[0], C, R))
     return t_eval, t_rk4, t_fast, t_step
 
 

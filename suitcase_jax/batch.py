@@ -87,22 +87,6 @@ def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH)
 
 
 @functools.lru_cache(maxsize=None)
-def _chunk_program(block: int, slow_block: int, inner=1):
-    return jax.jit(functools.partial(run_steps, block=block, slow_block=slow_block, inner=inner))
-
-
-def chunk_program(n_steps: int, block: int, slow_block: int, inner: int = 1):
-    """The compiled chunk: (constant rows, lane rows) -> (lane rows, counts) after `n_steps`.
-
-    The chunk length is a run-time argument: one compilation per batch shape whatever
-    `chunk_steps`.  It runs on the device its arguments are on.
-    """
-    fn = _chunk_program(block, slow_block, inner)
-    steps = jnp.asarray(-(-int(n_steps) // inner), dtype=jnp.int32)   # rounds of `inner` steps
-    return lambda consts, rows: fn(consts, rows, steps)
-
-
-@functools.lru_cache(maxsize=None)
 def record_program(n_steps: int):
     """One lane's recording program, compiled on the default device (or loaded: see
     `_program_cache`): (constant row, lane row) -> (lane row, the rows after each of

@@ -17,7 +17,7 @@ import pytest
 
 import suitcase_jax as sj
 import suitcase_jax.simulation  # noqa: F401  (imported before the tripwires below are set: it binds
-#                                  batch.chunk_program at import, which must not be the tripwire)
+#                                  batch.record_program at import, which must not be the tripwire)
 from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
@@ -71,7 +71,7 @@ def work(tmp_path, monkeypatch):
     folder, a text file, an HDF5 file that is no sweep, and a half-created .partial."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(batch, "init_program", _tripwire)
-    monkeypatch.setattr(batch, "chunk_program", _tripwire)
+    monkeypatch.setattr(batch, "record_program", _tripwire)
     monkeypatch.setattr(batch, "mesh_program", _tripwire)
     Path("good.toml").write_text(textwrap.dedent(GOOD))
     write_results(tmp_path / "results.h5")

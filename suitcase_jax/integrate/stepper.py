@@ -141,7 +141,6 @@ class _Work(NamedTuple):
     here: StateEval      # the evaluation there
     ob: Observed
     mask: jnp.ndarray    # (N_GUARDS,) the events applied
-    ready: jnp.ndarray   # (2,) the captures due
     plan: Plan
     s: _Sub              # the lane after the event
     out: Carry           # the step's result
@@ -201,7 +200,7 @@ def _plan(p, der, i, w: _Work) -> _Work:
 
     d, x, here, ob, mask, ready = jax.lax.cond(i == 5, at_event, at_end, w)
     plan = transition_plan(p, der, d, x, here, ob, mask, ready)
-    return w._replace(d=d, x_tr=x, here=here, ob=ob, mask=mask, ready=ready, plan=plan,
+    return w._replace(d=d, x_tr=x, here=here, ob=ob, mask=mask, plan=plan,
                       at=_Point(plan.after_mode, plan.after_x, plan.after_flags, ~plan.moving))
 
 
@@ -280,8 +279,7 @@ def complete_step(p, der, c: Carry):
     first = _Point(c.d.mode, c.x + STAGE_C[0] * h * jnp.zeros_like(c.x), c.d.flags,
                    jnp.asarray(False))
     w = _Work(c, h, first, here, jnp.zeros_like(c.x), here, jnp.zeros_like(h), mask, mask,
-              c.d, c.x, here, ob, mask, mask[:2], plan, sub, c,
-              jnp.zeros(N_GUARDS, dtype=c.x.dtype))
+              c.d, c.x, here, ob, mask, plan, sub, c, jnp.zeros(N_GUARDS, dtype=c.x.dtype))
 
     def point(i, w):
         at = w.at

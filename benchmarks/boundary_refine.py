@@ -41,9 +41,9 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from suitcase_jax.cli import enable_compilation_cache
+    from suitcase_jax.cli import configure_process
 
-    enable_compilation_cache()          # the CLI's persistent cache: compile once per shape
+    configure_process()          # the CLI's settings and persistent cache: compile once per shape
     import jax
 
     from suitcase_jax.basins import boundary as bd

@@ -53,8 +53,10 @@ def main(argv=None) -> int:
 
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                           os.path.join(os.path.expanduser("~"), ".cache", "suitcase_jax", "jax"))
-    import suitcase_jax  # noqa: F401
-    from suitcase_jax._xla import cpu_cores
+    import suitcase_jax
+    from suitcase_jax.runtime import cpu_cores
+
+    suitcase_jax.configure()
     from suitcase_jax.sweep import load_config, run_sweep
     from suitcase_jax.sweep import distributed as dist
     from test_sweep_resume import file_content

@@ -57,6 +57,8 @@ def run_case(v: float, b_from: float, b_to: float, k: int, t_total: float, out: 
     import matplotlib.pyplot as plt
 
     import suitcase_jax as sj
+
+    getattr(sj, 'configure', lambda: None)()   # this process owns its JAX (older checkouts: at import)
     from suitcase_jax.basins import edge as E
 
     t0 = time.perf_counter()

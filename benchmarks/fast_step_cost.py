@@ -28,6 +28,8 @@ from suitcase_jax.integrate.lanes import const_width, lane_width
 from suitcase_jax.integrate.schedule import _fast_rows, lane_fields
 from suitcase_jax.outcomes import RUNNING, STATE_L, STATE_N
 
+sj.configure()   # this script owns its process: float64, devices, XLA flags
+
 from map_speed import FIG9, grid   # the map of benchmarks/map_speed.py (same folder)
 
 CALLS = 16

@@ -37,9 +37,9 @@ def main(argv=None) -> int:
     if args.quick:
         args.v, args.halfwidth, args.batch_size, args.round_size = [1.5], 0.1, 8, 64
 
-    from suitcase_jax.cli import enable_compilation_cache
+    from suitcase_jax.cli import configure_process
 
-    enable_compilation_cache()
+    configure_process()
     from suitcase_jax.basins.fractions import (format_table, load_fractions_config,
                                                plot_fractions, run_fractions, to_dataset,
                                                write_fractions)

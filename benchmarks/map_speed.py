@@ -60,6 +60,8 @@ def measure_here(n, t_end, reps, batch_size, chunk_steps, label="this checkout",
         if name == "/jax/core/compile/backend_compile_duration" else None)
     import suitcase_jax as sj
 
+    getattr(sj, 'configure', lambda: None)()   # this process owns its JAX (older checkouts: at import)
+
     stats_fn = None
     try:
         from suitcase_jax import batch as engine

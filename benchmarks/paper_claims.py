@@ -374,9 +374,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "paper_claims.md"))
     args = ap.parse_args(argv)
     import suitcase_jax as sj
-    from suitcase_jax.cli import enable_compilation_cache
+    from suitcase_jax.cli import configure_process
 
-    enable_compilation_cache()   # a rerun starts without compiling (~1 min on 2 cores)
+    configure_process()   # the engine's settings; a rerun starts without compiling (~1 min on 2 cores)
     try:
         zetas = sorted({float(z) for z in args.zetas.split(",") if z.strip()})
     except ValueError:

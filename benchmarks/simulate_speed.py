@@ -36,6 +36,8 @@ def measure(reps: int) -> list[dict]:
     """In this process: each case's first call, then `reps` warm calls."""
     import suitcase_jax as sj
 
+    getattr(sj, 'configure', lambda: None)()   # this process owns its JAX (older checkouts: at import)
+
     out = []
     for v, b0 in CASES:
         p = sj.Params(**FIG9, v=v)

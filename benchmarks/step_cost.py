@@ -23,6 +23,8 @@ from suitcase_jax import batch
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.model.states import evaluate
 
+sj.configure()   # this script owns its process: float64, devices, XLA flags
+
 REPS = 64
 
 

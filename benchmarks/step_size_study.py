@@ -18,6 +18,8 @@ import numpy as np
 import suitcase_jax as sj
 from suitcase_jax.batch import run_batch
 
+sj.configure()   # this script owns its process: float64, devices, XLA flags
+
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, flight=True)
 FIG4 = dict(l=1.0, h=0.6, b=0.3, m=10.0, e=0.5, flight=False)
 

@@ -49,7 +49,9 @@ def config(n_v: int, n_beta: int, tile_size: int, batch_size: int, out: Path) ->
 
 
 def run(cfg_dict: dict, per_tile: list | None = None):
-    import suitcase_jax  # noqa: F401  (float64 on)
+    import suitcase_jax
+
+    suitcase_jax.configure()
     from suitcase_jax.io import hdf5
     from suitcase_jax.sweep import resolve_config, run_sweep
 

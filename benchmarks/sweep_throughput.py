@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     import jax
 
     import suitcase_jax
+
+    suitcase_jax.configure()
     from suitcase_jax.batch import run_batch
     from suitcase_jax.io.hdf5 import device_description
 

@@ -44,6 +44,8 @@ import numpy as np
 import suitcase_jax as sj
 import suitcase_jax.plot as sp
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 # outputs (figures) go to $SUITCASE_NOTEBOOK_OUT, else a temp dir (tiny) or results/notebooks
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (

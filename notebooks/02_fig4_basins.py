@@ -54,6 +54,8 @@ from suitcase_jax.model.statics import beta_tip
 from suitcase_jax.plot.colors import BOUNDARY_CYCLE
 from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "fig4.toml"
 OUT = notebook_output_dir(SIZE, "nb02")  # tiny: a temporary folder

@@ -46,6 +46,8 @@ import suitcase_jax as sj
 import suitcase_jax.plot as sp
 from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "design_ef.toml"
 OUT = notebook_output_dir(SIZE, "nb04")  # tiny: a temporary folder

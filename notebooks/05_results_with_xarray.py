@@ -43,6 +43,8 @@ import xarray as xr
 import suitcase_jax as sj
 from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
 CONFIG = REPO / "sweeps" / "quick.toml"
 OUT = notebook_output_dir(SIZE, "nb05")  # tiny: a temporary folder

@@ -54,6 +54,8 @@ from suitcase_jax.basins.design import ABOVE, BELOW, basin_fraction, critical_sp
 from suitcase_jax.basins.engine import EngineClassifier
 from suitcase_jax.sweep import load_config, notebook_output_dir
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 REPO = Path(sj.__file__).resolve().parents[1]
 CONFIG = REPO / "sweeps" / "design_ef.toml"
 OUT = notebook_output_dir(SIZE, "nb06")

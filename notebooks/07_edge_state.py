@@ -43,6 +43,8 @@ from suitcase_jax.basins import edge as E
 from suitcase_jax.plot import plot_basin
 from suitcase_jax.sweep import load_config, notebook_output_dir, run_or_reuse
 
+sj.configure()  # this notebook owns its kernel: float64, one CPU device per core, XLA flags
+
 REPO = Path(sj.__file__).resolve().parents[1]
 OUT = notebook_output_dir(SIZE, "nb07")
 TINY = SIZE == "tiny"

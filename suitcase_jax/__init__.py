@@ -1,27 +1,24 @@
 """suitcase_jax: basins of attraction of the towed two-wheeled (rocking) suitcase, in JAX.
 
-Importing the package switches JAX to float64 (``jax_enable_x64``): the physics needs it and
-every output file records it.
+Importing the package changes nothing in the process (JAX's float64 switch, XLA_FLAGS, the CPU
+device count) and starts no JAX backend.  The process owner applies the engine's settings
+first, before any JAX computation::
+
+    import suitcase_jax as sj
+    sj.configure()      # float64, one CPU device per core, the engine's XLA flags
+
+(`suitcase_jax.runtime`).  The CLI, the Dask worker set-up, the notebooks and the benchmarks
+call it; the library's entry points refuse to run without float64, in one error naming it.
 """
 from __future__ import annotations
 
-import os
+from ._version import __version__
+from .model.params import ParamError, Params
+from .outcomes import OUTCOMES, STATES
+from .runtime import ConfigError, configure, settings
 
-from ._xla import configure_devices, configure_xla
-
-configure_xla(os.environ)
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
-configure_devices(jax, os.environ)
-
-from ._version import __version__  # noqa: E402
-
-from .model.params import Params, ParamError  # noqa: E402
-from .outcomes import OUTCOMES, STATES  # noqa: E402
-
-__all__ = ["Params", "ParamError", "OUTCOMES", "STATES", "simulate", "run_batch", "__version__"]
+__all__ = ["Params", "ParamError", "OUTCOMES", "STATES", "simulate", "run_batch", "configure",
+           "settings", "ConfigError", "__version__"]
 
 
 def __getattr__(name):  # lazy: keep `import suitcase_jax` cheap

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import schema
-from ._program_cache import on_default_device, program
+from .programs import on_default_device, program
 from .integrate.initial import free_wheel_state, initial_carry, resolve_angle, start_error
 from .integrate.lanes import (Lane, const_width, lane_columns, lane_width, pack, unpack_const,
                               unpack_lane)
@@ -28,11 +28,12 @@ from .integrate.stepper import lane_cache
 from .model.derived import derive
 from .model.params import FIELD_NAMES, Params, ParamError
 from .outcomes import RUNNING, UNDECIDED, state_code
+from .runtime import require_x64
 
 RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcase_jax/schema.py
 # Lanes are computed in batches of a multiple of MIN_BATCH lanes, and every block of lanes
 # inside a step has a fixed size (schedule.py), so a point gives the same numbers in any lane
-# of a batch whatever the other lanes hold.  Without FMA contraction (_xla.py) the vectorised
+# of a batch whatever the other lanes hold.  Without FMA contraction (integrate/xla_cpu.py) the vectorised
 # and the scalar code agree bit for bit: `simulate` runs its lane alone (schedule.lane_step)
 # and equals a sweep run with batch_size = 8 (tests/test_engine.py; docs/model.md, choice 9).
 MIN_BATCH = 8
@@ -56,13 +57,10 @@ def lane_params(params: Params, n: int) -> Params:
 
 
 
-@functools.lru_cache(maxsize=None)
-def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH):
-    """(params, beta0, omega0, angle0) of a batch of `n_lanes` -> (constant rows, lane rows,
-    free-wheel z), compiled on the default device (or loaded: see `_program_cache`).
-
-    angle0 is psi0 (the L/R coordinate) or chi0 (the heading), as `angle_given` says.
-    """
+def init_function(mode: int, angle_given: str = "psi0"):
+    """(params, beta0, omega0, angle0) of a batch -> (constant rows, lane rows, free-wheel z):
+    the initial-state program's function (`init_program`), angle0 being psi0 (the L/R
+    coordinate) or chi0 (the heading), as `angle_given` says."""
     def one(p, b, o, s):
         der = derive(p)
         c = initial_carry(p, der, mode, b, o, s, angle_given)
@@ -77,25 +75,41 @@ def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH)
         f0, g0 = jax.lax.map(lambda a: lane_cache(*a[0], a[1]), (const, c))
         return jax.vmap(pack)(const), jax.vmap(lambda *a: pack(Lane(*a)))(c, f0, g0), z
 
+    return init
+
+
+def init_specs(n_lanes: int = MIN_BATCH):
+    """The argument shapes of `init_function`'s program for a batch of `n_lanes`."""
     lane = jax.ShapeDtypeStruct((int(n_lanes),), jnp.float64)
     params = jax.tree_util.tree_unflatten(          # the leaves of `lane_params`
         jax.tree_util.tree_structure(Params()),
         [jax.ShapeDtypeStruct((int(n_lanes),), bool) if name == "flight" else lane
          for name in FIELD_NAMES])
-    return program(f"init-m{int(mode)}-{angle_given}-n{int(n_lanes)}", init,
-                   on_default_device((params, lane, lane, lane)))
+    return (params, lane, lane, lane)
+
+
+@functools.lru_cache(maxsize=None)
+def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH):
+    """`init_function` for a batch of `n_lanes`, compiled on the default device (or loaded:
+    see `programs`)."""
+    return program(f"init-m{int(mode)}-{angle_given}-n{int(n_lanes)}",
+                   init_function(mode, angle_given), on_default_device(init_specs(n_lanes)))
+
+
+def record_specs():
+    """The argument shapes of one lane's recording program: (constant row, lane row)."""
+    return (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
+            jax.ShapeDtypeStruct((lane_width(),), jnp.float64))
 
 
 @functools.lru_cache(maxsize=None)
 def record_program(n_steps: int):
     """One lane's recording program, compiled on the default device (or loaded: see
-    `_program_cache`): (constant row, lane row) -> (lane row, the rows after each of
+    `programs`): (constant row, lane row) -> (lane row, the rows after each of
     `n_steps` steps).  Not vmapped (`schedule.lane_step`): a step computes only its own
     class's fast step, and the complete step only where that one needs it."""
     fn = functools.partial(record_lane, n_steps=int(n_steps))
-    specs = (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
-             jax.ShapeDtypeStruct((lane_width(),), jnp.float64))
-    return program(f"lane-n{int(n_steps)}", fn, on_default_device(specs))
+    return program(f"lane-n{int(n_steps)}", fn, on_default_device(record_specs()))
 
 
 def mesh_program(n_lanes: int, width: int, const_width: int, block: int, slow_block: int,
@@ -145,7 +159,7 @@ def _chunk_spec(key):
 
 def resolve_devices(devices=None) -> tuple:
     """The JAX devices a batch runs on: None or "all" -> every local device of the default
-    backend (on CPU, one per core: see `_xla.py`); an int N -> the first N of them."""
+    backend (on CPU, one per core after `configure()`); an int N -> the first N of them."""
     avail = tuple(jax.local_devices())
     if devices is None or (isinstance(devices, str) and devices.strip().lower() == "all"):
         return avail
@@ -231,6 +245,7 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
     `check=False` skips the start-height check (for starts already checked, as the sweep
     runner's pre-check does for every tile: one validation pass per tile).
     """
+    require_x64("prepare_rows")
     code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
     n = b.size
     # numpy leaves: picking a group's lanes must not compile a gather per group shape
@@ -291,6 +306,7 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
     in order, not exactly.  Stopping the generator (or Ctrl-C) stops the devices after the
     chunk in flight.
     """
+    require_x64("run_stream")
     if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
         raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
     devs = resolve_devices(devices)
@@ -493,6 +509,7 @@ def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
     local devices): keep both fixed across calls to reuse the compiled programs.  Results do
     not depend on `devices`.
     """
+    require_x64("run_batch")
     batch_lanes(batch_size)
     consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size, chi0=chi0)
     final = run_rows(consts, rows, batch_size=batch_size, chunk_steps=chunk_steps,

@@ -15,10 +15,11 @@ import jax.numpy as jnp
 from .batch import MIN_BATCH, lane_columns, prepare_rows, record_program, results_from_rows
 from .integrate.events import ROLLING, ground_force, observe
 from .integrate.initial import resolve_angle
-from ._program_cache import on_default_device, program
+from .programs import on_default_device, program
 from .integrate.lanes import const_width, lane_width, unpack_const, unpack_lane
 from .model.params import FIELD_NAMES, Params, ParamError
 from .model.states import evaluate
+from .runtime import require_x64
 from .outcomes import (JACKKNIFED, OUTCOMES, OVERTURNED, RUNNING, SIDES, STATES, STATE_L,
                        STATE_R)
 
@@ -84,6 +85,7 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     `record`, the lane's state after every step is kept and the histories and the event log
     are derived from it.
     """
+    require_x64("simulate")
     params = Params() if params is None else params
     if overrides:
         params = params.replace(**overrides)
@@ -160,7 +162,7 @@ OBSERVE_ROWS = 512     # rows observed per call: one program for every history
 @functools.lru_cache(maxsize=None)
 def _observe_rows():
     """`_observe_row` over OBSERVE_ROWS rows of one lane, compiled once (or loaded: a warm
-    process does not trace it again; `_program_cache`)."""
+    process does not trace it again; `programs`)."""
     specs = (jax.ShapeDtypeStruct((const_width(),), jnp.float64),
              jax.ShapeDtypeStruct((OBSERVE_ROWS, lane_width()), jnp.float64))
     return program(f"observe-n{OBSERVE_ROWS}", jax.vmap(_observe_row, in_axes=(None, 0)),

@@ -218,24 +218,25 @@ def test_results_do_not_depend_on_the_number_of_devices():
 
 def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkeypatch,
                                                                           tmp_path):
-    """The chunk program spans the devices (one compilation, one load): compiled, stored, and
-    loaded by a fresh process without compiling, each device's lanes give the numbers of the
+    """The chunk program spans the devices (one compilation, one load): exported, stored, and
+    loaded by a fresh process without tracing, each device's lanes give the numbers of the
     one-device run, and stay on their device."""
     if len(jax.local_devices()) < 2:
         pytest.skip("one JAX device in this process")
-    from suitcase_jax import _program_cache
+    from suitcase_jax import programs
     from suitcase_jax.integrate.lanes import const_width, lane_width
 
     consts, rows = _rows(n=8, t_end=0.5, batch_size=8)
     ref = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
-    monkeypatch.setattr(_program_cache, "cache_dir", lambda: str(tmp_path))
+    monkeypatch.setattr(programs, "cache_dir", lambda: str(tmp_path))
     devs = tuple(jax.local_devices()[:2])
     key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
     monkeypatch.setattr(batch, "_PROGRAMS", {})                # a fresh process: nothing loaded
-    batch.mesh_program(*key)                                   # compiled and stored
+    monkeypatch.setattr(programs, "_MEMO", {})
+    batch.mesh_program(*key)                                   # traced, exported and stored
     monkeypatch.setattr(batch, "_PROGRAMS", {})
-    monkeypatch.setattr(_program_cache, "_MEMO", {})
-    monkeypatch.setattr(_program_cache, "compile_for", None)   # a warm start compiles nothing
+    monkeypatch.setattr(programs, "_MEMO", {})
+    monkeypatch.setattr(programs, "export", None)              # a warm start traces nothing
     prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)
     both = np.concatenate([rows, rows[::-1]])                  # device 1 gets them reversed
     out, counts = prog(jax.device_put(np.concatenate([consts, consts[::-1]]), rows_at),

@@ -1,10 +1,12 @@
 """XLA:CPU compiles the engine's inner loops as whole functions, but not the chunk's rounds.
 
-The package raises XLA:CPU's `xla_cpu_small_while_loop_byte_threshold` (suitcase_jax/_xla.py)
-so that every while loop is compiled as one function ("hoisted", called through a call tagged
-`xla_cpu_small_call`), except a loop that holds a sort: the chunk's loop over rounds holds one
-(`schedule._not_hoisted`), since the whole chunk as one function took ~75 s to compile.  These
-tests read the compiled chunk program, and check that hoisting changes no number.
+On jaxlib 0.10 the engine raises XLA:CPU's `xla_cpu_small_while_loop_byte_threshold`
+(suitcase_jax/integrate/xla_cpu.py, `FLAGS`) so that every while loop is compiled as one
+function ("hoisted", called through a call tagged `xla_cpu_small_call`), except a loop that
+holds a sort: the chunk's loop over rounds holds one (`xla_cpu.not_hoisted`), since the whole
+chunk as one function took ~75 s to compile.  These tests read the compiled chunk program, and
+check that hoisting changes no number.  Where the table does not apply the flag (another
+jaxlib, or the process's settings off) they are skipped, and say why.
 """
 import os
 import re
@@ -15,14 +17,20 @@ import numpy as np
 import pytest
 
 import suitcase_jax as sj
-from suitcase_jax import _xla, batch
+import jaxlib
+
+from suitcase_jax import batch, runtime
+from suitcase_jax.integrate import xla_cpu
 from suitcase_jax.integrate.lanes import const_width, lane_width
 
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, dt=1e-3)
 FLAG = "xla_cpu_small_while_loop_byte_threshold"
 
-needs_defaults = pytest.mark.skipif(FLAG not in os.environ.get("XLA_FLAGS", ""),
-                                    reason="the package's XLA defaults are off in this process")
+HOIST = [f for f in xla_cpu.engine_flags(jaxlib.__version__) if FLAG in f.flag]
+needs_defaults = pytest.mark.skipif(
+    not HOIST or FLAG not in runtime.settings()["engine_xla_flags"],
+    reason=f"the hoisting flag is not applied here (jaxlib {jaxlib.__version__}, or the "
+           "engine's XLA flags are off in this process)")
 
 
 def _computations(text):
@@ -38,11 +46,11 @@ def _chunk_text(n_lanes=128):
     return prog.as_text()
 
 
-def test_the_threshold_is_among_the_engine_flags():
-    flags = [f for f in _xla.ENGINE_FLAGS if FLAG in f]
+def test_the_threshold_is_in_the_table_for_jaxlib_0_10():
+    flags = [f for f in xla_cpu.engine_flags("0.10.2") if FLAG in f.flag]
     assert len(flags) == 1
-    options = dict(o.partition("=")[::2] for o in flags[0].split("=", 1)[1].split(","))
-    assert int(options[FLAG]) == _xla.HOIST_BYTES >= 10**12
+    options = dict(o.partition("=")[::2] for o in flags[0].flag.split("=", 1)[1].split(","))
+    assert int(options[FLAG]) == xla_cpu.HOIST_BYTES >= 10**12
 
 
 @needs_defaults
@@ -63,6 +71,7 @@ def test_the_rounds_stay_a_loop_and_everything_inside_is_hoisted():
 
 
 @pytest.mark.slow
+@needs_defaults
 def test_hoisting_changes_no_number(tmp_path):
     """The same lanes in a process with the pass off (threshold 0) give the same rows, bit for
     bit (every field, NaN for NaN)."""
@@ -70,13 +79,15 @@ def test_hoisting_changes_no_number(tmp_path):
     script = f"""
 import numpy as np, suitcase_jax as sj
 from suitcase_jax import batch
+sj.configure(xla="none")
 p = sj.Params(v=np.linspace(0.8, 2.5, 24), t_end=3.0, **{FIG9!r})
 c, r = batch.prepare_rows(p, "L", np.linspace(-0.4, -0.1, 24), 0.0, chi0=0.0, batch_size=64)
 np.save({str(out)!r}, batch.run_rows(c, r, batch_size=64))
 """
-    others = [o for o in _xla.BACKEND_OPTIONS if not o.startswith(FLAG)]     # the rest as here
-    env = dict(os.environ, XLA_FLAGS="--xla_backend_extra_options=" + ",".join([f"{FLAG}=0",
-                                                                                  *others]))
+    others = [o for o in xla_cpu.BACKEND_OPTIONS if not o.startswith(FLAG)]  # the rest as here
+    rest = [f.flag for f in xla_cpu.engine_flags(jaxlib.__version__) if FLAG not in f.flag]
+    env = dict(os.environ, XLA_FLAGS=" ".join(rest + ["--xla_backend_extra_options=" + ",".join(
+        [f"{FLAG}=0", *others])]))
     subprocess.run([sys.executable, "-c", script], env=env, check=True)
     p = sj.Params(v=np.linspace(0.8, 2.5, 24), t_end=3.0, **FIG9)
     c, r = batch.prepare_rows(p, "L", np.linspace(-0.4, -0.1, 24), 0.0, chi0=0.0, batch_size=64)

@@ -6,9 +6,9 @@ otherwise each kernel goes through a dataflow executor, ~0.5 us more per kernel,
 engine's steps are hundreds of small kernels (docs/performance.md, item 20).  These tests read
 the compiled programs: they fail if a change brings a large buffer back into a step loop.
 
-With the package's XLA defaults these loops are now compiled whole (item 21, tests/
+With the engine's XLA flags on jaxlib 0.10 these loops are now compiled whole (item 21, tests/
 test_hoisting.py) and the executor does not run inside them; the small buffers still count
-where a user turns the defaults off (SUITCASE_JAX_XLA_DEFAULTS=0), and they run faster hoisted
+where the flag does not apply (another jaxlib, or `configure(xla="none")`), and they run faster hoisted
 too (item 21's list: 0.85x without the split constants).
 """
 import re
@@ -20,8 +20,8 @@ import numpy as np
 import suitcase_jax as sj
 from suitcase_jax import batch
 from suitcase_jax.integrate import schedule
-from suitcase_jax.integrate.lanes import (SMALL_BYTES, const_pieces, const_width, unpack_const,
-                                          unpack_const_pieces)
+from suitcase_jax.integrate.lanes import const_pieces, const_width, unpack_const, unpack_const_pieces
+from suitcase_jax.integrate.xla_cpu import SMALL_BYTES
 
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, dt=1e-3)
 BYTES = {"f64": 8, "s64": 8, "u64": 8, "f32": 4, "s32": 4, "u32": 4, "pred": 1, "u8": 1, "s8": 1}

@@ -17,10 +17,10 @@ ROOT = Path(__file__).resolve().parent.parent / PKG
 # Rank of each layer (a module may import from its rank or lower).  The first name component
 # under the package decides the layer; new subpackages must be placed here.
 LAYERS: dict[str, int] = {
-    "_version": 0, "errors": 0, "_xla": 0, "outcomes": 0, "_program_cache": 0,
+    "_version": 0, "errors": 0, "outcomes": 0,
     "model": 1, "schema": 1,     # schema: declarations of results, derived fields, initial conditions
-    "integrate": 2,
-    "batch": 3,
+    "integrate": 2, "runtime": 2,    # runtime: configure(), reading integrate/xla_cpu.py
+    "batch": 3, "programs": 3,   # programs: the engine's compiled programs, exported
     "simulation": 4, "io": 4,    # io writes/reads files; it knows nothing of sweeps
     "sweep": 5, "plot": 5, "basins": 5,
     "cli": 6, "": 6,             # "": the package's __init__ (lazy re-exports of the API)
@@ -197,3 +197,56 @@ def test_model_doc_points_into_the_repository():
         assert "MODEL.md" not in f.read_text(encoding="utf-8"), f"{f} cites MODEL.md"
     for n in range(1, 8):  # the numbering the citations use
         assert re.search(rf"^## {n}\. ", text, re.M), f"docs/model.md has no section {n}"
+
+
+SEAM = ROOT / "integrate" / "xla_cpu.py"
+
+
+def _sources():
+    return [(p, p.read_text(encoding="utf-8")) for p in sorted(ROOT.rglob("*.py"))]
+
+
+def test_xla_flags_are_written_in_one_place():
+    """Only the compiler seam names XLA flags or options, and only it writes XLA_FLAGS; the
+    model knows nothing of the compiler (docs/engine.md, "The compiler seam")."""
+    import re
+
+    for path, src in _sources():
+        if path == SEAM:
+            continue
+        rel = path.relative_to(ROOT.parent)
+        assert not re.search(r"--xla_|xla_cpu_\w+=|xla_backend_extra", src), \
+            f"{rel} names an XLA flag (they belong in {SEAM.name})"
+        assert not re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", src), \
+            f"{rel} writes XLA_FLAGS"
+
+
+def test_the_model_holds_no_compiler_hints():
+    import re
+
+    for path in sorted((ROOT / "model").rglob("*.py")):
+        src = path.read_text(encoding="utf-8")
+        for pat in (r"keep", r"\.one\b", r"xla_cpu", "optimization_barrier", "device_put",
+                    "SMALL_BYTES", "jax.config", "XLA_FLAGS"):
+            assert not re.search(pat, src), f"{path.relative_to(ROOT.parent)}: {pat}"
+
+
+def test_compiler_tricks_come_from_the_seam():
+    """The trace-time tricks are the seam's functions: the integrator asks for them."""
+    import re
+
+    for path, src in _sources():
+        if path == SEAM:
+            continue
+        rel = path.relative_to(ROOT.parent)
+        assert not re.search(r"^\s*SMALL_BYTES\s*=|^\s*HOIST_BYTES\s*=", src, re.M), rel
+        assert "lax.sort(jnp.stack" not in src, f"{rel}: the hoisting sort lives in the seam"
+
+
+def test_the_seam_checks_can_fail(tmp_path):
+    """The checks above see what they look for (a planted flag and a planted write)."""
+    import re
+
+    planted = 'os.environ["XLA_FLAGS"] = "--xla_cpu_max_isa=AVX"'
+    assert re.search(r"--xla_|xla_cpu_\w+=", planted)
+    assert re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", planted)

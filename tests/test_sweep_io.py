@@ -15,8 +15,11 @@ import h5py
 import numpy as np
 import pytest
 
+import jaxlib
 import suitcase_jax
-from suitcase_jax import OUTCOMES, Params, _xla, batch, schema
+
+from suitcase_jax import OUTCOMES, Params, batch, runtime, schema
+from suitcase_jax.integrate import xla_cpu
 from suitcase_jax.cli import main
 from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import load_config, run_sweep
@@ -201,9 +204,12 @@ def test_file_attributes(tmp_path, fake_engine):
     assert a["suitcase_jax_version"] == suitcase_jax.__version__
     assert a["jax_version"] == jax.__version__
     assert int(a["jax_enable_x64"]) == 1
-    assert a["xla_flags"] == os.environ.get("XLA_FLAGS", "")   # the settings, as run
+    applied = runtime.settings()          # the settings that applied, not the environment
+    assert a["xla_flags"] == applied["xla_flags"] != runtime.UNKNOWN
+    assert a["engine_xla_flags"] == applied["engine_xla_flags"]
     if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS", "1") != "0":
-        assert all(flag.split("=")[0] in a["xla_flags"] for flag in _xla.ENGINE_FLAGS)
+        assert a["engine_xla_flags"] == " ".join(
+            f.flag for f in xla_cpu.engine_flags(jaxlib.__version__))
     assert float(a["dt"]) == FIELDS["dt"][0]
     assert jax.devices()[0].platform in a["device"]
     assert a["date_created"][:2] == "20"

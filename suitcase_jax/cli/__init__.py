@@ -36,6 +36,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def configure_process() -> dict:
+    """The command line owns its process: the engine's JAX settings first
+    (`suitcase_jax.configure`; ``SUITCASE_JAX_XLA_DEFAULTS=0`` writes no XLA flags), then the
+    compilation cache.  Returns what `configure` applied."""
+    from ..runtime import configure
+
+    xla = "none" if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS", "1") == "0" else "engine"
+    applied = configure(xla=xla)
+    enable_compilation_cache()
+    return applied
+
+
 def enable_compilation_cache() -> None:
     """Keep XLA's compiled programs between runs (each batch shape compiles for 10-30 s).
 
@@ -74,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # argparse: usage errors exit 2, --help/--version exit 0
             return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-        enable_compilation_cache()
+        configure_process()
         status = int(args.func(args))
         sys.stdout.flush()
         return status

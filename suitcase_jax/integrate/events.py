@@ -39,7 +39,13 @@ SWITCH_GAIN_TOL = 1e-9  # J
 MAX_SWITCHES = 50
 
 # rolling wheels (L, R) of each state, in STATES order B, L, R, N
-ROLLING = jax.device_put(np.array([[True, True], [True, False], [False, True], [False, False]]))
+# which wheels roll in each state (NumPy: importing starts no JAX backend; `rolling` indexes it)
+ROLLING = np.array([[True, True], [True, False], [False, True], [False, False]])
+
+
+def rolling_in(mode):
+    """(left rolls, right rolls) in state `mode` (a traced int)."""
+    return jnp.asarray(ROLLING)[mode]
 
 
 class Disc(NamedTuple):
@@ -82,7 +88,7 @@ def observe(p, der, Q, omega) -> Observed:
 
 def ground_force(mode, flags, here, ob):
     """Vertical ground force on each wheel: N if rolling, the spring–damper force if free."""
-    rolling = ROLLING[mode]
+    rolling = rolling_in(mode)
     return jnp.where(rolling, here.N, jnp.where(flags, jnp.maximum(ob.F_raw, 0.0), 0.0))
 
 
@@ -100,12 +106,12 @@ def guards_t(p, rolling, flags, N, ob):
 
 def guards(p, mode, flags, N, ob):
     """Guard vector (see the module docstring); N = normal forces of the rolling wheels."""
-    return jnp.stack(guards_t(p, ROLLING[mode], flags, N, ob))
+    return jnp.stack(guards_t(p, rolling_in(mode), flags, N, ob))
 
 
 def map_state(p, der, target, Q, omega):
     """Coordinates of pose (Q, omega) in state `target` (projections: docs/model.md §5)."""
-    return jax.lax.switch(BRANCH[target], (
+    return jax.lax.switch(jnp.asarray(BRANCH)[target], (
         lambda side: to_B(p, der, Q, omega),
         lambda side: to_one_wheel(p, der, side, Q, omega),
         lambda side: to_N(Q, omega)), jnp.clip(target - 1, 0, 1))
@@ -164,7 +170,7 @@ def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
     """The events of `mask` and the captures of `ready` up to the new state's evaluation:
     the target state and, where it differs from the current one, the mapped coordinates."""
     mode = d.mode
-    rolling = ROLLING[mode]
+    rolling = rolling_in(mode)
     flight = jnp.asarray(p.flight, dtype=bool)
     # 1. contact element of free wheels switches on/off; an engagement faster than v_capture
     #    is an impact
@@ -194,7 +200,7 @@ def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
     cap_any = rd[0] | rd[1]
     target = jnp.where(lo_any, lo_target, jnp.where(cap_any, cap_target, mode))
     # wheels that become rolling: captured ones, or the other wheel of an instant switch
-    becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], rd & ROLLING[target])
+    becomes_rolling = jnp.where(instant, ~rolling & rolling_in(target), rd & rolling_in(target))
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
     #    B -> N (both wheels lifting at once) maps the pose like any entry into N.  Only a
     #    lane whose state changes needs the maps, the state after and the energies: a real
@@ -208,7 +214,7 @@ def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
 
     moving = target != mode
     tgt, x_new = jax.lax.cond(moving, moved, lambda _: (target, x), None)
-    return Plan(moving, tgt, x_new, flags & ~ROLLING[tgt], flags, impacts, lo, rd,
+    return Plan(moving, tgt, x_new, flags & ~rolling_in(tgt), flags, impacts, lo, rd,
                 instant, excluded, becomes_rolling)
 
 
@@ -217,7 +223,7 @@ def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, afte
     """`transition` from its plan and `after`, the evaluation of the state after a change
     (read only where `plan.moving`): the new discrete state and coordinates."""
     mode = d.mode
-    rolling = ROLLING[mode]
+    rolling = rolling_in(mode)
     lo, rd, instant, flags, impacts = plan.lo, plan.rd, plan.instant, plan.flags, plan.impacts
     lo_any, cap_any = lo[0] | lo[1], rd[0] | rd[1]
     excluded, becomes_rolling = plan.excluded, plan.becomes_rolling
@@ -232,8 +238,8 @@ def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, afte
                                  lambda _: (jnp.zeros_like(here.N), jnp.zeros_like(x[0])), None)
     target = plan.after_mode
     x_new = plan.after_x
-    becomes_rolling = jnp.where(instant, ~rolling & ROLLING[target], becomes_rolling)
-    flags_new = flags & ~ROLLING[target]
+    becomes_rolling = jnp.where(instant, ~rolling & rolling_in(target), becomes_rolling)
+    flags_new = flags & ~rolling_in(target)
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)
     ok = jnp.all(jnp.where(becomes_rolling, N_after > 0, True))
     projecting = (cap_any & ~lo_any) | instant

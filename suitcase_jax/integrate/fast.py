@@ -21,14 +21,15 @@ import operator
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..model.states import rhs_N_t, rhs_one_wheel_t
 from ..outcomes import STATE_L, STATE_R
 from .events import guards_t, observe_t
 from .lanes import Lane
+from .rk4 import STAGE_C, STAGE_W
 from .stepper import STEP_CAP, Carry, dwell
 
-W = (1.0 / 6.0, 2.0 / 6.0, 2.0 / 6.0, 1.0 / 6.0)   # the RK4 weights of rk4.py, same values
 
 
 def _rk4_cached(rhs, x, k1, h):
@@ -42,8 +43,9 @@ def _rk4_cached(rhs, x, k1, h):
     each component of x1 again, and the compiled step holds one copy of the state's RHS
     (compile and load time follow the number of RHS call sites; docs/performance.md item 24).
     """
-    c = jnp.asarray([0.5, 0.5, 1.0, 0.0])
-    w = jnp.asarray(W[1:] + (0.0,))
+    # the tableau of rk4.py: stages 2-4, then the end point (offset and weight unused there)
+    c = jnp.asarray(np.append(STAGE_C[1:], 0.0))
+    w = jnp.asarray(np.append(STAGE_W[1:], 0.0))
 
     def body(j, carry):
         k, acc, _, _ = carry
@@ -55,7 +57,7 @@ def _rk4_cached(rhs, x, k1, h):
         acc = tuple(jnp.where(end, s, s + w[j] * b) for s, b in zip(acc, here.dx))
         return here.dx, acc, point, here
 
-    acc = tuple(W[0] * a for a in k1)
+    acc = tuple(float(STAGE_W[0]) * a for a in k1)
     zero = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
                                   jax.eval_shape(lambda: rhs(x)))
     _, _, x1, end = jax.lax.fori_loop(0, 4, body, (k1, acc, x, zero))
@@ -66,22 +68,23 @@ def _any(bools):
     return functools.reduce(operator.or_, bools)
 
 
-def fast_step(p, der, lane: Lane, flight: bool):
+def fast_step(p, der, lane: Lane, flight: bool, share=None):
     """(new lane, slow) for a running lane in state L/R (`flight=False`) or N (`flight=True`).
 
     The arithmetic is on tuples of scalars (elementwise, fused across lanes by XLA); the
-    results are stacked into the lane's arrays at the end.
+    results are stacked into the lane's arrays at the end.  `share` goes to the RHS
+    (`xla_cpu.share_for`: the block's shared values stored once; None for a lane alone).
     """
     c = lane.c
     d = c.d
     mode = d.mode
     flags = (d.flags[0], d.flags[1])
     if flight:
-        rhs = lambda x: rhs_N_t(p, der, x, flags)  # noqa: E731
+        rhs = lambda x: rhs_N_t(p, der, x, flags, share)  # noqa: E731
         rolling = (jnp.asarray(False), jnp.asarray(False))
     else:
         side = jnp.clip(mode - 1, 0, 1)
-        rhs = lambda x: rhs_one_wheel_t(p, der, x, flags, side)  # noqa: E731
+        rhs = lambda x: rhs_one_wheel_t(p, der, x, flags, side, share)  # noqa: E731
         rolling = (mode == STATE_L, mode == STATE_R)
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
     t_stop = jnp.minimum(c.t + dt, p.t_end)

@@ -23,6 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from ..model.derived import derive
 from ..model.params import Params
+from . import xla_cpu
 from .stepper import Carry
 
 
@@ -126,22 +127,16 @@ def unpack_const(row):
     return _const_unravel()[1](row)
 
 
-# XLA:CPU runs the kernels of a computation one after another in the calling thread when none
-# of its buffers is larger than this (ThunkExecutor's `execute_sequential_buffer_threshold`);
-# otherwise it dispatches them as a dataflow graph, ~0.5 us more per kernel on the 2-core box.
-SMALL_BYTES = 512
-
-
 @functools.lru_cache(maxsize=None)
-def _const_pieces():
+def _const_pieces(limit: int | None):
     """(pieces, treedef): the constant row cut into pieces of whole leaves, each at most
-    SMALL_BYTES (a list of ((start, stop), unravel of that piece's leaves)), and the tree
-    structure of (Params, Derived)."""
+    `limit` bytes (None: one piece; a list of ((start, stop), unravel of that piece's leaves)),
+    and the tree structure of (Params, Derived)."""
     example = jax.eval_shape(lambda: _const_unravel()[1](jnp.zeros(const_width())))
     itemsize = jnp.dtype(jnp.float64).itemsize       # rows are float64 (`pack`)
     pieces, start, stop, group = [], 0, 0, []
     for leaf in jax.tree_util.tree_leaves(example):
-        if group and (stop + leaf.size - start) * itemsize > SMALL_BYTES:
+        if group and limit is not None and (stop + leaf.size - start) * itemsize > limit:
             pieces.append(((start, stop), _raveller(group)[1]))
             start, group = stop, []
         group.append(leaf)
@@ -151,13 +146,14 @@ def _const_pieces():
 
 
 def const_pieces(row) -> tuple:
-    """A constant row as pieces of at most SMALL_BYTES each (`unpack_const_pieces`)."""
-    return tuple(row[a:b] for (a, b), _ in _const_pieces()[0])
+    """A constant row as pieces of at most `xla_cpu.small_bytes()` each (one piece where the
+    platform sets no limit; `unpack_const_pieces`)."""
+    return tuple(row[a:b] for (a, b), _ in _const_pieces(xla_cpu.small_bytes())[0])
 
 
 def unpack_const_pieces(pieces):
     """`unpack_const` of the row cut by `const_pieces` (the same leaves, the same values): a
     computation that takes the pieces keeps every buffer small."""
-    cuts, treedef = _const_pieces()
+    cuts, treedef = _const_pieces(xla_cpu.small_bytes())
     leaves = [leaf for piece, (_, unravel) in zip(pieces, cuts) for leaf in unravel(piece)]
     return jax.tree_util.tree_unflatten(treedef, leaves)

@@ -1,9 +1,11 @@
-"""Classical fixed-step RK4 over the state selected with lax.switch, discrete state frozen.
+"""Classical fixed-step RK4: its tableau (`STAGE_C`, `STAGE_W`), written once, and the plain step.
 
-The four stages run as a `lax.scan` over the stage coefficients, so the (four-branch) switch
-appears once in the compiled program instead of four times: compile time is dominated by the
-number of RHS call sites.  The complete step (`stepper.step`) runs the same stages, with the
-same coefficients and operations, as iterations of its own evaluation loop.
+Every route of the engine uses this tableau: the complete step (`stepper.complete_step`, its
+stages the iterations of its one evaluation loop) and the no-event step (`fast._rk4_cached`,
+its first stage from the lane's cache).  `rk4` is the textbook step over the state selected
+with lax.switch, discrete state frozen: the tests' reference route (tests/test_states.py and
+tests/test_trajectories.py check convergence and exact solutions through it; the engine's two
+loops equal it step for step, tests/test_engine.py).
 """
 from __future__ import annotations
 
@@ -13,9 +15,9 @@ import numpy as np
 
 from ..model.states import evaluate
 
-# (device_put: no compilation at import)
-STAGE_C = jax.device_put(np.array([0.0, 0.5, 0.5, 1.0]))   # stage offsets
-STAGE_W = jax.device_put(np.array([1.0, 2.0, 2.0, 1.0]) / 6.0)   # weights
+# (NumPy: importing starts no JAX backend)
+STAGE_C = np.array([0.0, 0.5, 0.5, 1.0])   # stage offsets
+STAGE_W = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0   # weights
 
 
 def rk4(p, der, mode, flags, x, h):

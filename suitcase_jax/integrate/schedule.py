@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from ..outcomes import RUNNING, STATE_L, STATE_N, STATE_R
+from . import xla_cpu
 from .fast import fast_step
 from .lanes import Lane, const_pieces, pack, unpack_const, unpack_const_pieces, unpack_lane
 from .stepper import complete_step
@@ -100,7 +101,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     which branches on the component at every element and cannot be vectorised over lanes.
     The derived constants' vectors and matrices are split into scalars too (`_split`): with
     a block of at most 64 lanes every buffer of the step loop is then at most
-    lanes.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
+    xla_cpu.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
     dataflow executor (docs/performance.md, item 20; the same numbers).  With the package's
     XLA defaults the block loops are compiled whole anyway (item 21); the split still runs
     faster there.
@@ -112,7 +113,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
 
         def body(i, carry):
             flat, active, n = carry
-            new, slow = fast_step(p, der, _restack(flat, like), flight)
+            new, slow = fast_step(p, der, _restack(flat, like), flight, xla_cpu.share_for(p))
             ok = active & ~slow
             flat = tuple(jnp.where(ok, a, b) for a, b in zip(_scalars(new), flat))
             return flat, ok, n + ok.astype(jnp.int32)
@@ -126,15 +127,8 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
 
 
 def _alone(crow):
-    """(params, derived) of a lane computed alone, not vmapped: `vec.keep`'s divisor is then
-    the constant 1.0, which XLA drops.  One lane's arithmetic is scalar, so a stored value
-    costs a kernel launch of its own and recomputing it next to nothing (`simulate` was
-    10-20 % slower with the stores)."""
-    return _one_const(*unpack_const(crow))
-
-
-def _one_const(p, der):
-    return p, der._replace(one=jnp.ones((), der.one.dtype))
+    """(params, derived) of a lane computed alone, not vmapped."""
+    return unpack_const(crow)
 
 
 def _complete(p, der, row):
@@ -150,13 +144,13 @@ def _complete_alone(crow, row, do, otherwise):
     """The complete step of one lane (not vmapped) where `do`, else the row `otherwise`.
 
     The step runs as a conditional whose operands are the lane row and the constant row in
-    pieces (`lanes.const_pieces`), so none of its buffers is larger than lanes.SMALL_BYTES:
+    pieces (`lanes.const_pieces`), so none of its buffers is larger than xla_cpu.SMALL_BYTES:
     XLA:CPU then runs its ~600 small kernels one after another instead of through its
     dataflow executor (1.4-1.6x faster per complete step, the same numbers;
     docs/performance.md, item 20).
     """
     def run(pieces, row, otherwise):
-        return _complete(*_one_const(*unpack_const_pieces(pieces)), row)
+        return _complete(*unpack_const_pieces(pieces), row)
 
     return jax.lax.cond(do, run, lambda pieces, row, otherwise: otherwise,
                         const_pieces(crow), row, otherwise)
@@ -218,18 +212,6 @@ def batch_step(consts, rows, block: int, slow_block: int, inner: int = 1):
     return rows, counts
 
 
-def _not_hoisted(i, n):
-    """i + 1 for a loop counter i < n, through a sort (min(i + 1, n)).
-
-    XLA:CPU compiles a while loop as one function, with no per-kernel cost inside, when its
-    bytes accessed are below a threshold that the package raises so far that every loop
-    qualifies (`_xla.py`), except a loop that holds a sort.  The rounds of a chunk must stay in
-    pieces: their inner loops (the blocks of each class, the complete steps) each become one
-    function, but the whole chunk as one took ~75 s to compile, against ~25 s
-    (docs/performance.md item 21).  tests/test_hoisting.py checks both."""
-    return jax.lax.sort(jnp.stack([i + 1, n]))[0]
-
-
 def run_steps(consts, rows, n_steps, block: int, slow_block: int, inner: int = 1):
     """Up to `n_steps` rounds of `batch_step`: (rows, counts summed over the rounds).
 
@@ -246,7 +228,7 @@ def run_steps(consts, rows, n_steps, block: int, slow_block: int, inner: int = 1
         return (i < n_steps) & jnp.any(lane_fields(r)[1] == RUNNING)
 
     def body(st):
-        return _not_hoisted(st[0], n_steps), advance(st[1])
+        return xla_cpu.not_hoisted(st[0], n_steps), advance(st[1])
 
     init = (rows, jnp.zeros(4, jnp.int64))
     return jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), init))[1]

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..model.states import StateEval, b_forces, evaluate, pose
 from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED, UNRESOLVED
-from .events import (N_GUARDS, ROLLING, Disc, Observed, Plan, guards, observe, transition_apply,
+from .events import (N_GUARDS, Disc, Observed, Plan, guards, observe, rolling_in, transition_apply,
                      transition_plan)
 from .rk4 import STAGE_C, STAGE_W, hermite
 
@@ -150,10 +150,10 @@ class _Work(NamedTuple):
 def _stage(p, der, i, w: _Work) -> _Work:
     """Points 0-3: RK4 stage i (rk4.rk4's operations); after the last, the trial step's end."""
     k = w.last.dx
-    acc = w.acc + STAGE_W[i] * k
+    acc = w.acc + jnp.asarray(STAGE_W)[i] * k
     x = w.c.x
     point = jnp.where(i == 3, x + w.h * acc,
-                      x + STAGE_C[jnp.minimum(i + 1, 3)] * w.h * k)
+                      x + jnp.asarray(STAGE_C)[jnp.minimum(i + 1, 3)] * w.h * k)
     e0 = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), w.last, w.e0)
     return w._replace(acc=acc, e0=e0, at=w.at._replace(x=point))
 
@@ -193,7 +193,7 @@ def _plan(p, der, i, w: _Work) -> _Work:
         s, here = w.s, w.last
         d = s.d
         ob = observe(p, der, here.Q, here.omega)
-        clock, since_lo, ready = dwell(p, ~ROLLING[d.mode], d.flags, ob.F_raw, ob.zdot,
+        clock, since_lo, ready = dwell(p, ~rolling_in(d.mode), d.flags, ob.F_raw, ob.zdot,
                                        d.clock, d.since_lo, s.t - w.c.t)
         d = d._replace(clock=clock, since_lo=since_lo)
         return d, s.x, here, ob, jnp.zeros(N_GUARDS, dtype=bool), ready
@@ -256,7 +256,7 @@ def _cache(p, der, i, w: _Work) -> _Work:
 
 # the part of the step that each of the ten evaluation points hands its evaluation to
 _PARTS = (_stage, _trial_end, _plan, _apply, _cache)
-_POINTS = jax.device_put(np.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4]))
+_POINTS = np.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4])   # (NumPy: importing starts no backend)
 
 
 def _zeros(tree):
@@ -285,7 +285,7 @@ def complete_step(p, der, c: Carry):
         at = w.at
         last = jax.lax.cond(at.reuse, lambda: w.last,
                             lambda: evaluate(at.mode, p, der, at.x, at.flags))
-        return jax.lax.switch(_POINTS[i], [functools.partial(f, p, der) for f in _PARTS], i,
+        return jax.lax.switch(jnp.asarray(_POINTS)[i], [functools.partial(f, p, der) for f in _PARTS], i,
                               w._replace(last=last))
 
     w = jax.lax.fori_loop(0, _POINTS.shape[0], point, w)

@@ -109,19 +109,23 @@ def device_description() -> str:
 
 
 def provenance() -> dict[str, Any]:
-    """What the numbers depend on besides the config: versions, x64, the XLA settings (the
-    package's defaults from `_xla.py` plus the user's own, as this process runs them) and the
-    device."""
+    """What the numbers depend on besides the config: versions, x64, the XLA settings that
+    applied (`runtime.settings`: the XLA_FLAGS the backend started with, of which the engine's
+    own from `integrate/xla_cpu.py`; "unknown: ..." where the backend started before
+    `configure` ran) and the device."""
     import jax
     import jaxlib
 
     from .._version import __version__
+    from ..runtime import settings
 
+    applied = settings()
     return {
         "suitcase_jax_version": __version__,
         "jax_version": jax.__version__,
         "jaxlib_version": jaxlib.__version__,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "xla_flags": applied["xla_flags"],
+        "engine_xla_flags": applied["engine_xla_flags"],
         "jax_enable_x64": np.int8(bool(jax.config.jax_enable_x64)),
         "h5py_version": h5py.__version__,
         "numpy_version": np.__version__,

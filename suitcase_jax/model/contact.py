@@ -38,14 +38,14 @@ def wheel_kinematics(p, der, Q, omega, rho_ref) -> WheelKinematics:
     return w._replace(rho=V.arr(w.rho))
 
 
-def free_wheel_moment_t(p, der, Q, omega, rho_ref, active):
+def free_wheel_moment_t(p, der, Q, omega, rho_ref, active, share=None):
     """Moment about A of a free wheel's contact force, and the wheel's kinematics (tuples).
 
     Force = F e_z - mu F sat(slip / v_slip) y with F = -k z - c zdot while `active`, else 0.
     """
     w = wheel_kinematics_t(p, der, Q, omega, rho_ref)
     F = jnp.where(active, w.F_raw, 0.0)
-    F, lateral = V.keep(der.one, (F, -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)))
+    F, lateral = V.shared(share, (F, -p.mu * F * jnp.clip(w.slip / p.v_slip, -1.0, 1.0)))
     y = V.col(Q, 1)
     force = (lateral * y[0], lateral * y[1], F + lateral * y[2])
     return V.cross(w.rho, force), w

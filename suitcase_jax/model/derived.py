@@ -23,7 +23,6 @@ class Derived(NamedTuple):
     m_eff: jnp.ndarray    # effective vertical mass of the free wheel in state L
     c: jnp.ndarray        # contact damping coefficient actually used
     gvec: jnp.ndarray     # (3,) gravity vector (0, 0, -g)
-    one: jnp.ndarray      # 1.0, as data: the divisor of `vec.keep` (see there)
 
 
 def box_inertia(l, b, f, m):
@@ -58,8 +57,7 @@ def derive(p: Any) -> Derived:
     c_given = jnp.asarray(p.c, dtype=jnp.float64)
     c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
     gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
-    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, jnp.linalg.inv(I_A), m_eff, c, gvec,
-                   jnp.ones_like(d))
+    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, jnp.linalg.inv(I_A), m_eff, c, gvec)
 
 
 # --------------------------------------------------------------------------- step resolution

@@ -13,10 +13,10 @@ import numpy as np
 
 from . import vec as V
 
-# module constants by device_put, not jnp.array: no XLA compilation at import
-EX = jax.device_put(np.array([1.0, 0.0, 0.0]))
-EY = jax.device_put(np.array([0.0, 1.0, 0.0]))
-EZ = jax.device_put(np.array([0.0, 0.0, 1.0]))
+# module constants in NumPy: importing the module starts no JAX backend
+EX = np.array([1.0, 0.0, 0.0])
+EY = np.array([0.0, 1.0, 0.0])
+EZ = np.array([0.0, 0.0, 1.0])
 
 
 def vdot(a, b):

@@ -57,19 +57,21 @@ def _state_eval(dx, N, Lam, Q, omega) -> StateEval:
     return StateEval(dx, N, Lam, Q, omega)
 
 
-def _moment_terms(p, der, Q, omega):
+def _moment_terms(p, der, Q, omega, share=None):
     """World inertia about A, gravity moment and gyroscopic term at pose (Q, omega) (tuples)."""
     I_A = V.sandwich(Q, V.m3(der.I_A))
     rho_C = V.mv(Q, V.v3(der.rho_C))
     M_g = V.scale(p.m, V.cross(rho_C, V.v3(der.gvec)))
-    gyro = V.cross(omega, V.keep(der.one, V.mv(I_A, omega)))
+    gyro = V.cross(omega, V.shared(share, V.mv(I_A, omega)))
     return I_A, M_g, gyro
 
 
-def _free_moments(p, der, Q, omega, flags, free):
+def _free_moments(p, der, Q, omega, flags, free, share=None):
     """Sum of the contact moments of the wheels marked free (flags: contact on/off)."""
-    m_L, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_L), flags[LEFT] & free[LEFT])
-    m_R, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_R), flags[RIGHT] & free[RIGHT])
+    m_L, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_L), flags[LEFT] & free[LEFT],
+                                 share)
+    m_R, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_R), flags[RIGHT] & free[RIGHT],
+                                 share)
     return V.add(m_L, m_R)
 
 
@@ -132,7 +134,7 @@ def _axis_t(der, side):
             V.where(left, V.v3(der.a_L), V.v3(der.a_R)))
 
 
-def _one_wheel_frame(p, der, side, beta, psi):
+def _one_wheel_frame(p, der, side, beta, psi, share=None):
     """Everything the one-wheel state derives from (beta, psi), tuples.
 
     Returns (Q, a_w, G, G_beta, G_psi): the pose Rz(psi) Rot(a, beta), the rotation axis in the
@@ -142,7 +144,7 @@ def _one_wheel_frame(p, der, side, beta, psi):
     denominator does not depend on psi (Rz leaves e_z alone), and du/dbeta = a x u.
     """
     rho_roll, a = _axis_t(der, side)
-    sb, c1b, c, s = V.keep(der.one, (jnp.sin(beta), 1 - jnp.cos(beta), jnp.cos(psi),
+    sb, c1b, c, s = V.shared(share, (jnp.sin(beta), 1 - jnp.cos(beta), jnp.cos(psi),
                                      jnp.sin(psi)))
     R = rot_sc(a, sb, c1b)
     Rz = rotz_cs(c, s)
@@ -180,18 +182,21 @@ def rhs_one_wheel(p, der, x, flags, side):
 
 
 @jax.jit  # trace cache (see _b_forces_t)
-def rhs_one_wheel_t(p, der, x, flags, side):
-    """State L (side 0) or R (side 1); x indexable, result of tuples (see `as_arrays`)."""
+def rhs_one_wheel_t(p, der, x, flags, side, share=None):
+    """State L (side 0) or R (side 1); x indexable, result of tuples (see `as_arrays`).
+
+    `share` (None: nothing) is the caller's for the values several outputs use (`vec.shared`).
+    """
     beta, psi, Omega = x[0], x[1], x[3]
     rho_roll, _ = _axis_t(der, side)
-    Q, a_w, psid, G_b, G_p = V.keep(der.one, _one_wheel_frame(p, der, side, beta, psi))
+    Q, a_w, psid, G_b, G_p = V.shared(share, _one_wheel_frame(p, der, side, beta, psi, share))
     # psi_dot = G(beta, psi) and its time derivative G_beta Omega + G_psi psi_dot
     psidd = G_b * Omega + G_p * psid
     omega = V.add(V.scale(psid, EZ), V.scale(Omega, a_w))
     kappa = V.scale(Omega * psid, V.cross(EZ, a_w))     # d(a_w)/dt * Omega
-    I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
+    I_A, M_g, gyro = _moment_terms(p, der, Q, omega, share)
     free = (side != LEFT, side == LEFT)
-    M_w = _free_moments(p, der, Q, omega, flags, free)
+    M_w = _free_moments(p, der, Q, omega, flags, free, share)
     rhs = V.sub(V.sub(V.add(M_g, M_w), gyro), V.mv(I_A, V.add(kappa, V.scale(psidd, EZ))))
     # the axis component decouples: the rolling wheel lies on the axis, its forces have no moment
     Omegad = V.dot(a_w, rhs) / V.dot(a_w, V.mv(I_A, a_w))
@@ -225,15 +230,16 @@ def rhs_N(p, der, x, flags):
 
 
 @jax.jit  # trace cache (see _b_forces_t)
-def rhs_N_t(p, der, x, flags):
-    """State N; x indexable, result of tuples (see `as_arrays`)."""
+def rhs_N_t(p, der, x, flags, share=None):
+    """State N; x indexable, result of tuples (see `as_arrays`); `share` as in
+    `rhs_one_wheel_t`."""
     omega = (x[3], x[4], x[5])
-    # `keep`: computed once and stored, not again in every fused loop that uses them (vec.py)
-    trig = V.keep(der.one, zyx_trig(x[0], x[1], x[2]))
-    Q = V.keep(der.one, zyx_cs(*trig))
-    I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
-    M_w = _free_moments(p, der, Q, omega, flags, (True, True))
-    M = V.keep(der.one, V.sub(V.add(M_g, M_w), gyro))
+    # the pose's trigonometry, the pose and the moment sum feed every output
+    trig = V.shared(share, zyx_trig(x[0], x[1], x[2]))
+    Q = V.shared(share, zyx_cs(*trig))
+    I_A, M_g, gyro = _moment_terms(p, der, Q, omega, share)
+    M_w = _free_moments(p, der, Q, omega, flags, (True, True), share)
+    M = V.shared(share, V.sub(V.add(M_g, M_w), gyro))
     # I_A^-1 = Q I_A0^-1 Q^T
     omegad = V.mv(Q, V.mv(V.m3(der.I_A_inv), V.mtv(Q, M)))
     rates = zyx_rates_cs(trig[0], trig[1], jnp.tan(x[1]), trig[2], omega)
@@ -243,14 +249,14 @@ def rhs_N_t(p, der, x, flags):
 
 RHS = (rhs_B, rhs_L, rhs_R, rhs_N)   # state order = outcomes.STATES
 # lax.switch branches: B, one wheel (L and R share it, the side is data), N
-BRANCH = jax.device_put(np.array([0, 1, 1, 2]))   # (device_put: no compilation at import)
+BRANCH = np.array([0, 1, 1, 2])   # (NumPy: importing starts no JAX backend)
 
 
 @jax.jit  # trace cache (see _b_forces_t)
 def evaluate(mode, p, der, x, flags) -> StateEval:
     """The state's RHS selected with lax.switch (a select over the branches under vmap)."""
     side = jnp.clip(mode - 1, 0, 1)
-    return jax.lax.switch(BRANCH[mode], (
+    return jax.lax.switch(jnp.asarray(BRANCH)[mode], (
         lambda x, side: rhs_B(p, der, x, flags),
         lambda x, side: rhs_one_wheel(p, der, x, flags, side),
         lambda x, side: rhs_N(p, der, x, flags)), x, side)
@@ -268,4 +274,4 @@ def pose(mode, p, der, x):
     def n(x, side):
         return V.marr(zyx_t(x[0], x[1], x[2])), x[3:]
 
-    return jax.lax.switch(BRANCH[mode], (b, one, n), x, jnp.clip(mode - 1, 0, 1))
+    return jax.lax.switch(jnp.asarray(BRANCH)[mode], (b, one, n), x, jnp.clip(mode - 1, 0, 1))

@@ -30,7 +30,7 @@ def _frame(l, h, b, e, f):
     rho_R = np.stack([-d, -b, -h], -1)
     rho_C = (np.stack([-d, z, -h], -1) + e[..., None] * np.stack([d, z, h], -1) / l[..., None]
              + f[..., None] * np.stack([-h, z, d], -1) / l[..., None])
-    a = -rho_L / np.linalg.norm(rho_L, axis=-1, keepdims=True)
+    a = -rho_L / np.linalg.norm(rho_L, axis=-1)[..., None]
     return a, rho_C, rho_R
 
 

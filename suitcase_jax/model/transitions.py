@@ -5,7 +5,7 @@
   the pose of the family Rz(psi) Rot(a, beta) nearest to Q (smallest rotation angle, i.e. the
   largest trace of Q_new^T Q), and the angular velocity projected onto the admissible line
   {psi_dot(beta, psi) e_z + Omega a_w} in the I_A metric (kinetic-energy projection).
-- `to_B`: capture into B keeps the heading; omega is then the single admissible point.
+- `to_B`: capture into B holds the heading; omega is then the single admissible point.
 - `one_wheel_start`: the paper's initial condition (beta0, Omega0, psi0) of state L or R, with
   psi0 the coordinate (docs/model.md §4); `one_wheel_start_heading`: the same with the heading chi0
   given instead (psi0 solved for).

@@ -85,18 +85,12 @@ def where(c, a, b):
     return tuple(jnp.where(c, x, y) for x, y in zip(a, b))
 
 
-def keep(one, values):
-    """`values` (a tuple of scalars, vectors or matrices) divided by `one` (= 1.0, exactly).
+def shared(share, values):
+    """`values` (a tuple of scalars, vectors or matrices) that several results use.
 
-    XLA:CPU has no multi-output fusion: a value that several outputs use is computed again
-    inside each output's fused loop (the flight RHS's three angular accelerations each
-    recomputed the pose's trigonometry, both wheels' forces and the inertia, ~400 operations
-    apiece).  It does not duplicate an expensive operation such as a division by a per-lane
-    array, so the quotient is computed once, stored, and read by every user.  x / 1.0 == x
-    (subnormals are flushed, as by every XLA:CPU operation), so the numbers do not change.
-    `one` must be data XLA cannot see is 1: `Derived.one`, a per-lane array under `vmap`.
-    With the constant 1.0 XLA drops the division and stores nothing (`schedule._alone`).
+    `share` is the caller's: None (the values as they are) or a function of `values` that
+    returns them unchanged in number, e.g. one that has them computed once and stored
+    (the integrator's compiler seam supplies one, docs/engine.md).  The physics is the same
+    whatever it is.
     """
-    def div(v):
-        return tuple(div(a) for a in v) if isinstance(v, tuple) else v / one
-    return div(values)
+    return values if share is None else share(values)

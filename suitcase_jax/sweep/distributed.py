@@ -92,7 +92,7 @@ def worker_devices(n_workers: int, devices=None) -> int:
     """JAX devices each LocalCluster worker runs its tiles on: ``devices`` if a number, else
     the cores shared out (at least 1), so that the workers together use one device per
     core."""
-    from .._xla import cpu_cores
+    from ..runtime import cpu_cores
 
     if devices is not None and not (isinstance(devices, str)
                                     and devices.strip().lower() == "all"):
@@ -158,12 +158,15 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
 
 # --------------------------------------------------------------------------- on a worker
 def _worker_setup(cache_dir: str | None) -> None:
-    """Once per worker process, before its first compilation: the client's persistent
-    compilation cache, unless the worker has one of its own (JAX_COMPILATION_CACHE_DIR)."""
+    """Once per worker process, before its first compilation: the engine's JAX settings
+    (`suitcase_jax.configure`: float64, devices, XLA flags; the worker process is the owner
+    here), then the client's persistent compilation cache, unless the worker has one of its
+    own (JAX_COMPILATION_CACHE_DIR)."""
     import jax
 
-    from .. import _xla  # noqa: F401  (importing the package sets float64, XLA flags and
-    #                                    the devices before JAX's backend starts)
+    from ..runtime import configure
+
+    configure()
 
     if cache_dir and not jax.config.jax_compilation_cache_dir \
             and not os.environ.get("SUITCASE_JAX_NO_CACHE"):

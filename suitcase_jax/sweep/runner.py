@@ -158,7 +158,9 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     `stats`, a dict, receives the engine's counters (in process) or the tasks' timings.
     """
     from .. import batch
+    from ..runtime import require_x64
 
+    require_x64("run_sweep")      # before any file is touched
     cluster = workers is not None or scheduler is not None
     if cluster:
         from . import distributed as dist

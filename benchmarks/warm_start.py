@@ -1,6 +1,7 @@
 """Start-up cost of the CLI: the same small sweep cold (empty caches), warm, and warm without
-the stored programs (`suitcase_jax/_program_cache.py`: every process traces the engine again
-and JAX's persistent cache serves each device's compilation: the baseline).
+the stored programs (`suitcase_jax/programs.py`: exported programs; without them every
+process traces the engine again and JAX's persistent cache serves the compilation: the
+baseline).
 
     python benchmarks/warm_start.py [--config sweeps/quick.toml] [--repeat 2]
 

@@ -65,7 +65,7 @@ S = {
                  v_grid=np.linspace(0.5, 2.5, 3), tol=0.25, tilts=np.linspace(-0.05, -0.3, 3),
                  t_end=2.0),
     "full": dict(e=np.linspace(0.05, 0.35, 6), f=np.linspace(0.0, 0.12, 6),
-                 h=[0.45, 0.553, 0.65], v_grid=np.linspace(0.3, 3.0, 8), tol=0.02,
+                 h=[0.45, 0.50, 0.553], v_grid=np.linspace(0.3, 3.0, 8), tol=0.02,
                  tilts=np.linspace(-0.02, -0.4, 8), t_end=10.0),
 }[SIZE]
 V_FRACTION = 1.5

@@ -82,7 +82,7 @@ def main(argv=None) -> None:
         same = ref["outcome"] == res["outcome"]
         report.update(cpu_traj_per_s=float(ref["traj_per_s"]), cells=int(same.size),
                       outcomes_equal=int(same.sum()), outcomes_equal_frac=float(same.mean()),
-                      t_outcome_max_abs_diff_where_equal=float(np.max(np.abs(
+                      t_outcome_max_abs_diff_where_equal=float(np.nanmax(np.abs(
                           ref["t_outcome"][same] - res["t_outcome"][same]), initial=0.0)))
         report["speedup_vs_cpu"] = report["traj_per_s"] / report["cpu_traj_per_s"]
     print(json.dumps(report, indent=1))

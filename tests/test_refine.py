@@ -214,7 +214,8 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
 
     tol = 1e-4
     full = tmp_path / "full.nc"
-    assert _cli("boundary", QUICK, "--tol", tol, "--out", full, "-q") == 0
+    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", full,
+                "-q") == 0
     assert (tmp_path / "full.png").stat().st_size > 5000         # the plot over the coarse map
     ds = open_boundary(full)
     v, loc = ds["column_v"].values, ds["location"].values
@@ -237,22 +238,27 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
     assert "jax_version" in ds.attrs and "suitcase_jax_version" in ds.attrs
     assert ds.attrs["rounds_done"] == ds.attrs["n_rounds"] == ds.sizes["round"]
     assert ds.attrs["n_trajectories_coarse"] == 144
+    # loop columns: those whose coarse column holds the island (three crossings)
+    n3 = sum(int((v == vv).sum()) == 3 for vv in np.unique(v))
+    assert ds.attrs["columns_with_loops"] == n3 == n_island
     ds.close()
     n_full = fake_engine["rows"]
 
     # interrupted in round 2 (call 1 is the coarse map): the partial file keeps round 1
     fake_engine.update(calls=0, interrupt_at=3, rows=0)
     out = tmp_path / "b.nc"
-    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "-q", "--no-plot") == 130
+    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out, "-q",
+                "--no-plot") == 130
     assert "--resume" in capsys.readouterr().err
     part = tmp_path / "b.nc.partial"
     assert part.exists() and not out.exists()
     with h5netcdf.File(part, "r") as f:
         assert int(f.attrs["rounds_done"]) == 1
-    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "-q") == 2   # needs --resume
+    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out,
+                "-q") == 2                                          # needs --resume
     fake_engine.update(interrupt_at=None, rows=0)
-    assert _cli("boundary", QUICK, "--tol", tol, "--out", out, "--resume", "-q",
-                "--no-plot") == 0
+    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out,
+                "--resume", "-q", "--no-plot") == 0
     assert not part.exists()
     a, b = open_boundary(full), open_boundary(out)
     assert np.array_equal(a["location"].values, b["location"].values)
@@ -311,8 +317,8 @@ def test_cli_boundary_with_no_crossing_writes_an_empty_file(fake_engine, tmp_pat
     from suitcase_jax.basins.boundary import open_boundary
 
     out = tmp_path / "none.nc"
-    assert _cli("boundary", QUICK, "--out", out, "-q", "--set", "axes.beta0.start=-0.02",
-                "--set", "axes.beta0.stop=-0.1") == 0               # all stable
+    assert _cli("boundary", QUICK, "--method", "bisect", "--out", out, "-q", "--set",
+                "axes.beta0.start=-0.02", "--set", "axes.beta0.stop=-0.1") == 0  # all stable
     assert "0 crossings" in capsys.readouterr().out
     ds = open_boundary(out)
     assert ds.sizes["crossing"] == 0 and ds.attrs["rounds_done"] == 0

@@ -24,14 +24,14 @@ EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what `yes | head` gives
 
 def build_parser() -> argparse.ArgumentParser:
     from .._version import __version__
-    from . import boundary, fractions, info, plot, run, simulate
+    from . import boundary, entropy, fractions, info, plot, run, simulate
 
     parser = argparse.ArgumentParser(
         prog="suitcase-jax", description="The towed two-wheeled suitcase: simulate one "
         "trajectory, run a sweep, describe (info) or plot a results file.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (simulate, run, info, plot, boundary, fractions):
+    for module in (simulate, run, info, plot, boundary, fractions, entropy):
         module.register(sub)
     return parser
 

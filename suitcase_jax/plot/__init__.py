@@ -13,6 +13,7 @@ from .boundary import (Boundary, boundary_crossings, plot_boundaries, plot_bound
 from .colors import (FILL_COLOR, OUTCOME_COLORS, STATE_COLORS, outcome_color, state_color)
 from .data import default_axes, open_results, select_2d
 from .fraction import plot_stable_fraction, stable_fraction
+from .fractal import plot_uncertainty
 from .history import history_axes, plot_history, state_segments
 from .measurements import (Measurements, add_d0_axis, plot_comparison, plot_measurements,
                            read_measurements)
@@ -21,6 +22,6 @@ __all__ = [
     "plot_basin", "plot_map", "Boundary", "boundary_crossings", "plot_boundaries",
     "plot_boundary", "stable_indicator", "FILL_COLOR", "OUTCOME_COLORS", "STATE_COLORS",
     "outcome_color", "state_color", "default_axes", "open_results", "select_2d",
-    "plot_stable_fraction", "stable_fraction", "history_axes", "plot_history", "state_segments",
+    "plot_stable_fraction", "stable_fraction", "plot_uncertainty", "history_axes", "plot_history", "state_segments",
     "Measurements", "add_d0_axis", "plot_comparison", "plot_measurements", "read_measurements",
 ]

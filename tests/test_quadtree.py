@@ -151,7 +151,7 @@ def test_loop_columns_from_crossings_match_the_dense_rule():
 def test_quadtree_refuses_bad_input():
     X, Y = np.meshgrid(X0, Y0, indexing="ij")
     codes = filament_rule(X, Y)
-    ev = lambda l, i, j: np.zeros(i.size, int)  # noqa: E731
+    ev = lambda layer, i, j: np.zeros(i.size, int)  # noqa: E731
     for kw, msg in (({"tol_y": 0}, "tol"), ({"tol_y": 1e-3, "pad": -1}, "pad"),
                     ({"tol_y": 1e-3, "pad": 1.5}, "pad"), ({"tol_y": 1e-3, "tol_x": -1},
                                                             "tol")):

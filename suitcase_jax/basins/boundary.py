@@ -570,6 +570,7 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
             "--resume")
         return BoundaryResult(part, "interrupted", None, n_coarse, counter["computed"],
                               calls_done, 0, wall, method="quadtree")
+    assert res is not None
     hdf5.sync_file(part)
     os.replace(part, out)
     return BoundaryResult(out, "complete", None, n_coarse, counter["computed"], res.calls,

@@ -70,17 +70,19 @@ def parse_classes(spec: str | Sequence[str] = "stable,unstable",
     if isinstance(spec, str):
         text = spec.strip()
         if text == "all":
-            codes = sorted(set(int(c) for c in present)) if present is not None else \
+            got = sorted(set(int(c) for c in present)) if present is not None else \
                 list(range(len(OUTCOMES)))
-            codes = [c for c in codes if 0 <= c < len(OUTCOMES)]
-            return Classes(tuple(OUTCOMES[c] for c in codes), tuple((c,) for c in codes))
+            got = [c for c in got if 0 <= c < len(OUTCOMES)]
+            return Classes(tuple(OUTCOMES[c] for c in got), tuple((c,) for c in got))
         items = [s.strip() for s in text.split(",")]
     else:
         items = [str(s).strip() for s in spec]
     if not items or any(not s for s in items):
         raise UserError(f"--classes {spec!r}: give a comma list of outcome names (e.g. "
                         "stable,unstable or jackknifed,overturned) or 'all'")
-    names, codes, used = [], [], set()
+    names: list[str] = []
+    codes: list[tuple[int, ...]] = []
+    used: set[int] = set()
     for item in items:
         if item == "unstable":
             group = [c for c in range(len(OUTCOMES)) if c != STABLE]
@@ -188,13 +190,13 @@ def basin_entropy(labels, box: int = 5, *, n_boot: int = 2000, confidence: float
     q = ((1 - confidence) / 2, (1 + confidence) / 2)
     idx = rng.integers(0, s.size, size=(n_boot, s.size))
     sb = s[idx].mean(axis=1)
-    S_b_ci = tuple(float(v) for v in np.quantile(sb, q))
+    S_b_ci = (float(np.quantile(sb, q[0])), float(np.quantile(sb, q[1])))
+    S_bb_ci = (math.nan, math.nan)
     if bnd.sum() >= 2:
         sbb_pop = s[bnd]
         j = rng.integers(0, sbb_pop.size, size=(n_boot, sbb_pop.size))
-        S_bb_ci = tuple(float(v) for v in np.quantile(sbb_pop[j].mean(axis=1), q))
-    else:
-        S_bb_ci = (math.nan, math.nan)
+        m = sbb_pop[j].mean(axis=1)
+        S_bb_ci = (float(np.quantile(m, q[0])), float(np.quantile(m, q[1])))
     return BasinEntropy(int(box), n_cls, int(s.size), int(bnd.sum()), S_b, S_bb, S_b_ci,
                         S_bb_ci, confidence)
 
@@ -305,13 +307,13 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
     from scipy import stats
 
     lab = _check_labels(labels)
-    eps = np.asarray(default_eps(lab.shape) if eps is None else eps, dtype=np.int64)
-    if eps.size < 3:
-        raise UserError(f"eps {eps.tolist()}: at least three distances are needed for a fit")
-    if np.unique(eps).size != eps.size:
-        raise UserError(f"eps {eps.tolist()} has repeated values")
-    blk = int(block) if block is not None else max(int(eps.max()), min(lab.shape) // 8, 1)
-    differ, total = pair_counts(lab, eps, axes, block=blk)
+    e = np.asarray(default_eps(lab.shape) if eps is None else eps, dtype=np.int64)
+    if e.size < 3:
+        raise UserError(f"eps {e.tolist()}: at least three distances are needed for a fit")
+    if np.unique(e).size != e.size:
+        raise UserError(f"eps {e.tolist()} has repeated values")
+    blk = int(block) if block is not None else max(int(e.max()), min(lab.shape) // 8, 1)
+    differ, total = pair_counts(lab, e.tolist(), axes, block=blk)
     d, t = differ.sum(axis=0), total.sum(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         f = np.where(t > 0, d / np.maximum(t, 1), np.nan)
@@ -319,7 +321,7 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
     if use.sum() < 3:
         raise UserError("fewer than three distances with an uncertain pair: the map has no "
                         "boundary between the classes to measure")
-    lx, ly = np.log(eps[use].astype(float)), np.log(f[use])
+    lx, ly = np.log(e[use].astype(float)), np.log(f[use])
     reg = stats.linregress(lx, ly)
     tq = stats.t.ppf((1 + confidence) / 2, use.sum() - 2)
     ci_reg = (float(reg.slope - tq * reg.stderr), float(reg.slope + tq * reg.stderr))
@@ -333,12 +335,11 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
         fb = (w @ D) / (w @ T)
     ok = np.all(fb > 0, axis=1) & np.all(np.isfinite(fb), axis=1)
     q = ((1 - confidence) / 2, (1 + confidence) / 2)
+    ci_b = (math.nan, math.nan)
     if ok.sum() >= 10:
         sl = _slopes(lx, np.log(fb[ok]))
-        ci_b = tuple(float(v) for v in np.quantile(sl, q))
-    else:
-        ci_b = (math.nan, math.nan)
-    return Uncertainty(eps, f, t, d, use, float(reg.slope), float(reg.intercept),
+        ci_b = (float(np.quantile(sl, q[0])), float(np.quantile(sl, q[1])))
+    return Uncertainty(e, f, t, d, use, float(reg.slope), float(reg.intercept),
                        float(reg.stderr), float(reg.rvalue ** 2), ci_reg, ci_b, confidence,
                        _axes_arg(axes, lab.ndim), blk, nb)
 
@@ -412,7 +413,8 @@ def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stab
             raise UserError("the selection leaves no axis with more than one value")
         codes = outcome_codes(da)
         present = np.unique(codes[codes >= 0])
-        cl = classes if isinstance(classes, Classes) else parse_classes(classes, present)
+        cl = classes if isinstance(classes, Classes) else parse_classes(classes,
+                                                                          present.tolist())
         labels = labels_from_codes(codes, cl)
         coords = {str(d): np.asarray(da[d].values, float) for d in da.dims}
         attrs = {k: ds.attrs[k] for k in ("config_sha256", "sweep_name", "suitcase_jax_version",

@@ -95,7 +95,7 @@ def cmd_entropy(args: argparse.Namespace) -> int:
     print(f"  classes: {m.classes.describe()}; cells: "
           + ", ".join(f"{nm} {int((lab == k).sum())}" for k, nm in enumerate(m.classes.names))
           + f", left out {n_out}")
-    report = {"source": m.source, "source_identity": m.attrs, "dims": list(m.dims),
+    report: dict = {"source": m.source, "source_identity": m.attrs, "dims": list(m.dims),
               "shape": list(lab.shape), "window": {k: list(v) for k, v in window.items()},
               "sel": {k: v for k, v in sel.items()}, "classes": list(m.classes.names),
               "class_codes": [list(c) for c in m.classes.codes], "cells_left_out": n_out,

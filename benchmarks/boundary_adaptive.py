@@ -58,6 +58,25 @@ def clusters(v: np.ndarray, gap: float = 0.01) -> list[tuple[float, float, int]]
     return [(float(p[0]), float(p[-1]), int(p.size)) for p in np.split(v, cut)]
 
 
+def cluster_table(v, where, thick, gap: float = 0.01) -> list[dict]:
+    """Per cluster of loop columns: v range, count, |beta0| of the filaments, their thickness."""
+    v, where, thick = (np.asarray(a, float) for a in (v, where, thick))
+    order = np.argsort(v)
+    v, where, thick = v[order], where[order], thick[order]
+    out = []
+    for idx in np.split(np.arange(v.size), np.nonzero(np.diff(v) > gap)[0] + 1):
+        if not idx.size:
+            continue
+        out.append({"v": [round(float(v[idx[0]]), 4), round(float(v[idx[-1]]), 4)],
+                    "columns": int(idx.size),
+                    "abs_beta0": [round(float(where[idx].min()), 4),
+                                  round(float(where[idx].max()), 4)],
+                    "thickness_rad_min_median_max": [round(float(np.min(thick[idx])), 5),
+                                                     round(float(np.median(thick[idx])), 5),
+                                                     round(float(np.max(thick[idx])), 5)]})
+    return out
+
+
 def dense_loops(st: np.ndarray, yabs: np.ndarray):
     """Loop columns of a dense map st[column, j] (j in reading order) and, per loop column, the
     |beta0| where its first non-stable run starts and that run's thickness."""
@@ -150,7 +169,8 @@ def main(argv=None) -> int:
                     if b_loops.size else None,
                     "filament_thickness_rad": [float(b_thick.min()), float(np.median(b_thick)),
                                                float(b_thick.max())] if b_loops.size else None,
-                    "step_v": float(np.diff(vb).mean()), "step_beta0": float(np.diff(yb).mean())}
+                    "step_v": float(np.diff(vb).mean()), "step_beta0": float(np.diff(yb).mean()),
+                    "clusters": cluster_table(vb[b_loops], b_where, b_thick)}
 
     # ---- adaptive
     clf = EngineClassifier(cfg, cfg.axis_names, devices=args.devices)
@@ -196,7 +216,7 @@ def main(argv=None) -> int:
         if a_loops.size else None,
         "filament_thickness_rad": [float(a_thick.min()), float(np.median(a_thick)),
                                    float(a_thick.max())] if a_loops.size else None,
-        "crossings": q.n}
+        "crossings": q.n, "clusters": cluster_table(va[a_loops], a_where, a_thick)}
     # ---- agreement
     db = np.diff(vb).mean()
     near_b = np.array([np.abs(va[a_loops] - v).min() <= db if a_loops.size else False

@@ -1,4 +1,5 @@
-"""The refined boundary of the Fig. 9 suitcase: wall time and trajectories, against a grid.
+"""The bisected boundary of the Fig. 9 suitcase: wall time and trajectories, against a grid
+(the adaptive quadtree boundary against a brute-force map: benchmarks/boundary_adaptive.py).
 
     python benchmarks/boundary_refine.py [--speeds 256] [--coarse 16] [--tol 1e-3]
                                          [--devices all] [--json OUT]
@@ -68,7 +69,8 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = bd.run_boundary(cfg, tol=args.tol, out=Path(tmp) / "b.nc", classifier=timed,
+        res = bd.run_boundary(cfg, method="bisect", tol=args.tol, out=Path(tmp) / "b.nc",
+                              classifier=timed,
                               devices=args.devices, log=lambda m: print(m, file=sys.stderr))
         wall = time.perf_counter() - t0
     rb = res.boundary

@@ -159,6 +159,8 @@ def test_quadtree_refuses_bad_input():
             qt.refine_quadtree(ev, X0, Y0, codes, **kw)
     with pytest.raises(UserError, match="does not match"):
         qt.refine_quadtree(ev, X0, Y0[:-1], codes, 1e-3)
+    with pytest.raises(UserError, match="at least 2"):
+        qt.refine_quadtree(ev, X0[:1], Y0, codes[:1], 1e-3)
 
 
 # --------------------------------------------------------------------------- the CLI

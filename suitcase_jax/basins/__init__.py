@@ -1,6 +1,9 @@
 """Basins of attraction beyond the grid (docs/basins.md): refined boundaries, minimal fatal
-perturbations, design charts, outcome fractions with confidence intervals, edge tracking.
+perturbations, design charts, outcome fractions with confidence intervals, edge tracking,
+fractal measures of boundaries.
 
+* `quadtree` — adaptive two-dimensional refinement of a boundary (finds loops and filaments
+  between the coarse points; engine-agnostic);
 * `refine` — vectorised bisection of every stable/non-stable bracket of a coarse map, all
   brackets of all columns in one engine batch per round (engine-agnostic: a classifier is any
   function of coordinate rows returning outcome codes);
@@ -8,7 +11,8 @@ perturbations, design charts, outcome fractions with confidence intervals, edge 
 * `perturbation` — the minimal fatal perturbation in a scaled norm on (beta0, Omega0[, psi0]);
 * `design` — the critical speed v*(e, f, ...) by bisection in v, and the basin fraction;
 * `fractions` — Monte-Carlo outcome fractions with Wilson / Clopper-Pearson intervals;
-* `edge` — edge tracking by bisection: a long trajectory on the basin boundary.
+* `edge` — edge tracking by bisection: a long trajectory on the basin boundary;
+* `fractal` — basin entropy, boundary basin entropy and the uncertainty exponent of a map.
 """
 from __future__ import annotations
 
@@ -18,9 +22,17 @@ from .refine import (Brackets, ColumnBrackets, RefinedBoundary, column_brackets,
 __all__ = ["Brackets", "ColumnBrackets", "RefinedBoundary", "column_brackets", "is_stable",
            "refine_brackets", "refine_map"]
 
+from .quadtree import QuadtreeResult, refine_quadtree  # noqa: E402
 
-from .fractions import (Sampling, clopper_pearson, load_fractions_config, parse_sampling,
-                        plot_fractions, run_fractions, wilson)
+__all__ += ["QuadtreeResult", "refine_quadtree"]
+
+from .fractal import basin_entropy, uncertainty_exponent  # noqa: E402
+
+__all__ += ["basin_entropy", "uncertainty_exponent"]
+
+
+from .fractions import (Sampling, clopper_pearson, load_fractions_config,  # noqa: E402
+                        parse_sampling, plot_fractions, run_fractions, wilson)
 
 __all__ += ["Sampling", "clopper_pearson", "load_fractions_config", "parse_sampling",
            "plot_fractions", "run_fractions", "wilson"]

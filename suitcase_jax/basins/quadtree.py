@@ -243,12 +243,13 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
     if codes.ndim != 3 or codes.shape[1:] != (x.size, y.size):
         raise UserError(f"coarse map of shape {codes.shape} does not match its axes "
                         f"({x.size}, {y.size})")
-    if y.size < 2:
-        raise UserError(f"the along axis has {y.size} value; a coarse map needs at least 2")
+    if y.size < 2 or x.size < 2:
+        raise UserError(f"the coarse map has {x.size} x {y.size} values; the quadtree needs at "
+                        "least 2 along each axis")
     nl, nx0, ny0 = codes.shape
     ly = levels_for(y, tol_y)
     if tol_x is None:
-        lx = ly if x.size > 1 else 0
+        lx = ly
     else:
         lx = levels_for(x, check_tol(tol_x))
     nx = (nx0 - 1) * (1 << lx) + 1
@@ -274,11 +275,9 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
     refined_cells: list[np.ndarray] = []
     n_levels = max(lx, ly)
     # candidate cells of level 0: every coarse cell; cell keys (layer, ci, cj) per level
-    Lc, Ic, Jc = np.meshgrid(np.arange(nl), np.arange(max(nx0 - 1, 1)), np.arange(ny0 - 1),
+    Lc, Ic, Jc = np.meshgrid(np.arange(nl), np.arange(nx0 - 1), np.arange(ny0 - 1),
                              indexing="ij")
     cand = np.stack([Lc.ravel(), Ic.ravel(), Jc.ravel()], 1).astype(np.int64)
-    if nx0 == 1:
-        cand = cand[:0]                            # no cell across; refine_quadtree needs 2-D
     for lev in range(n_levels):
         sx = 1 << max(lx - lev, 0)
         sy = 1 << max(ly - lev, 0)

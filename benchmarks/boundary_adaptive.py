@@ -240,8 +240,8 @@ def main(argv=None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        for name, xl, yl in (("full", None, None), ("loops_low", (1.08, 1.20), (-0.31, -0.26)),
-                             ("loops_high", (1.78, 1.89), (-0.31, -0.26))):
+        for name, xl, yl in (("full", None, None), ("loops_low", (1.09, 1.20), (-0.335, -0.27)),
+                             ("loops_high", (1.80, 1.87), (-0.135, -0.11))):
             ax = bd.plot_refined(path, xlim=xl, ylim=yl)
             ax.figure.savefig(where / f"{tag}_{name}.png", dpi=150)
             plt.close(ax.figure)

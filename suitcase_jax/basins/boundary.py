@@ -890,10 +890,14 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True,
             ax.add_collection(LineCollection(segs[k == kk], lw=0.9, zorder=3,
                                              colors=BOUNDARY_CYCLE[kk % len(BOUNDARY_CYCLE)]))
     ms = 2.5 if xs.size <= 300 else 1.2
-    for b in np.unique(br):
+    ub = np.unique(br)
+    for b in ub:
         m = br == b
         ax.plot(cx[m], loc[m], "o", ms=ms, ls="none", color=colors[int(np.argmax(m))],
-                label=f"branch {int(b)}", zorder=4)
+                label=f"branch {int(b)}" if b < 4 or ub.size <= 5 else None, zorder=4)
+    if ub.size > 5:                                 # a legend of four branches and the rest
+        ax.plot([], [], "o", ms=ms, ls="none", color="0.5",
+                label=f"branches 4-{int(ub.max())}")
     n_loops = int(ds.attrs.get("columns_with_loops", 0))
     if quad and n_loops:                          # a rug of ticks along the bottom
         from matplotlib.transforms import blended_transform_factory

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from suitcase_jax import Params
-from suitcase_jax.integrate.events import (EPS_F, EPS_Z, MAX_SWITCHES, N_GUARDS, Observed,
+from suitcase_jax.integrate.events import (EPS_F, EPS_V, EPS_Z, MAX_SWITCHES, N_GUARDS, Observed,
                                            guards, observe)
 from suitcase_jax.integrate.events import transition as _transition
 from suitcase_jax.integrate.initial import fresh_disc, initial_carry, state_carry
@@ -54,11 +54,13 @@ def _obs(z=(0.0, 0.0), zdot=(0.0, 0.0), F=(0.0, 0.0), chi=0.0, alpha=0.0):
 
 # --------------------------------------------------------------------------- guards
 def test_guards_of_state_B_are_the_normal_forces_roll_and_heading():
-    g = np.asarray(guards(P, STATE_B, NO, jnp.array([20.0, 30.0]), _obs(chi=0.5, alpha=-0.1)))
+    g = np.asarray(guards(P, STATE_B, NO, jnp.array([20.0, 30.0]), _obs(chi=0.5, alpha=-0.1),
+                          NO))
     assert g[0] == g[1] == 1.0                       # no free wheel: no contact guard
     assert (g[2], g[3]) == (20.0, 30.0)              # lift-off when N <= 0
     assert g[4] == pytest.approx(P.alpha_over - 0.1)
     assert g[5] == pytest.approx(P.psi_max - 0.5)
+    assert g[6] == g[7] == 1.0                       # no free wheel: no rest guard
 
 
 @pytest.mark.parametrize("z,F,fires", [(-1e-3, 5.0, True),    # below ground, pushing: touch-down
@@ -66,7 +68,7 @@ def test_guards_of_state_B_are_the_normal_forces_roll_and_heading():
                                        (-1e-3, 0.0, False),   # below, but no force (leaving)
                                        (0.0, 1.0, False)])    # just lifted: z = 0 is not contact
 def test_touch_down_guard_of_a_free_wheel(z, F, fires):
-    g = guards(P, STATE_L, NO, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)))
+    g = guards(P, STATE_L, NO, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)), NO)
     assert float(g[0]) == 1.0 and float(g[3]) == 1.0  # L rolls: no contact guard, R has no N
     assert (float(g[1]) <= 0) == fires
     assert float(g[1]) == pytest.approx(max(P.k * (z + EPS_Z), EPS_F - F))
@@ -76,12 +78,13 @@ def test_touch_down_guard_of_a_free_wheel(z, F, fires):
                                        (1e-4, 5.0, True)])
 def test_release_guard_of_an_engaged_wheel(z, F, fires):
     flags = np.array([False, True])
-    g = guards(P, STATE_L, flags, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)))
+    g = guards(P, STATE_L, flags, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)),
+               NO)
     assert (float(g[1]) <= 0) == fires
 
 
 def test_no_guard_of_a_rolling_wheel_in_flight():
-    g = np.asarray(guards(P, STATE_N, NO, jnp.array([-5.0, -5.0]), _obs(z=(0.1, 0.1))))
+    g = np.asarray(guards(P, STATE_N, NO, jnp.array([-5.0, -5.0]), _obs(z=(0.1, 0.1)), NO))
     assert g[2] == g[3] == 1.0  # no rolling wheel in N: lift-off guards are off
 
 
@@ -178,20 +181,76 @@ def test_overturn_and_jackknife_decide_the_outcome_once(alpha, side):
 
 # --------------------------------------------------------------------------- capture clocks
 def test_dwell_clock_runs_only_while_resting_and_not_right_after_lift_off():
-    free, on = jnp.array([True, True]), jnp.array([True, True])
+    free, on, rest = jnp.array([True, True]), jnp.array([True, True]), jnp.array([True, True])
     F, zd = jnp.array([5.0, 5.0]), jnp.array([0.0, 0.0])
     half = P.t_dwell / 2
-    clock, since, ready = dwell(P, free, on, F, zd, jnp.full(2, half), jnp.array([1.0, 0.0]),
-                                half)
+    clock, _, due, rest2 = dwell(P, free, on, F, zd, rest, jnp.full(2, half),
+                                 jnp.array([1.0, 0.0]), half)
     assert np.asarray(clock).tolist() == pytest.approx([P.t_dwell, P.t_dwell])
-    assert np.asarray(ready).tolist() == [True, False]   # R lifted off only t_dwell / 2 ago
-    # a wheel moving faster than v_capture is not resting: its clock restarts
-    clock, _, ready = dwell(P, free, on, F, jnp.array([0.0, 1.0]), clock, since, 0.01)
-    assert float(clock[1]) == 0.0 and bool(ready[0]) and not bool(ready[1])
-    # no force, or not engaged: not resting
-    _, _, ready = dwell(P, free, jnp.array([True, False]), jnp.array([0.0, 5.0]), zd,
-                        jnp.ones(2), jnp.ones(2), 0.01)
-    assert np.asarray(ready).tolist() == [False, False]
+    assert np.asarray(due).tolist() == [True, False]   # R lifted off only t_dwell / 2 ago
+    assert np.asarray(rest2).tolist() == [True, True]
+    # a wheel faster than v_capture at the step's end has stopped resting: its clock restarts
+    # and its rest flag is cleared; a capture that fell due inside the step is still reported
+    # `due` (the complete step then lands on its instant and checks the rest there)
+    clock, _, due, rest3 = dwell(P, free, on, F, jnp.array([0.0, 1.0]), rest, clock,
+                                 jnp.ones(2), 0.01)
+    assert float(clock[1]) == 0.0 and float(clock[0]) == pytest.approx(P.t_dwell + 0.01)
+    assert np.asarray(rest3).tolist() == [True, False] and np.asarray(due).tolist() == [True, True]
+    # a wheel whose rest has not begun (flag off), with no force, or not engaged: not resting
+    clock, _, due, _ = dwell(P, free, on, F, zd, jnp.array([True, False]), jnp.ones(2),
+                             jnp.ones(2), 0.01)
+    assert float(clock[1]) == 0.0 and np.asarray(due).tolist() == [True, False]
+    _, _, due, _ = dwell(P, free, jnp.array([True, False]), jnp.array([0.0, 5.0]), zd, rest,
+                         jnp.ones(2), jnp.ones(2), 0.01)
+    assert np.asarray(due).tolist() == [False, False]
+
+
+def test_dwell_clock_starts_at_the_event_that_ends_a_sub_step():
+    """A sub-step that ends at an event had its start's rest state: a rest that begins at the
+    event (guards 6, 7, or an engagement slower than v_capture) starts the clock at 0 there,
+    whatever the sub-step's length: the clock measures the rest from its located start."""
+    free, on, F = jnp.array([True, True]), jnp.array([True, True]), jnp.array([5.0, 5.0])
+    zd, rest = jnp.zeros(2), jnp.array([True, True])
+    clock, _, due, _ = dwell(P, free, on, F, zd, rest, jnp.full(2, P.t_dwell), jnp.ones(2),
+                             7e-4, jnp.array([False, True]))
+    assert np.asarray(clock).tolist() == [0.0, P.t_dwell + 7e-4]
+    assert np.asarray(due).tolist() == [False, True]
+
+
+@pytest.mark.parametrize("resting,zdot,fires", [(True, 0.005, False), (True, -0.0101, False),
+                                                (False, 0.02, False), (False, -0.0099, True),
+                                                (False, 0.01, False),
+                                                (False, 0.01 - EPS_V / 2, False)])
+def test_rest_guard_of_an_engaged_free_wheel(resting, zdot, fires):
+    """Guards 6, 7: the engaged free wheel's |zdot| falls to v_capture - EPS_V while its rest
+    flag is off (a rest begins); while it is on the guard is 1 (a rest's end is not located:
+    `dwell` clears the flag at the first step end faster than v_capture)."""
+    flags, rest = np.array([False, True]), np.array([False, resting])
+    g = np.asarray(guards(P, STATE_L, flags, jnp.array([10.0, 0.0]),
+                          _obs(z=(0.0, -1e-3), zdot=(0.0, zdot), F=(0.0, 5.0)), rest))
+    assert g[6] == 1.0                       # L rolls: no rest guard
+    assert (g[7] <= 0) == fires
+    expected = 1.0 if resting and abs(zdot) < P.v_capture else abs(zdot) - P.v_capture + EPS_V
+    assert g[7] == pytest.approx(expected, abs=1e-15)
+    # not engaged: no rest guard
+    g = np.asarray(guards(P, STATE_L, NO, jnp.array([10.0, 0.0]),
+                          _obs(z=(0.0, 1e-3), zdot=(0.0, zdot)), rest))
+    assert g[7] == 1.0
+
+
+def test_rest_flag_is_set_at_engagement_and_by_its_guard():
+    d, x, ev, ob = _at(STATE_L, [-0.05, 0.0, 0, 0, 0, 0])
+    for zdot, resting in ((-0.5, False), (-0.001, True)):   # touch-down: from |zdot|
+        d2, _ = transition(P, DER, d, x, ev, ob._replace(zdot=jnp.array([0.0, zdot])),
+                           _mask(1), NO, 0.1)
+        assert np.asarray(d2.resting).tolist() == [False, resting]
+    d, x, ev, ob = _at(STATE_L, [-0.05, 0.0, 0, 0, 0, 0], flags=np.array([False, True]),
+                       clock=np.array([0.0, 0.03]))
+    d2, x2 = transition(P, DER, d, x, ev, ob, _mask(7), NO, 0.1)   # a rest of R begins
+    assert np.asarray(d2.resting).tolist() == [False, True]
+    assert int(d2.mode) == STATE_L and np.asarray(d2.flags).tolist() == [False, True]
+    assert np.asarray(d2.clock).tolist() == [0.0, 0.03]   # `dwell` restarts it (sub-step end)
+    np.testing.assert_array_equal(np.asarray(x2), np.asarray(x))  # no jump
 
 
 # --------------------------------------------------------------------------- the locator
@@ -206,8 +265,8 @@ def test_locator_finds_a_pose_guard_crossing_on_the_dense_output():
     chi0 = P.psi_max - 0.01
     x0, f0, x1, f1 = _linear_step(STATE_B, [0, chi0, 0, 0, 0, 0], [0, chi0 + 0.04, 0, 0, 0, 0], h)
     d = fresh_disc(STATE_B)
-    g0 = guards(P, STATE_B, NO, jnp.array([10.0, 10.0]), _obs(chi=chi0))
-    g1 = guards(P, STATE_B, NO, jnp.array([10.0, 10.0]), _obs(chi=chi0 + 0.04))
+    g0 = guards(P, STATE_B, NO, jnp.array([10.0, 10.0]), _obs(chi=chi0), NO)
+    g1 = guards(P, STATE_B, NO, jnp.array([10.0, 10.0]), _obs(chi=chi0 + 0.04), NO)
     tau = float(_locate(P, DER, d, x0, f0, x1, f1, g0, g1, _mask(5), h))
     assert tau == pytest.approx(h / 4, rel=1e-9)  # the guard crosses a quarter into the step
     assert LOCATE_ITERATIONS >= 8
@@ -218,8 +277,8 @@ def test_locator_interpolates_the_normal_forces_and_takes_the_earliest_guard():
     x = [0, 0.1, 0, 0, 0, 0]
     x0, f0, x1, f1 = _linear_step(STATE_B, x, x, h)
     d = fresh_disc(STATE_B)
-    g0 = jnp.array([1.0, 1.0, 4.0, 1.0, 1.0, 1.0])
-    g1 = jnp.array([1.0, 1.0, -4.0, -3.0, 1.0, 1.0])  # N_L crosses at h/2, N_R at h/4 (first)
+    g0 = jnp.array([1.0, 1.0, 4.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    g1 = jnp.array([1.0, 1.0, -4.0, -3.0, 1.0, 1.0, 1.0, 1.0])  # N_L crosses at h/2, N_R at h/4
     tau = float(_locate(P, DER, d, x0, f0, x1, f1, g0, g1, _mask(2, 3), h))
     assert tau == pytest.approx(h / 4, rel=1e-9)
 

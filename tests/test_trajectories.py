@@ -17,6 +17,7 @@ from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
 from suitcase_jax.simulation import run_lane
 from suitcase_jax.batch import lane_columns
+from helpers import FIG9
 
 FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
 P = Params()
@@ -194,3 +195,29 @@ def test_batch_equals_simulate():
             assert res["t_outcome"][i] == pytest.approx(r.t_outcome, abs=1e-12)
         assert res["impacts_L"][i] == r.impacts_L and res["impacts_R"][i] == r.impacts_R
         assert res["max_roll"][i] == pytest.approx(r.max_roll, abs=1e-12)
+
+
+def test_capture_decision_and_time_converge_with_the_step():
+    """The capture rule holds in continuous time (docs/model.md §5): the dwell clock starts at
+    the located instant a rest begins, and a capture happens where the clock reaches t_dwell.
+
+    The case (issue 26): the Fig. 9 suitcase at v = 1.81151, beta0 = -0.12667, z_capture =
+    1e-4.  Wheel L rests on its spring for about 0.0495 s from 0.4574 s, just short of t_dwell
+    = 0.05 s; a clock started at the step before the rest began (the rule on the step grid)
+    captured it at 0.50653 s at dt = 1 ms, but not at 0.5 ms, and the trajectory ended stable
+    at 3.79 s instead of 2.654 s.  Now the decision is the same at three steps, the first
+    capture (wheel L, N -> L) comes at 0.8351 s, and the capture and outcome times converge.
+    """
+    p = Params(**FIG9, v=1.81151, z_capture=1e-4, t_end=3.0)
+    firsts, outcomes = [], []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        r = sj.simulate(p.replace(dt=dt), mode="L", beta0=-0.12667, psi0=0.0)
+        caps = [e for e in r.events if e["event"] == "capture"]
+        assert caps and caps[0]["to"] == "L" and 0.83 < caps[0]["t"] < 0.84, (dt, caps[:2])
+        assert [e["to"] for e in caps] == ["L", "L", "L", "B"], (dt, caps)
+        assert r.outcome == "stable" and r.final_state == "B"
+        firsts.append(caps[0]["t"])
+        outcomes.append(r.t_outcome)
+    for t in (firsts, outcomes):
+        d1, d2 = abs(t[0] - t[1]), abs(t[1] - t[2])
+        assert d2 < d1 < 1e-4, t    # well below the step, and shrinking with it

@@ -8,10 +8,19 @@ Guard vector (an event fires when a guard goes from > 0 to <= 0 inside a step):
 2, 3  lift-off of the rolling wheel L, R: N <= 0
 4     overturn: alpha_over - |alpha| <= 0
 5     jackknife: psi_max - |chi| <= 0
+6, 7  a rest of the engaged free wheel L, R begins (the capture rule's |zdot| < v_capture):
+      |zdot| - v_capture + EPS_V <= 0 while its rest flag `Disc.resting` is off (1 while it
+      is on and |zdot| < v_capture)
 ====  =================================================================================
 
-Capture (a resting free wheel becoming a rolling one) and the stability test are decided at the
-end of each step (see `stepper`).
+Capture (a resting free wheel becoming a rolling one) is applied where a wheel's dwell clock
+reaches t_dwell (a step ends there: `stepper.capture_due`).  The clock measures the rest from
+its located start (guards 6, 7, or the element's engagement with |zdot| < v_capture); a rest
+ends at the first step end or event where |zdot| >= v_capture or the element has released
+(`stepper.dwell`): when it ended does not matter, only that it did, and the step that would
+capture checks it at the capture's instant.  So the capture decision and its time do not
+depend on the step grid (docs/model.md §5).  The stability test is decided at the end of each
+step (see `stepper`).
 """
 from __future__ import annotations
 
@@ -30,9 +39,11 @@ from ..model.transitions import to_B, to_N, to_one_wheel
 from ..outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B,
                         STATE_L, STATE_N, STATE_R)
 
-N_GUARDS = 6
+N_GUARDS = 8
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
 EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
+EPS_V = 1e-9  # m/s: a rest begins at |zdot| <= v_capture - EPS_V, ends at |zdot| >= v_capture:
+              # the wheel at a located rest's start is inside it
 # three-state variant (docs/model.md §5, v4): an instant switch may not raise E = kinetic +
 # gravity by more than SWITCH_GAIN_TOL; the (MAX_SWITCHES + 1)-th instant switch ends the run as `chatter`
 SWITCH_GAIN_TOL = 1e-9  # J
@@ -56,6 +67,8 @@ class Disc(NamedTuple):
     captures: jnp.ndarray      # int32
     energy_jumps: jnp.ndarray  # J, signed sum of energy changes at captures / instant switches
     switches: jnp.ndarray      # int32 instant switches of the three-state variant (incl. -> B)
+    resting: jnp.ndarray       # (2,) bool: the engaged free wheel's |zdot| is below v_capture
+                               # (set at engagement and by guards 6, 7, cleared by `dwell`)
 
 
 class Observed(NamedTuple):
@@ -87,20 +100,27 @@ def ground_force(mode, flags, here, ob):
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
-def guards_t(p, rolling, flags, N, ob):
-    """`guards` on tuples: rolling, flags, N and the wheel fields of `ob` are (L, R) pairs."""
+def guards_t(p, rolling, flags, N, ob, resting):
+    """`guards` on tuples: rolling, flags, N, resting and the wheel fields of `ob` are (L, R)
+    pairs."""
     def wheel(i):
         g_on = jnp.maximum(p.k * (ob.z[i] + EPS_Z), EPS_F - ob.F_raw[i])
         g_off = jnp.minimum(-p.k * ob.z[i], ob.F_raw[i])
         return jnp.where(rolling[i], 1.0, jnp.where(flags[i], g_off, g_on))
 
+    def rest(i):
+        speed = jnp.abs(ob.zdot[i])
+        g = jnp.where(resting[i] & (speed < p.v_capture), 1.0, speed - p.v_capture + EPS_V)
+        return jnp.where(rolling[i] | ~flags[i], 1.0, g)
+
     return (wheel(0), wheel(1), jnp.where(rolling[0], N[0], 1.0), jnp.where(rolling[1], N[1], 1.0),
-            p.alpha_over - jnp.abs(ob.alpha), p.psi_max - jnp.abs(ob.chi))
+            p.alpha_over - jnp.abs(ob.alpha), p.psi_max - jnp.abs(ob.chi), rest(0), rest(1))
 
 
-def guards(p, mode, flags, N, ob):
-    """Guard vector (see the module docstring); N = normal forces of the rolling wheels."""
-    return jnp.stack(guards_t(p, ROLLING[mode], flags, N, ob))
+def guards(p, mode, flags, N, ob, resting):
+    """Guard vector (see the module docstring); N = normal forces of the rolling wheels,
+    `resting` the rest flags (`Disc.resting`)."""
+    return jnp.stack(guards_t(p, ROLLING[mode], flags, N, ob, resting))
 
 
 def map_state(p, der, target, Q, omega):
@@ -246,6 +266,9 @@ def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, afte
     accepted = projecting & ~keep
     energy_jumps = d.energy_jumps + jnp.where(accepted, gain, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
+    # rest flags: from |zdot| where an element engages now; a rest begins at guards 6, 7
+    resting = jnp.where(flags & ~d.flags, jnp.abs(ob.zdot) < p.v_capture,
+                        d.resting | mask[6:8])
     since_lo = jnp.where(lo, 0.0, d.since_lo)
     switches = d.switches + (instant & ~excluded).astype(jnp.int32)
     # 5. outcomes
@@ -260,5 +283,5 @@ def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, afte
     new = Disc(target.astype(jnp.int32), flags_new, clock, since_lo, status.astype(jnp.int32),
                t_out, overturn_side.astype(jnp.int32), impacts,
                d.liftoffs + jnp.sum(lo).astype(jnp.int32),
-               d.captures + accepted.astype(jnp.int32), energy_jumps, switches)
+               d.captures + accepted.astype(jnp.int32), energy_jumps, switches, resting)
     return new, x_new

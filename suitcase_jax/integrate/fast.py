@@ -89,19 +89,21 @@ def fast_step(p, der, lane: Lane, flight: bool):
     x = tuple(c.x[i] for i in range(6))
     x1, e1 = _rk4_cached(rhs, x, tuple(lane.f0[i] for i in range(6)), h)
     ob1 = observe_t(p, der, e1.Q, e1.omega)
-    g1 = guards_t(p, rolling, flags, e1.N, ob1)
+    g1 = guards_t(p, rolling, flags, e1.N, ob1, (d.resting[0], d.resting[1]))
     t2 = c.t + h
     elapsed = t2 - c.t
-    clock, since_lo, ready = zip(*(dwell(p, ~rolling[i], flags[i], ob1.F_raw[i], ob1.zdot[i],
-                                         d.clock[i], d.since_lo[i], elapsed) for i in range(2)))
+    clock, since_lo, due, resting = zip(*(dwell(p, ~rolling[i], flags[i], ob1.F_raw[i],
+                                                  ob1.zdot[i], d.resting[i], d.clock[i],
+                                                  d.since_lo[i], elapsed) for i in range(2)))
     n_steps = c.n_steps + 1
     late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
     slow = (_any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])
-            | _any([g <= 0 for g in g1]) | _any(ready) | late
+            | _any([g <= 0 for g in g1]) | _any(due) | late
             | _any([~jnp.isfinite(a) for a in x1]))
     st = jnp.stack
     tis = st([c.time_in_state[i] + jnp.where(mode == i, h, 0.0) for i in range(4)])
-    new = Carry(t2, st(x1), d._replace(clock=st(clock), since_lo=st(since_lo)),
+    new = Carry(t2, st(x1), d._replace(clock=st(clock), since_lo=st(since_lo),
+                                       resting=st(resting)),
                 jnp.maximum(c.max_roll, jnp.abs(ob1.alpha)),
                 jnp.maximum(c.max_heading, jnp.abs(ob1.chi)), tis, n_steps)
     return Lane(new, st([jnp.asarray(a, dtype=jnp.float64) for a in e1.dx]), st(g1)), slow

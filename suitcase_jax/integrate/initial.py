@@ -87,14 +87,16 @@ def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Ca
 
 def fresh_disc(mode, flags=None) -> Disc:
     """The discrete state of a trajectory that starts now in motion state `mode`: running, no
-    events yet, every dwell clock at 0 and no recent lift-off; `flags` (2,) bool: the free
-    wheels' contact elements engaged (default none)."""
+    events yet, every dwell clock at 0, no recent lift-off and no wheel resting (an engaged
+    wheel that is slower than v_capture is flagged by its rest guard at the first step, an
+    event at t = 0); `flags` (2,) bool: the free wheels' contact elements engaged (default
+    none)."""
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the
     i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731  chunk's output matches)
     flags = jnp.zeros(2, dtype=bool) if flags is None else jnp.asarray(flags, dtype=bool)
     return Disc(i32(mode), flags, jnp.zeros(2), jnp.full(2, NEVER, dtype=jnp.float64),
                 i32(RUNNING), f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0),
-                f64(0.0), i32(0))
+                f64(0.0), i32(0), jnp.zeros(2, dtype=bool))
 
 
 def state_carry(x, mode, flags=None) -> Carry:

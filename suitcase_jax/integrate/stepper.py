@@ -12,7 +12,9 @@ state changes — are real branches for one lane and selects under `vmap`, same 
    next step starts from it, so no event is applied late and the step grid is not assumed
    anywhere.
 4. at the step's end: the capture rule's dwell clocks and captures, the stability test in B,
-   undecided/nonfinite.  A decided lane is frozen (its carry passes through unchanged).
+   undecided/nonfinite.  A step also ends where a capture falls due (`capture_due`); the rest
+   that the clocks measure starts at a located event (guards 6, 7), so capture does not
+   depend on the step grid.  A decided lane is frozen (its carry passes through unchanged).
 
 The RHS is evaluated at ten points in order (the four RK4 stages, the trial step's end, the
 event, the state after the event's change, the step's end, the state after a capture, and the
@@ -67,7 +69,7 @@ def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
         s = tau / h
         Q, omega = pose(d.mode, p, der, hermite(x0, f0, x1, f1, h, s))
         N = (1 - s) * g0[2:4] + s * g1[2:4]
-        g = guards(p, d.mode, d.flags, N, observe(p, der, Q, omega))
+        g = guards(p, d.mode, d.flags, N, observe(p, der, Q, omega), d.resting)
         return jnp.min(jnp.where(fired, g, jnp.inf))
 
     fa = jnp.min(jnp.where(fired, g0, jnp.inf))
@@ -161,8 +163,8 @@ def _stage(p, der, i, w: _Work) -> _Work:
 def _trial_end(p, der, i, w: _Work) -> _Work:
     """Point 4, the trial step's end: the guards at both ends and the earliest crossing."""
     d, x, h, e0, e1, x1 = w.c.d, w.c.x, w.h, w.e0, w.last, w.at.x
-    g0 = guards(p, d.mode, d.flags, e0.N, observe(p, der, e0.Q, e0.omega))
-    g1 = guards(p, d.mode, d.flags, e1.N, observe(p, der, e1.Q, e1.omega))
+    g0 = guards(p, d.mode, d.flags, e0.N, observe(p, der, e0.Q, e0.omega), d.resting)
+    g1 = guards(p, d.mode, d.flags, e1.N, observe(p, der, e1.Q, e1.omega), d.resting)
     late = g0 <= 0
     fired = (g0 > 0) & (g1 <= 0) & ~jnp.any(late)
     any_fired = jnp.any(fired)
@@ -184,7 +186,7 @@ def _plan(p, der, i, w: _Work) -> _Work:
     def at_event(w):
         here = w.last
         ob = observe(p, der, here.Q, here.omega)
-        g_ev = guards(p, w.c.d.mode, w.c.d.flags, here.N, ob)
+        g_ev = guards(p, w.c.d.mode, w.c.d.flags, here.N, ob, w.c.d.resting)
         first = jnp.argmin(jnp.where(w.fired, g_ev, jnp.inf))
         mask = w.late | (w.fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
         return w.c.d, w.at.x, here, ob, mask, jnp.zeros(2, dtype=bool)
@@ -193,10 +195,12 @@ def _plan(p, der, i, w: _Work) -> _Work:
         s, here = w.s, w.last
         d = s.d
         ob = observe(p, der, here.Q, here.omega)
-        clock, since_lo, ready = dwell(p, ~ROLLING[d.mode], d.flags, ob.F_raw, ob.zdot,
-                                       d.clock, d.since_lo, s.t - w.c.t)
-        d = d._replace(clock=clock, since_lo=since_lo)
-        return d, s.x, here, ob, jnp.zeros(N_GUARDS, dtype=bool), ready
+        c0 = w.c.d   # the rest of the sub-step: the wheel's at its start (an event ends it)
+        clock, since_lo, due, resting = dwell(p, ~ROLLING[d.mode], d.flags, ob.F_raw, ob.zdot,
+                                              d.resting, d.clock, d.since_lo, s.t - w.c.t,
+                                              ~ROLLING[c0.mode] & c0.flags & c0.resting)
+        d = d._replace(clock=clock, since_lo=since_lo, resting=resting)
+        return d, s.x, here, ob, jnp.zeros(N_GUARDS, dtype=bool), due & resting
 
     d, x, here, ob, mask, ready = jax.lax.cond(i == 5, at_event, at_end, w)
     plan = transition_plan(p, der, d, x, here, ob, mask, ready)
@@ -251,7 +255,7 @@ def _cache(p, der, i, w: _Work) -> _Work:
     """Point 9, the step's result: its guards (with its derivative: the lane's cache)."""
     here = w.last
     return w._replace(g=guards(p, w.out.d.mode, w.out.d.flags, here.N,
-                               observe(p, der, here.Q, here.omega)))
+                               observe(p, der, here.Q, here.omega), w.out.d.resting))
 
 
 # the part of the step that each of the ten evaluation points hands its evaluation to
@@ -268,6 +272,7 @@ def complete_step(p, der, c: Carry):
     guards g0: the lane's cache, as `lane_cache` computes them)."""
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
     t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
+    t_stop = jnp.minimum(t_stop, capture_due(p, c))   # ... and a step on a capture's instant
     h = jnp.maximum(t_stop - c.t, 0.0)
     # the loop's carry: every field of _Work, zero until its part of the step sets it
     here = _zeros(jax.eval_shape(lambda: evaluate(c.d.mode, p, der, c.x, c.d.flags)))
@@ -297,17 +302,38 @@ def step(p, der, c: Carry) -> Carry:
     return complete_step(p, der, c)[0]
 
 
-def dwell(p, free, engaged, F_raw, zdot, clock, since_lo, elapsed):
-    """The capture rule's clocks over a step of length `elapsed` (docs/model.md §5), elementwise.
+def dwell(p, free, engaged, F_raw, zdot, resting, clock, since_lo, elapsed, rested=None):
+    """The capture rule's clocks over a (sub-)step of length `elapsed` (docs/model.md §5),
+    elementwise, with F_raw and zdot at its end.
 
-    A free wheel rests while engaged with a positive spring force and |zdot| < v_capture; its
-    dwell clock runs while it rests.  Returns (clock, since_lo, ready to be captured).
+    A free wheel rests while engaged with a positive spring force and |zdot| < v_capture, from
+    the located instant its rest began (`resting`, the rest flag: set by guards 6, 7 of
+    `events` or at engagement); its dwell clock runs while it rests.  A rest ends at the first
+    (sub-)step end with |zdot| >= v_capture (when it ended does not matter, only that it did).
+    `rested`: whether the wheel rested during the sub-step (default: the flag, engaged and free
+    as at its end, a sub-step without an event); a sub-step that ends at an event has the
+    state of its start, so a rest that begins there starts the clock at 0 there.
+
+    Returns (clock, since_lo, due, the rest flag): `due`, the clocks reach t_dwell in this
+    sub-step; the wheel is captured if it is still resting at the sub-step's end (the flag),
+    which the complete step makes the instant the capture falls due (`capture_due`).
     """
-    resting = free & engaged & (F_raw > 0) & (jnp.abs(zdot) < p.v_capture)
-    clock = jnp.where(resting, clock + elapsed, 0.0)
-    since_lo = since_lo + elapsed
-    ready = resting & (clock >= p.t_dwell - 1e-9) & (since_lo >= p.t_dwell - 1e-9)
-    return clock, since_lo, ready
+    now = free & engaged & (F_raw > 0) & resting
+    both = now if rested is None else now & rested
+    due = both & (clock + elapsed >= p.t_dwell - 1e-9) & (since_lo + elapsed >= p.t_dwell - 1e-9)
+    resting = resting & (jnp.abs(zdot) < p.v_capture)
+    clock = jnp.where(both & resting, clock + elapsed, 0.0)
+    return clock, since_lo + elapsed, due, resting
+
+
+def capture_due(p, c: Carry):
+    """The instant after c.t where a resting wheel's clocks reach t_dwell (inf if none): the
+    complete step ends there, so a capture happens at its instant, not at the next step end
+    (the no-event step hands such a step over: its `dwell` reports the wheel `due`)."""
+    d = c.d
+    wait = jnp.maximum(p.t_dwell - d.clock, p.t_dwell - d.since_lo)
+    due = ~ROLLING[d.mode] & d.flags & d.resting & (wait > 1e-9)
+    return c.t + jnp.min(jnp.where(due, wait, jnp.inf))
 
 
 def lane_cache(p, der, c: Carry):
@@ -317,4 +343,5 @@ def lane_cache(p, der, c: Carry):
     with the lane so that a step needs no evaluation at its start (see `fast`).
     """
     here = evaluate(c.d.mode, p, der, c.x, c.d.flags)
-    return here.dx, guards(p, c.d.mode, c.d.flags, here.N, observe(p, der, here.Q, here.omega))
+    return here.dx, guards(p, c.d.mode, c.d.flags, here.N, observe(p, der, here.Q, here.omega),
+                           c.d.resting)

@@ -13,6 +13,8 @@ Everything that lists, labels or writes these derives from the declarations here
   they depend on (a sweep stores one per grid point only when an axis changes them).
 * `INITIAL`: the initial conditions of a trajectory, and `Initial`, the pytree that carries them
   (instead of positional arrays).
+* `HISTORY`: the time histories of one simulated trajectory (`simulate(...).history`), the
+  marker paths r_A, r_C, r_L, r_R among them.
 
 Adding a result variable is one `Variable(...)` line in `RESULTS` (and rerunning
 ``python -m suitcase_jax.schema`` to refresh the docs table).
@@ -222,6 +224,46 @@ class Initial(NamedTuple):
         if self.chi0 is not None:
             return self.chi0
         return 0.0 if self.psi0 is None else self.psi0
+
+
+# --------------------------------------------------------------------------- time histories
+@dataclasses.dataclass(frozen=True)
+class HistoryField:
+    """One time history of `suitcase_jax.simulate(...).history`: an array with one row per
+    recorded instant (``shape`` is what each row holds: () a number, (3,) a vector)."""
+
+    name: str
+    units: str | None               # None: a flag or a state code (no units)
+    long_name: str
+    shape: tuple[int, ...] = ()
+
+
+HISTORY: tuple[HistoryField, ...] = (
+    HistoryField("t", "s", "time"),
+    HistoryField("state", None, f"motion state ({', '.join(f'{i} {s}' for i, s in enumerate(STATES))})"),
+    HistoryField("beta", "rad", "tilt beta, the L/R coordinate (NaN outside L and R)"),
+    HistoryField("omega", "rad/s", "tilt rate Omega (NaN outside L and R)"),
+    HistoryField("psi", "rad", "the coordinate psi of states B, L and R (NaN in N)"),
+    HistoryField("chi", "rad", "heading chi of the axle (docs/model.md §1)"),
+    HistoryField("z_L", "m", "height of the left wheel (negative: spring compression)"),
+    HistoryField("z_R", "m", "height of the right wheel (negative: spring compression)"),
+    HistoryField("N_L", "N", "vertical ground force on the left wheel"),
+    HistoryField("N_R", "N", "vertical ground force on the right wheel"),
+    HistoryField("alpha", "rad", "roll angle alpha (positive: left wheel higher)"),
+    HistoryField("contact_L", None, "contact element of the free left wheel engaged"),
+    HistoryField("contact_R", None, "contact element of the free right wheel engaged"),
+    HistoryField("beta_flight", "rad", "tilt in flight, in the coordinates of the one-wheel "
+                 "state the flight started from (NaN outside N)"),
+    HistoryField("omega_flight", "rad/s", "tilt rate in flight (as beta_flight)"),
+    # the markers of the paper's Figs. 7-8, ground frame (X towing direction, Y left, Z up)
+    HistoryField("r_A", "m", "position (x, y, z) of the towing point A", (3,)),
+    HistoryField("r_C", "m", "position (x, y, z) of the centre of mass C", (3,)),
+    HistoryField("r_L", "m", "position (x, y, z) of the left wheel L", (3,)),
+    HistoryField("r_R", "m", "position (x, y, z) of the right wheel R", (3,)),
+)
+HISTORY_FIELDS: dict[str, HistoryField] = {h.name: h for h in HISTORY}
+HISTORY_NAMES: tuple[str, ...] = tuple(HISTORY_FIELDS)
+MARKERS = ("A", "C", "L", "R")     # the body points whose paths the history records (r_<name>)
 
 
 # --------------------------------------------------------------------------- any axis

@@ -18,11 +18,14 @@ from .integrate.initial import resolve_angle
 from ._program_cache import on_default_device, program
 from .integrate.lanes import const_width, lane_width, unpack_const, unpack_lane
 from .model.params import FIELD_NAMES, Params, ParamError
+from .model.geometry import body_point
 from .model.states import evaluate
 from .outcomes import (JACKKNIFED, OUTCOMES, OVERTURNED, RUNNING, SIDES, STATES, STATE_L,
                        STATE_R)
 
-HISTORY_KEYS = ("t", "state", "beta", "omega", "psi", "chi", "z_L", "z_R", "N_L", "N_R", "alpha")
+from .schema import HISTORY_NAMES, MARKERS
+
+HISTORY_KEYS = HISTORY_NAMES    # declared, with units, in schema.HISTORY
 
 
 @dataclasses.dataclass
@@ -146,12 +149,15 @@ def run_lane(crow, row, t_end: float, dt: float, chunk_steps: int = 500, record:
 
 
 def _observe_row(crow, row):
-    """What a history shows of one lane row: heading, roll, heights, vertical speeds, forces."""
+    """What a history shows of one lane row: heading, roll, heights, vertical speeds, forces,
+    and the positions of the markers A, C, L, R (4, 3) (`model.geometry.body_point`)."""
     p, der = unpack_const(crow)
     c = unpack_lane(row).c
     here = evaluate(c.d.mode, p, der, c.x, c.d.flags)
     ob = observe(p, der, here.Q, here.omega)
-    return ob.chi, ob.alpha, ob.z, ob.zdot, ground_force(c.d.mode, c.d.flags, here, ob)
+    markers = jnp.stack([body_point(p, c.t, here.Q, rho) for rho in
+                         (jnp.zeros_like(der.rho_C), der.rho_C, der.rho_L, der.rho_R)])
+    return ob.chi, ob.alpha, ob.z, ob.zdot, ground_force(c.d.mode, c.d.flags, here, ob), markers
 
 
 OBSERVE_ROWS = 512     # rows observed per call: one program for every history
@@ -179,7 +185,7 @@ def _history(crow, rows, v_capture):
     obs = [np.concatenate([np.asarray(a) for a in parts])[:n] for parts in zip(*(
         _observe_rows()(jnp.asarray(crow), jnp.asarray(padded[i:i + size]))
         for i in range(0, pad, size)))]
-    chi, alpha, z, zdot, force = obs
+    chi, alpha, z, zdot, force, markers = obs
     state = rows[:, col["mode"]].astype(np.int8)
     x = rows[:, col["x"]]
     flags = rows[:, col["flags"]] > 0.5
@@ -191,6 +197,7 @@ def _history(crow, rows, v_capture):
         "chi": chi, "z_L": z[:, 0], "z_R": z[:, 1],
         "N_L": force[:, 0], "N_R": force[:, 1], "alpha": alpha,
         "contact_L": flags[:, 0], "contact_R": flags[:, 1],
+        **{f"r_{name}": markers[:, i] for i, name in enumerate(MARKERS)},
         "x": x,   # removed again by _flight_tilt
     }
     return hist, _events(rows, zdot, v_capture)

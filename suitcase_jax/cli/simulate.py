@@ -1,4 +1,6 @@
-"""``suitcase-jax simulate``: one trajectory, a printed summary, optional JSON and Fig. 3 plot."""
+"""``suitcase-jax simulate``: one trajectory, a printed summary, optional JSON, the Fig. 3 plot,
+an animation, event snapshots (Fig. 6) and marker paths (Figs. 7-8); ``--from RESULTS.h5 --cell
+v=1.2,beta0=-0.3`` takes the trajectory of a map cell, with the file's own config."""
 from __future__ import annotations
 
 import argparse
@@ -22,6 +24,25 @@ def register(subparsers) -> None:
     p.add_argument("--json", metavar="PATH", help="write the result summary as JSON")
     p.add_argument("--plot", metavar="PATH", help="write the time histories (Fig. 3 layout) as PNG")
     p.add_argument("--events", action="store_true", help="print the event log")
+    p.add_argument("--animate", metavar="OUT.gif",
+                   help="write a 3-D animation of the motion (.gif; .mp4 where ffmpeg is "
+                        "installed)")
+    p.add_argument("--fps", type=float, default=25.0,
+                   help="frames per second of the animation (default 25)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed of the animation: 1 real time (default), 0.25 four "
+                        "times slower")
+    p.add_argument("--camera", choices=("auto", "fixed", "follow"), default="auto",
+                   help="fixed: the whole motion in one view; follow: the view moves with the "
+                        "towing point A; auto (default): fixed unless the run travels far")
+    p.add_argument("--snapshots", metavar="OUT.png",
+                   help="write a strip of poses at the run's events (the paper's Fig. 6)")
+    p.add_argument("--paths", metavar="OUT.png",
+                   help="write the paths of the markers A, C, L, R (the paper's Figs. 7-8)")
+    p.add_argument("--from", dest="results", metavar="RESULTS.h5",
+                   help="simulate a cell of this results file, with its own config (with --cell)")
+    p.add_argument("--cell", metavar="NAME=VALUE,...",
+                   help="the cell of --from nearest to these axis values, e.g. v=1.2,beta0=-0.3")
     p.set_defaults(func=cmd_simulate)
 
 
@@ -31,10 +52,50 @@ def _number(name, value):
     return float(value)
 
 
+def _check_outputs(args) -> None:
+    """Every output path and animation setting, before anything is computed."""
+    from ..io.paths import check_animation_path, check_image_path, check_output_path
+
+    if args.json is not None:
+        check_output_path(args.json, "--json")
+    for opt in ("plot", "snapshots", "paths"):
+        if getattr(args, opt) is not None:
+            check_image_path(getattr(args, opt), f"--{opt}")
+    if args.animate is not None:
+        check_animation_path(args.animate, "--animate")
+    for opt in ("fps", "speed"):
+        x = getattr(args, opt)
+        if not math.isfinite(x) or x <= 0:
+            raise UserError(f"--{opt} {x:g} must be a positive number")
+
+
+def _from_cell(args):
+    """(params, mode, initial conditions, the line describing the cell) of --from/--cell."""
+    from ..plot.explore import open_cell
+    from ..sweep.cell import parse_cell
+
+    if args.assignments:
+        raise UserError(f"--set {args.assignments[0]!r} cannot be combined with --from: the "
+                        "cell's parameters and initial conditions are the results file's")
+    if args.cell is None:
+        raise UserError(f"--from {args.results!r} needs --cell NAME=VALUE,... (the cell's axis "
+                        "values, e.g. --cell v=1.2,beta0=-0.3)")
+    cell, file_outcome = open_cell(args.results, **parse_cell(args.cell))
+    line = (f"cell {cell.label()} of {args.results} (index {cell.index}, nearest to "
+            f"{args.cell}); the file's outcome there: {file_outcome}")
+    return cell.params, cell.mode, dict(cell.initial), line, file_outcome
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from ..model.params import FIELD_NAMES, Params
-    from ..simulation import simulate
 
+    if args.cell is not None and args.results is None:
+        raise UserError(f"--cell {args.cell!r} needs --from RESULTS.h5 (the file whose cell it is)")
+    if args.results is not None:
+        _check_outputs(args)
+        params, mode, ic, line, file_outcome = _from_cell(args)
+        print(line)
+        return _run(args, params, mode, ic, file_outcome)
     values = parse_assignments(args.assignments)
     unknown = sorted(set(values) - set(FIELD_NAMES) - set(INITIAL))
     if unknown:
@@ -49,15 +110,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 raise UserError(f"flight={v!r} must be true or false")
         else:
             values[k] = _number(k, v)
-    from ..io.paths import check_image_path, check_output_path
-
-    if args.json is not None:
-        check_output_path(args.json, "--json")
-    if args.plot is not None:
-        check_image_path(args.plot, "--plot")
+    _check_outputs(args)
     params = Params(**values)
     ic.setdefault("beta0", -0.2 if mode.upper() == "L" else (0.2 if mode.upper() == "R" else 0.0))
-    res = simulate(params, mode=mode, record=bool(args.plot or args.events), **ic)
+    return _run(args, params, mode, ic)
+
+
+def _run(args, params, mode: str, ic: dict, file_outcome: str | None = None) -> int:
+    from ..simulation import simulate
+
+    drawn = (args.plot, args.animate, args.snapshots, args.paths)
+    res = simulate(params, mode=mode, record=bool(any(drawn) or args.events), **ic)
     angle = res.initial["angle_given"]
     print(f"state {mode.upper()}, beta0={ic.get('beta0', 0.0):g}, omega0={ic.get('omega0', 0.0):g}, "
           f"{angle}={res.initial[angle]:g}, v={float(params.v):g} m/s, dt={float(params.dt):g} s")
@@ -72,19 +135,57 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         with open(args.json, "w") as fh:
             json.dump(summary, fh, indent=2, default=_jsonable)
         print(f"wrote {args.json}")
-    if args.plot:
-        import matplotlib
+    if file_outcome is not None and file_outcome != res.outcome:
+        print(f"note: the file's outcome for this cell is {file_outcome}, this run's "
+              f"{res.outcome} (another package version or settings? see `suitcase-jax info`)")
+    if any(drawn):
+        _draw(args, res, params, ic, angle)
+    return 0
 
-        matplotlib.use("Agg")
+
+def _draw(args, res, params, ic, angle) -> None:
+    import time
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..plot.motion import output_metadata
+
+    meta = output_metadata(res)
+    t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
+    title = (f"{res.outcome}{t_out} — β0={ic['beta0']:g}, "
+             f"{'ψ0' if angle == 'psi0' else 'χ0'}={res.initial[angle]:g}, "
+             f"v={float(params.v):g} m/s")
+
+    def save(fig, path, dpi):
+        fig.savefig(path, dpi=dpi, metadata=meta if str(path).lower().endswith(".png") else None)
+        plt.close(fig)
+        print(f"wrote {path}")
+
+    if args.plot:
         from ..plot import plot_history
 
-        t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
-        fig = plot_history(res, title=f"{res.outcome}{t_out} — β0={ic['beta0']:g}, "
-                                      f"{'ψ0' if angle == 'psi0' else 'χ0'}="
-                                      f"{res.initial[angle]:g}, v={float(params.v):g} m/s")
-        fig.savefig(args.plot, dpi=130)
-        print(f"wrote {args.plot}")
-    return 0
+        save(plot_history(res, title=title), args.plot, 130)
+    if args.snapshots:
+        from ..plot.motion import plot_snapshots
+
+        save(plot_snapshots(res), args.snapshots, 110)
+    if args.paths:
+        from ..plot.motion import plot_paths
+
+        save(plot_paths(res, title=f"marker paths — {title}"), args.paths, 110)
+    if args.animate:
+        from ..plot.motion import animate
+
+        t0 = time.perf_counter()
+        anim = animate(res, fps=args.fps, speed=args.speed, camera=args.camera, title=title)
+        anim.save(args.animate, metadata=meta)
+        plt.close(anim.fig)
+        print(f"wrote {args.animate} ({anim.n_frames} frames, {args.fps:g} fps, "
+              f"{args.speed:g}x real time, camera {anim.camera}; rendered in "
+              f"{time.perf_counter() - t0:.1f} s)")
 
 
 def _jsonable(x):

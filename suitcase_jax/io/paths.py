@@ -59,3 +59,24 @@ def check_image_path(path, what: str) -> Path:
         raise UserError(f"{what} {str(path)!r}: unknown image type {ext or '(no extension)'!r}; "
                         f"use one of {', '.join(sorted(kinds))}")
     return p
+
+
+ANIMATION_TYPES = {"gif": "Pillow", "mp4": "ffmpeg"}
+
+
+def check_animation_path(path, what: str) -> Path:
+    """`check_output_path` plus an animation type that can be written here: ``.gif`` (Pillow,
+    always), ``.mp4`` only where matplotlib finds ffmpeg (else refused, naming .gif)."""
+    p = check_output_path(path, what)
+    ext = p.suffix[1:].lower()
+    if ext not in ANIMATION_TYPES:
+        raise UserError(f"{what} {str(path)!r}: unknown animation type "
+                        f"{ext or '(no extension)'!r}; use .gif (Pillow) or .mp4 (needs ffmpeg)")
+    if ext == "mp4":
+        from matplotlib import animation
+
+        if not animation.writers.is_available("ffmpeg"):
+            raise UserError(f"{what} {str(path)!r}: writing .mp4 needs ffmpeg, which matplotlib "
+                            "does not find (rcParams['animation.ffmpeg_path'] or PATH); write a "
+                            ".gif instead")
+    return p

@@ -155,6 +155,18 @@ def heading(Q):
     return jnp.arctan2(-y[0], y[1])
 
 
+def towing_point(p, t):
+    """r_A(t) = (v t, 0, h): the ball joint A, towed at constant speed along X (docs/model.md §1)."""
+    t = jnp.asarray(t, dtype=jnp.float64)
+    return jnp.stack([p.v * t, jnp.zeros_like(t), p.h + jnp.zeros_like(t)])
+
+
+def body_point(p, t, Q, rho):
+    """World position r_A(t) + Q rho of the body point with reference vector rho (docs/model.md
+    §1): the markers A (rho = 0), C, L and R of the paper's Figs. 7-8 at pose Q."""
+    return towing_point(p, t) + mv(Q, rho)
+
+
 def roll_angle(z_L, z_R, b):
     """alpha = asin((z_L - z_R)/(2b)), positive when the left wheel is higher."""
     return jnp.arcsin(jnp.clip((z_L - z_R) / (2 * b), -1.0, 1.0))

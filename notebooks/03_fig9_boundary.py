@@ -110,3 +110,44 @@ else:
     print("too few speeds with a boundary to tell the trend"
           + (" [tiny grid: expected]" if SIZE == "tiny" else ""))
 print("stable fraction per speed:", np.round(frac.values, 2).tolist())
+
+# %% [markdown]
+# ## A cell of the map, opened as its trajectory
+#
+# What happens in one cell? `sp.explore(file, v=..., beta0=...)` re-simulates the grid point
+# nearest to the given coordinates with the file's own resolved config (parameters, initial
+# conditions, time limit) and shows it: `show="history"` (the Fig. 3 layout), `"snapshots"`
+# (poses at the run's lift-offs, impacts, captures and outcome, like the paper's Fig. 6),
+# `"paths"` (the markers A, C, L, R, like Figs. 7–8) or `"animation"` (3-D, real time). A point
+# outside the file's axes is refused with their range. The star marks the cell opened here,
+# near v = 2.46 m/s, β0 = −0.177 (overturning on the full map). With an interactive backend
+# (`%matplotlib widget`, from ipympl) a click on the map opens the clicked cell instead; the
+# plain inline backend draws images, which cannot be clicked, so the call is made directly.
+# The command line does the same: `suitcase-jax simulate --from RESULTS.h5 --cell
+# v=2.46,beta0=-0.177 --snapshots cell.png --animate cell.gif`.
+
+# %%
+V, BETA0 = 2.46, -0.177
+ax = sp.plot_basin(ds, abs_y=True)
+ax.plot(V, abs(BETA0), marker="*", color="k", ms=14, ls="none", label="opened below")
+ax.legend(fontsize="x-small", loc="upper right")
+if sp.clicks_supported(ax.figure):
+    sp.explore_on_click(ax, result.path, abs_y=True, show="snapshots")
+    print("click a cell of the map to open it")
+plt.show()
+opened = sp.explore(result.path, v=V, beta0=BETA0, show="snapshots")
+print(f"cell {opened.cell.label()}: the file says {opened.file_outcome}, the re-simulation "
+      f"gives {opened.result.outcome} ({'agrees' if opened.agrees else 'DIFFERS'})")
+for e in opened.result.events:
+    print(f"  t = {e['t']:.3f} s  {e['event']}"
+          + "".join(f", {k} {v}" for k, v in e.items() if k in ("wheel", "from", "to")))
+plt.show()
+
+# %% [markdown]
+# The same cell as an animation (real time; `speed=0.25` would play it four times slower),
+# shown inline as a GIF:
+
+# %%
+anim = sp.explore(result.path, v=V, beta0=BETA0, show="animation").view
+print(f"{anim.n_frames} frames at {anim.fps:g} fps, camera {anim.camera}")
+anim

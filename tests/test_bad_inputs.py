@@ -125,6 +125,13 @@ CLI_CASES = [
     ("sim-json-no-folder", ["simulate", "--json", "nowhere/x.json"], ["'nowhere'"]),
     ("sim-json-unwritable", ["simulate", "--json", "/proc/x.json"], ["'/proc'"]),
     ("sim-plot-type", ["simulate", "--plot", "fig.xyz"], ["'xyz'"]),
+    ("sim-animate-type", ["simulate", "--animate", "run.avi"], ["'avi'", ".gif"]),
+    ("sim-animate-fps", ["simulate", "--animate", "run.gif", "--fps", "0"], ["--fps 0"]),
+    ("sim-snapshots-dir", ["simulate", "--snapshots", "adir"], ["'adir'", "directory"]),
+    ("sim-cell-outside", ["simulate", "--from", "results.h5", "--cell", "v=5,beta0=-0.2",
+                          "--animate", "a.gif"], ["v=5", "0.5 .. 2 m/s"]),
+    ("sim-cell-no-from", ["simulate", "--cell", "v=1"], ["--from"]),
+    ("sim-from-not-a-sweep", ["simulate", "--from", "other.h5", "--cell", "v=1"], ["'other.h5'"]),
     # ---- run
     ("run-missing-config", ["run", "nope.toml"], ["'nope.toml'"]),
     ("run-not-toml", ["run", "notes.txt"], ["'notes.txt'", "TOML"]),

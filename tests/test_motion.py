@@ -119,6 +119,16 @@ def test_frame_count_is_duration_times_fps(span, fps, speed):
         M.frame_schedule(t, fps, -1.0)
 
 
+def test_drawing_leaves_the_history_alone(fig3, tmp_path):
+    before = {k: np.array(v, copy=True) for k, v in fig3.history.items()}
+    for camera in ("fixed", "follow"):
+        M.animate(fig3, tmp_path / f"{camera}.gif", fps=5, dpi=20, camera=camera)
+    M.plot_snapshots(fig3)
+    M.plot_paths(fig3)
+    for k, v in before.items():
+        np.testing.assert_array_equal(fig3.history[k], v, err_msg=k)
+
+
 def test_drawn_pose_is_the_models_at_the_same_instants(overturn):
     h = overturn.history
     anim = M.animate(overturn, fps=20, speed=0.5, dpi=30)
@@ -162,14 +172,21 @@ def test_gif_decodes_with_its_frames_and_provenance(overturn, tmp_path):
 
 
 def test_follow_camera_moves_with_A(fig3):
+    """The follow camera draws in the frame translating with A: the axes stay, A stays at
+    x = 0, and the drawn points put back into the ground frame are the history's."""
     anim = M.animate(fig3, fps=5, dpi=30, camera="follow")
     assert anim.camera == "follow"
-    anim.draw_frame(0)
-    x0 = anim.ax.get_xlim()
-    anim.draw_frame(anim.n_frames - 1)
-    x1 = anim.ax.get_xlim()
-    shift = fig3.history["r_A"][-1, 0] - fig3.history["r_A"][0, 0]
-    np.testing.assert_allclose(np.subtract(x1, x0), shift, rtol=1e-9)
+    lim = anim.ax.get_xlim()
+    h = fig3.history
+    for k in range(anim.n_frames):
+        anim.draw_frame(k)
+        i = anim.frame_samples[k]
+        assert anim.ax.get_xlim() == lim
+        np.testing.assert_allclose(M._get3d(anim.art.point_A)[0], [0.0, 0.0, h["r_A"][i, 2]],
+                                   atol=1e-12)
+        drawn = anim.art.drawn()
+        for name in "CLR":
+            np.testing.assert_allclose(drawn[name], h[f"r_{name}"][i], rtol=0, atol=1e-12)
     assert M.choose_camera(fig3, "auto") == "fixed"    # 0.76 m of travel: one view holds it
     with pytest.raises(UserError, match="camera"):
         M.choose_camera(fig3, "orbit")

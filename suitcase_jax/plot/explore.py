@@ -44,7 +44,9 @@ def open_cell(results_file: str | os.PathLike, **coords: Any):
     from ..sweep.cell import cell_of
     from .colors import code_names
 
-    with open_results(results_file, "results file") as f:
+    from pathlib import Path
+
+    with open_results(Path(results_file), "results file") as f:
         cell = cell_of(read_config(f), **coords)
         ds = f["outcome"]
         code = int(ds[cell.index])

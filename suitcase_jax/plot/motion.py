@@ -112,9 +112,11 @@ def extents(result, margin: float = 0.06) -> np.ndarray:
 
 
 def choose_camera(result, camera: str = "auto") -> str:
-    """"fixed" (one view holding the whole motion) or "follow" (a window of fixed size that
-    moves with A along x; y and z hold the whole motion).  "auto": fixed unless the run travels
-    more than FOLLOW_RATIO times the size of its motion across and up."""
+    """"fixed" (one view holding the whole motion) or "follow" (the view travels with A: the
+    drawing is in the frame translating with A, x - v t, so the suitcase stays in view and the
+    ground, with its cross lines and the wheels' tracks, scrolls past; y and z hold the whole
+    motion).  "auto": fixed unless the run travels more than FOLLOW_RATIO times the size of its
+    motion across and up."""
     from ..errors import UserError
 
     if camera not in ("auto", "fixed", "follow"):
@@ -124,6 +126,12 @@ def choose_camera(result, camera: str = "auto") -> str:
     ext = extents(result)
     size = ext[:, 1] - ext[:, 0]
     return "follow" if size[0] > FOLLOW_RATIO * max(size[1], size[2]) else "fixed"
+
+
+def _nice_step(x: float) -> float:
+    """1, 2 or 5 times a power of ten, at most x."""
+    e = 10.0 ** math.floor(math.log10(x))
+    return max(m * e for m in (1.0, 2.0, 5.0) if m * e <= x)
 
 
 def _follow_width(ext: np.ndarray) -> float:
@@ -148,15 +156,20 @@ class SuitcaseArtists:
         nan = [np.nan]
         self.ground_patch = None
         (self.towline,) = ax.plot(nan, nan, nan, color="0.45", lw=0.8, ls="--", zorder=1)
-        self.tracks = [ax.plot(nan, nan, nan, color="0.25", lw=1.6, solid_capstyle="butt",
-                               zorder=2)[0] for _ in "LR"]
+        # both wheels' tracks in one line (NaN between them): one artist less to draw per frame
+        (self.tracks,) = ax.plot(nan, nan, nan, color="0.25", lw=1.6, solid_capstyle="butt",
+                                 zorder=2)
         (self.trail,) = ax.plot(nan, nan, nan, color=MARKER_COLORS["C"], lw=0.8, alpha=0.6,
                                 zorder=2)
         (self.rods,) = ax.plot(nan, nan, nan, lw=2.6, solid_capstyle="round", zorder=3)
         (self.mass,) = ax.plot(nan, nan, nan, "o", color="k", ms=9, zorder=5)
         (self.point_A,) = ax.plot(nan, nan, nan, "s", color="k", ms=6, zorder=5)
         self.wheels = [ax.plot(nan, nan, nan, "o", ms=9, mew=2.0, zorder=6)[0] for _ in "LR"]
+        (self.stripes,) = ax.plot(nan, nan, nan, color="0.8", lw=0.7, zorder=1)
         self.window: tuple[float, float] | None = None
+        self.y_range: tuple[float, float] = (-1.0, 1.0)
+        self.stripe_step = 0.0          # > 0: ground lines across x (the follow camera)
+        self.shift = 0.0                # x drawn = x - shift (the follow camera: x - x_A(t))
 
     # ---- the ground
     def set_ground(self, x0: float, x1: float, y0: float, y1: float) -> None:
@@ -171,6 +184,7 @@ class SuitcaseArtists:
         else:
             self.ground_patch.set_verts(verts)
         self.window = (x0, x1)
+        self.y_range = (y0, y1)
 
     def _clip(self, xyz: np.ndarray) -> np.ndarray:
         """Points outside the x window as NaN (mplot3d draws outside its limits)."""
@@ -180,15 +194,24 @@ class SuitcaseArtists:
         out[(xyz[:, 0] < self.window[0]) | (xyz[:, 0] > self.window[1])] = np.nan
         return out
 
+    def _shifted(self, xyz: np.ndarray) -> np.ndarray:
+        """A copy of xyz at x - shift (always a copy: callers edit it, the history stays)."""
+        out = np.array(xyz, dtype=float)
+        out[..., 0] -= self.shift
+        return out
+
     # ---- one pose
     def pose(self, i: int) -> dict[str, np.ndarray]:
-        """The drawn points at sample i: A, C, L, R and the axle midpoint W, each (3,)."""
-        p = {k: v[i] for k, v in self.m.items()}
+        """The drawn points at sample i: A, C, L, R and the axle midpoint W, each (3,), in the
+        drawing's frame (x - shift)."""
+        p = {k: self._shifted(v[i]) for k, v in self.m.items()}
         p["W"] = 0.5 * (p["L"] + p["R"])
         return p
 
-    def show(self, i: int) -> list:
-        """Move every artist to history sample i; returns the artists."""
+    def show(self, i: int, shift: float = 0.0) -> list:
+        """Move every artist to history sample i, drawn at x - shift (0: the ground frame);
+        returns the artists."""
+        self.shift = float(shift)
         p = self.pose(i)
         colour = STATE_COLORS[STATES[self.state[i]]]
         nan = np.full(3, np.nan)
@@ -201,26 +224,40 @@ class SuitcaseArtists:
             _set3d(line, p[key][None])
             line.set_markeredgecolor(colour if self.ground[i, w] else "k")
             line.set_markerfacecolor(colour if self.ground[i, w] else "white")
-        x_a = self.m["A"][: i + 1, 0]
-        lo = self.window[0] if self.window else x_a[0]
-        _set3d(self.towline, np.array([[max(lo, x_a[0]), 0.0, p["A"][2]],
-                                       [p["A"][0], 0.0, p["A"][2]]]))
+        x_start = self.m["A"][0, 0] - self.shift
+        lo = max(self.window[0], x_start) if self.window else x_start
+        _set3d(self.towline, np.array([[lo, 0.0, p["A"][2]], [p["A"][0], 0.0, p["A"][2]]]))
         if self.tracks_on:
-            for w, (line, key) in enumerate(zip(self.tracks, "LR")):
-                pts = self.m[key][: i + 1].copy()
+            parts = []
+            for w, key in enumerate("LR"):
+                pts = self._shifted(self.m[key][: i + 1])
                 pts[:, 2] = 0.0
                 pts[~self.ground[: i + 1, w]] = np.nan
-                _set3d(line, self._clip(pts))
+                parts += [self._clip(pts), np.full((1, 3), np.nan)]
+            _set3d(self.tracks, np.concatenate(parts))
         if self.trail_on:
-            _set3d(self.trail, self._clip(self.m["C"][: i + 1]))
-        return [self.rods, self.mass, self.point_A, *self.wheels, self.towline, *self.tracks,
-                self.trail]
+            _set3d(self.trail, self._clip(self._shifted(self.m["C"][: i + 1])))
+        if self.stripe_step > 0 and self.window is not None:
+            x0, x1 = self.window
+            k = np.arange(np.ceil((x0 + self.shift) / self.stripe_step),
+                          np.floor((x1 + self.shift) / self.stripe_step) + 1)
+            xs = k * self.stripe_step - self.shift
+            y0, y1 = self.y_range
+            seg = np.full((xs.size, 3, 3), np.nan)
+            seg[:, 0] = np.stack([xs, np.full_like(xs, y0), 0 * xs], axis=1)
+            seg[:, 1] = np.stack([xs, np.full_like(xs, y1), 0 * xs], axis=1)
+            _set3d(self.stripes, seg.reshape(-1, 3) if xs.size else np.full((1, 3), np.nan))
+        return [self.stripes, self.rods, self.mass, self.point_A, *self.wheels, self.towline,
+                self.tracks, self.trail]
 
     def drawn(self) -> dict[str, np.ndarray]:
-        """What the artists hold now, read back from them: A, C, L, R as (3,) (the test's view
-        of a frame)."""
-        return {"A": _get3d(self.point_A)[0], "C": _get3d(self.mass)[0],
-                "L": _get3d(self.wheels[0])[0], "R": _get3d(self.wheels[1])[0]}
+        """What the artists hold now, read back from them and put back into the ground frame
+        (x + shift): A, C, L, R as (3,) (the test's view of a frame)."""
+        out = {"A": _get3d(self.point_A)[0], "C": _get3d(self.mass)[0],
+               "L": _get3d(self.wheels[0])[0], "R": _get3d(self.wheels[1])[0]}
+        for v in out.values():
+            v[0] += self.shift
+        return out
 
 
 def _set3d(line, pts: np.ndarray) -> None:
@@ -251,6 +288,12 @@ def _style_3d(ax, ext: np.ndarray, *, ticks: bool = True) -> None:
         ax.set_xlabel("x [m]", fontsize=7, labelpad=-6)
         ax.set_ylabel("y [m]", fontsize=7, labelpad=-6)
         ax.set_zlabel("z [m]", fontsize=7, labelpad=-8)
+
+
+def _mm(z: float) -> str:
+    """A height in mm with one decimal, without a negative zero."""
+    text = f"{z * 1e3:.1f}"
+    return "0.0" if text == "-0.0" else text
 
 
 def _state_text(code: int) -> str:
@@ -287,17 +330,19 @@ class MotionAnimation:
         self.frame_times, self.frame_samples = frame_schedule(h["t"], fps, speed)
         self.camera = choose_camera(result, camera)
         self.fig = fig = plt.figure(figsize=figsize, dpi=dpi)
-        ax = fig.add_axes((0.0, 0.13, 1.0, 0.80), projection="3d")
+        ax = fig.add_axes((0.0, 0.15, 1.0, 0.78), projection="3d")
         self.ax = ax
         ext = extents(result)
         self.ext = ext.copy()
         self.art = SuitcaseArtists(ax, result)
-        if self.camera == "follow":
-            self.width = _follow_width(ext)
-            win = self._window(0)
-            ext[0] = win
+        if self.camera == "follow":       # axes moving with A: x - x_A(t), the ground scrolls
+            width = _follow_width(ext)
+            ext[0] = (-0.75 * width, 0.25 * width)
+            self.art.stripe_step = _nice_step(width / 6)
         self.art.set_ground(*ext[0], *ext[1])
         _style_3d(ax, ext)
+        if self.camera == "follow":
+            ax.set_xlabel("x − v t [m]", fontsize=7, labelpad=-6)
         t = np.asarray(h["t"], float)
         strip = fig.add_axes((0.08, 0.05, 0.84, 0.045))
         shade_states(strip, t, h["state"], label=False)
@@ -308,7 +353,7 @@ class MotionAnimation:
         self.cursor = strip.axvline(t[0], color="k", lw=1.5)
         self.strip = strip
         head = title if title is not None else _outcome_text(result)
-        rate = "real time" if self.speed == 1 else f"{self.speed:g}× real time"
+        rate = "real time" if self.speed == 1 else f"{self.speed:.3g}× real time"
         fig.text(0.02, 0.965, head, fontsize=8, va="top")
         fig.text(0.98, 0.965, f"{rate}, {self.fps:g} fps, camera {self.camera}", fontsize=6,
                  va="top", ha="right", color="0.4")
@@ -330,19 +375,12 @@ class MotionAnimation:
     def n_frames(self) -> int:
         return int(self.frame_times.size)
 
-    def _window(self, i: int) -> tuple[float, float]:
-        xa = float(self.art.m["A"][i, 0])
-        return (xa - 0.75 * self.width, xa + 0.25 * self.width)
-
     def draw_frame(self, k: int) -> list:
         """Put frame k on the figure (the suitcase at its recorded instant, the clock, the
         state, the cursor of the state strip); returns the changed artists."""
         i = int(self.frame_samples[k])
-        if self.camera == "follow":
-            x0, x1 = self._window(i)
-            self.ax.set_xlim(x0, x1)
-            self.art.set_ground(x0, x1, *self.ext[1])
-        artists = self.art.show(i)
+        shift = float(self.art.m["A"][i, 0]) if self.camera == "follow" else 0.0
+        artists = self.art.show(i, shift)
         t = float(self.art.t[i])
         code = int(self.art.state[i])
         self.clock.set_text(f"t = {t:6.3f} s   {_state_text(code)}")
@@ -353,15 +391,15 @@ class MotionAnimation:
     def animated_artists(self) -> list:
         """The artists that change from frame to frame (everything else is background)."""
         a = self.art
-        return [a.towline, *a.tracks, a.trail, a.rods, a.mass, a.point_A, *a.wheels,
+        return [a.stripes, a.towline, a.tracks, a.trail, a.rods, a.mass, a.point_A, *a.wheels,
                 self.clock, self.cursor]
 
     def frames_rgba(self, dpi: float | None = None):
         """Render every frame: yields (k, RGBA bytes of the figure).
 
-        With the fixed camera the background (axes, ground, labels, state strip) is drawn once
-        and each frame draws only the moving artists over a copy of it (blitting); the follow
-        camera moves the axes, so each of its frames is drawn whole.
+        The axes never move (the follow camera moves the drawing instead: x - x_A(t)), so the
+        background (axes, ground, labels, state strip) is drawn once and each frame draws only
+        the moving artists over a copy of it (blitting).
         """
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -370,22 +408,17 @@ class MotionAnimation:
             fig.set_dpi(dpi)
         canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
         moving = self.animated_artists()
-        blit = self.camera == "fixed"
         for a in moving:
-            a.set_animated(blit)
+            a.set_animated(True)
         try:
-            if blit:
-                self.draw_frame(0)
-                canvas.draw()
-                background = canvas.copy_from_bbox(fig.bbox)
+            self.draw_frame(0)
+            canvas.draw()
+            background = canvas.copy_from_bbox(fig.bbox)
             for k in range(self.n_frames):
                 self.draw_frame(k)
-                if blit:
-                    canvas.restore_region(background)
-                    for a in moving:
-                        (a.axes or fig).draw_artist(a)
-                else:
-                    canvas.draw()
+                canvas.restore_region(background)
+                for a in moving:
+                    (a.axes or fig).draw_artist(a)
                 yield k, bytes(canvas.buffer_rgba())
         finally:
             for a in moving:
@@ -414,12 +447,32 @@ class MotionAnimation:
                 _grab_rgba(writer, rgba)
         return p
 
+    def to_gif(self, *, dpi: float | None = None) -> bytes:
+        """The animation as GIF bytes (what `save` writes to a .gif), for a notebook or a web
+        page."""
+        import io
+
+        buf = io.BytesIO()
+        dpi = float(dpi or self.dpi)
+        writer = _GifWriter(fps=self.fps, comment=output_metadata(self.result)["Description"])
+        writer.fig, writer.dpi, writer.outfile, writer._frames = self.fig, dpi, buf, []
+        self.fig.set_dpi(dpi)
+        for _, rgba in self.frames_rgba(dpi):
+            _grab_rgba(writer, rgba)
+        writer.finish()
+        return buf.getvalue()
+
     def to_jshtml(self) -> str:
-        """The animation as HTML with play controls (for notebooks)."""
+        """The animation as HTML with play controls (matplotlib's, which draws every frame
+        whole: slower than `to_gif`)."""
         return self.animation.to_jshtml(fps=self.fps)
 
     def _repr_html_(self) -> str:
-        return self.to_jshtml()
+        """In a notebook: the animation as an inline GIF."""
+        import base64
+
+        return (f'<img src="data:image/gif;base64,{base64.b64encode(self.to_gif()).decode()}" '
+                'alt="suitcase animation"/>')
 
 
 def _grab_rgba(writer, rgba: bytes) -> None:
@@ -452,7 +505,7 @@ def _gif_writer_class():
 
         def finish(self):
             self._frames[0].save(self.outfile, save_all=True, append_images=self._frames[1:],
-                                 duration=round(1000 / self.fps), loop=0,
+                                 format="GIF", duration=round(1000 / self.fps), loop=0,
                                  comment=self.comment.encode("utf-8"))
 
     return GifWriter
@@ -590,7 +643,7 @@ def plot_snapshots(result, *, max_panels: int = 8, panel_size: float = 2.3, fig=
         _style_3d(ax, e, ticks=False)
         i = mo["sample"]
         code = int(art.state[i])
-        heights = f"z_L {art.m['L'][i, 2] * 1e3:.1f}, z_R {art.m['R'][i, 2] * 1e3:.1f} mm"
+        heights = f"z_L {_mm(art.m['L'][i, 2])}, z_R {_mm(art.m['R'][i, 2])} mm"
         ax.set_title(f"({k + 1}) t = {art.t[i]:.3f} s\n" + "\n".join(mo["labels"])
                      + f"\nstate {STATES[code]}; {heights}", fontsize=7,
                      color=STATE_COLORS[STATES[code]], pad=0)

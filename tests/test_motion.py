@@ -171,6 +171,19 @@ def test_gif_decodes_with_its_frames_and_provenance(overturn, tmp_path):
         assert np.abs(np.asarray(im.convert("RGB")).astype(int) - first).sum() > 0
 
 
+def _ffmpeg() -> bool:
+    from matplotlib import animation
+
+    return animation.writers.is_available("ffmpeg")
+
+
+@pytest.mark.skipif(not _ffmpeg(), reason="matplotlib finds no ffmpeg here")
+def test_mp4_where_ffmpeg_exists(overturn, tmp_path):
+    out = tmp_path / "run.mp4"
+    M.animate(overturn, out, fps=10, dpi=30)
+    assert out.stat().st_size > 1000 and b"ftyp" in out.read_bytes()[:64]
+
+
 def test_follow_camera_moves_with_A(fig3):
     """The follow camera draws in the frame translating with A: the axes stay, A stays at
     x = 0, and the drawn points put back into the ground frame are the history's."""
@@ -415,6 +428,9 @@ def test_from_cell_simulates_the_files_point(tmp_path, capsys, overturn):
     assert rc == 0
     assert "v = 2.46, beta0 = -0.177, m = 7.2" in out and "the file's outcome there:" in out
     data = json.loads(js.read_text())
+    assert data["from"]["cell"] == {"v": 2.46, "beta0": -0.177, "m": 7.2}
+    assert data["from"]["results_file"] == str(tmp_path / "r.h5")
+    assert data["provenance"]["suitcase_jax_version"] == sj.__version__
     assert data["params"]["v"] == 2.46 and data["params"]["m"] == 7.2
     assert data["initial"]["beta0"] == -0.177
     assert data["outcome"] == overturn.outcome == "overturned"     # the same trajectory

@@ -83,7 +83,9 @@ def _from_cell(args):
     cell, file_outcome = open_cell(args.results, **parse_cell(args.cell))
     line = (f"cell {cell.label()} of {args.results} (index {cell.index}, nearest to "
             f"{args.cell}); the file's outcome there: {file_outcome}")
-    return cell.params, cell.mode, dict(cell.initial), line, file_outcome
+    origin = {"results_file": str(args.results), "cell": cell.coords,
+              "cell_index": list(cell.index), "file_outcome": file_outcome}
+    return cell.params, cell.mode, dict(cell.initial), line, origin
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -93,9 +95,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise UserError(f"--cell {args.cell!r} needs --from RESULTS.h5 (the file whose cell it is)")
     if args.results is not None:
         _check_outputs(args)
-        params, mode, ic, line, file_outcome = _from_cell(args)
+        params, mode, ic, line, origin = _from_cell(args)
         print(line)
-        return _run(args, params, mode, ic, file_outcome)
+        return _run(args, params, mode, ic, origin)
     values = parse_assignments(args.assignments)
     unknown = sorted(set(values) - set(FIELD_NAMES) - set(INITIAL))
     if unknown:
@@ -116,7 +118,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return _run(args, params, mode, ic)
 
 
-def _run(args, params, mode: str, ic: dict, file_outcome: str | None = None) -> int:
+def _run(args, params, mode: str, ic: dict, origin: dict | None = None) -> int:
+    """Simulate and write what was asked; ``origin``: the results file and cell (--from)."""
     from ..simulation import simulate
 
     drawn = (args.plot, args.animate, args.snapshots, args.paths)
@@ -130,20 +133,26 @@ def _run(args, params, mode: str, ic: dict, file_outcome: str | None = None) -> 
             extra = ", ".join(f"{k}={v}" for k, v in e.items() if k not in ("t", "event"))
             print(f"  t={e['t']:.5f} s  {e['event']}  {extra}")
     if args.json:
+        from ..io.hdf5 import provenance
+
         summary = res.summary()
         summary["events"] = res.events
+        if origin is not None:
+            summary["from"] = origin
+        summary["provenance"] = {k: (v.item() if hasattr(v, "item") else v)
+                                 for k, v in provenance().items()}
         with open(args.json, "w") as fh:
             json.dump(summary, fh, indent=2, default=_jsonable)
         print(f"wrote {args.json}")
-    if file_outcome is not None and file_outcome != res.outcome:
-        print(f"note: the file's outcome for this cell is {file_outcome}, this run's "
+    if origin is not None and origin["file_outcome"] != res.outcome:
+        print(f"note: the file's outcome for this cell is {origin['file_outcome']}, this run's "
               f"{res.outcome} (another package version or settings? see `suitcase-jax info`)")
     if any(drawn):
-        _draw(args, res, params, ic, angle)
+        _draw(args, res, params, ic, angle, origin or {})
     return 0
 
 
-def _draw(args, res, params, ic, angle) -> None:
+def _draw(args, res, params, ic, angle, origin: dict) -> None:
     import time
 
     import matplotlib
@@ -153,7 +162,7 @@ def _draw(args, res, params, ic, angle) -> None:
 
     from ..plot.motion import output_metadata
 
-    meta = output_metadata(res)
+    meta = output_metadata(res, **origin)
     t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
     title = (f"{res.outcome}{t_out} — β0={ic['beta0']:g}, "
              f"{'ψ0' if angle == 'psi0' else 'χ0'}={res.initial[angle]:g}, "

@@ -48,6 +48,8 @@ STATE_B, STATE_N = STATES.index("B"), STATES.index("N")
 # --------------------------------------------------------------------------- history access
 def _history(result) -> Mapping[str, Any]:
     h = getattr(result, "history", result)
+    if h is None:
+        raise ValueError("the result has no history: simulate with record=True (the default)")
     if not isinstance(h, Mapping):
         raise TypeError(f"expected a simulate result or its history dict, got {type(result)!r}")
     missing = [k for k in ("t", "state", *(f"r_{m}" for m in MARKERS)) if k not in h]
@@ -538,14 +540,15 @@ def animate(result, out=None, *, fps: float = 25.0, speed: float = 1.0, camera: 
 
 
 # --------------------------------------------------------------------------- provenance
-def output_metadata(result) -> dict[str, str]:
+def output_metadata(result, **extra: Any) -> dict[str, str]:
     """What an image or animation of one trajectory records: the resolved parameters, the
-    initial conditions, the outcome and the versions (`io.hdf5.provenance`)."""
+    initial conditions, the outcome, the versions (`io.hdf5.provenance`) and ``extra`` (e.g.
+    the results file and cell it was opened from)."""
     from ..io.hdf5 import provenance
 
     info: dict[str, Any] = {"params": getattr(result, "params", None),
                             "initial": getattr(result, "initial", None),
-                            "outcome": getattr(result, "outcome", None)}
+                            "outcome": getattr(result, "outcome", None), **extra}
     info.update({k: (v.item() if hasattr(v, "item") else v) for k, v in provenance().items()})
     return {"Title": f"suitcase_jax trajectory: {_outcome_text(result)}",
             "Software": f"suitcase_jax {info['suitcase_jax_version']}",

@@ -42,7 +42,6 @@ ZOOM = 1.3           # of the 3-D box in its axes (mplot3d leaves a wide margin)
 #: "auto" camera: follow A along x once the run's travel exceeds this many times the size of
 #: the suitcase's motion across (y) and up (z); below it the whole motion stays in one view
 FOLLOW_RATIO = 4.0
-STATE_B, STATE_N = STATES.index("B"), STATES.index("N")
 
 
 # --------------------------------------------------------------------------- history access
@@ -54,8 +53,8 @@ def _history(result) -> Mapping[str, Any]:
         raise TypeError(f"expected a simulate result or its history dict, got {type(result)!r}")
     missing = [k for k in ("t", "state", *(f"r_{m}" for m in MARKERS)) if k not in h]
     if missing:
-        raise ValueError(f"the history lacks {', '.join(missing)}: simulate with record=True "
-                         "(the marker paths r_A, r_C, r_L, r_R are recorded since issue 27)")
+        raise ValueError(f"the history lacks {', '.join(missing)}: a history of "
+                         "suitcase_jax.simulate(..., record=True) has them")
     return h
 
 

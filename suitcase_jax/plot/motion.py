@@ -358,7 +358,7 @@ class MotionAnimation:
         fig.text(0.02, 0.965, head, fontsize=8, va="top")
         fig.text(0.98, 0.965, f"{rate}, {self.fps:g} fps, camera {self.camera}", fontsize=6,
                  va="top", ha="right", color="0.4")
-        self.clock = fig.text(0.02, 0.915, "", fontsize=9, va="top", family="monospace")
+        self.clock = _PathText(fig, 0.02, 0.915, size=9.0)
         self._animation = None
         self.draw_frame(0)
 
@@ -419,7 +419,10 @@ class MotionAnimation:
                 self.draw_frame(k)
                 canvas.restore_region(background)
                 for a in moving:
-                    (a.axes or fig).draw_artist(a)
+                    if hasattr(a, "patch"):
+                        fig.draw_artist(a.patch)
+                    else:
+                        (a.axes or fig).draw_artist(a)
                 yield k, bytes(canvas.buffer_rgba())
         finally:
             for a in moving:
@@ -491,6 +494,46 @@ def _grab_rgba(writer, rgba: bytes) -> None:
                                                          dither=Image.Dither.NONE))
     else:                       # FFMpegWriter: frame_format rgba on its stdin
         writer._proc.stdin.write(rgba)
+
+
+class _PathText:
+    """A line of text drawn as a filled path (matplotlib's TextPath, whose glyph outlines are
+    cached), for the clock that changes every frame: a third of the cost of a Text artist, whose
+    layout and rasterisation were the most expensive part of a blitted frame."""
+
+    def __init__(self, fig, x: float, y_top: float, *, size: float = 9.0):
+        from matplotlib.font_manager import FontProperties
+        from matplotlib.patches import PathPatch
+        from matplotlib.path import Path as MPath
+        from matplotlib.transforms import Affine2D
+
+        self.fig, self.size = fig, size
+        self.prop = FontProperties(family="monospace", size=size)
+        w, h = fig.get_size_inches()
+        # TextPath units are points; place the baseline one font size below the top
+        self.patch = PathPatch(MPath(np.zeros((1, 2))), lw=0, transform=Affine2D().scale(1 / 72)
+                               .translate(x * w, y_top * h - size / 72) + fig.dpi_scale_trans)
+        fig.add_artist(self.patch)
+        self.text = ""
+        self.axes = None
+
+    def set_text(self, text: str) -> None:
+        from matplotlib.textpath import TextPath
+
+        self.text = text
+        self.patch.set_path(TextPath((0, 0), text, size=self.size, prop=self.prop))
+
+    def get_text(self) -> str:
+        return self.text
+
+    def set_color(self, colour) -> None:
+        self.patch.set_facecolor(colour)
+
+    def set_animated(self, b: bool) -> None:
+        self.patch.set_animated(b)
+
+    def draw(self, renderer) -> None:
+        self.patch.draw(renderer)
 
 
 def _gif_writer_class():

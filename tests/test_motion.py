@@ -452,3 +452,32 @@ def test_explore_reopens_a_cell(tmp_path, overturn):
     assert (tmp_path / "e.png").stat().st_size > 5000
     with pytest.raises(UserError, match="show="):
         explore(tmp_path / "r.h5", v=1, beta0=-0.2, m=5, show="movie")
+
+
+def test_a_click_on_the_map_opens_the_clicked_cell(tmp_path, overturn):
+    """explore_on_click with a synthetic mouse event (no interactive backend is needed to
+    deliver one): the map's |beta0| axis is mapped back to the file's negative beta0."""
+    import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import MouseEvent
+
+    from suitcase_jax.plot import clicks_supported, explore_on_click
+
+    _results(tmp_path / "r.h5")
+    fig, ax = plt.subplots()
+    ax.set_xlim(0.3, 3.0)
+    ax.set_ylim(0.0, 0.4)                 # drawn as |beta0|
+    assert not clicks_supported(fig)      # Agg (the tests' backend) draws images only
+    opened = []
+    explore_on_click(ax, tmp_path / "r.h5", abs_y=True, sel={"m": 7.2}, show="paths",
+                     on_open=opened.append)
+    x, y = ax.transData.transform((2.4, 0.18))
+    fig.canvas.callbacks.process("button_press_event",
+                                 MouseEvent("button_press_event", fig.canvas, x, y, button=1))
+    assert len(opened) == 1
+    assert opened[0].cell.coords == {"v": 2.46, "beta0": -0.177, "m": 7.2}
+    assert opened[0].result.t_outcome == overturn.t_outcome
+    # a click beyond the axes' cells is refused on the map's title, nothing opened
+    x, y = ax.transData.transform((2.95, 0.01))
+    fig.canvas.callbacks.process("button_press_event",
+                                 MouseEvent("button_press_event", fig.canvas, x, y, button=1))
+    assert len(opened) == 1 and "outside the file's axis beta0" in ax.get_title()

@@ -36,6 +36,13 @@ RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcas
 # and the scalar code agree bit for bit: `simulate` runs its lane alone (schedule.lane_step)
 # and equals a sweep run with batch_size = 8 (tests/test_engine.py; docs/model.md, choice 9).
 MIN_BATCH = 8
+# The most lanes of one batch on one device (batch_size): a lane is ~1 kB of rows on the device
+# and in host copies; a bigger batch is no faster and a typo (10^8) must be one line, not an
+# allocation that ends in std::bad_alloc.
+MAX_BATCH_SIZE = 1 << 16
+# run_batch prepares and holds the rows of at most this many lanes at a time (a piece), so its
+# memory is ~1 kB x PIECE_LANES plus the caller's inputs and the results (~100 B a lane)
+PIECE_LANES = 1 << 16
 BLOCK = 64         # lanes per block of a motion-state class (schedule.py; at most 64: see there)
 SLOW_BLOCK = 1     # lanes per block of the complete step (1: not vmapped, see schedule._slow_rows)
 INNER = 16         # no-event steps of a block per gather (schedule._fast_rows)
@@ -183,10 +190,32 @@ def set_state(crow: np.ndarray, row: np.ndarray, x, mode: int) -> np.ndarray:
 
 
 def batch_lanes(batch_size) -> int:
-    """The batch shape used for `batch_size`: a multiple of MIN_BATCH (see there)."""
-    if isinstance(batch_size, bool) or int(batch_size) != batch_size or int(batch_size) < 1:
+    """The batch shape used for `batch_size`: a multiple of MIN_BATCH (see there), at most
+    MAX_BATCH_SIZE lanes."""
+    try:
+        ok = not isinstance(batch_size, bool) and int(batch_size) == batch_size \
+            and int(batch_size) >= 1
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
         raise ParamError(f"invalid batch_size={batch_size!r}: must be a positive integer")
+    if int(batch_size) > MAX_BATCH_SIZE:
+        raise ParamError(f"invalid batch_size={batch_size!r}: more than the limit of "
+                         f"{MAX_BATCH_SIZE} lanes on each device")
     return -(-int(batch_size) // MIN_BATCH) * MIN_BATCH
+
+
+def check_chunk_steps(chunk_steps) -> int:
+    """`chunk_steps` as a positive int of at most 2^20 (a device int32 counts its rounds)."""
+    try:
+        ok = not isinstance(chunk_steps, bool) and int(chunk_steps) == chunk_steps \
+            and 1 <= int(chunk_steps) <= 1 << 20
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer "
+                         f"of at most {1 << 20}")
+    return int(chunk_steps)
 
 
 def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
@@ -222,14 +251,15 @@ def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
 
 
 def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size=1024, *,
-                 chi0=None, check: bool = True):
+                 chi0=None, check: bool = True, first: int = 0, total: int | None = None):
     """Validate every start and build its rows: (constant rows, lane rows) as numpy, (n, .).
 
     psi0 is the paper's L/R coordinate, chi0 the heading: one of them (psi0 = 0 if neither).
     Runs the compiled initial-state program `batch_size` lanes at a time (one shape, compiled
     once); raises `ParamError` naming the first refused start before anything is integrated.
     `check=False` skips the start-height check (for starts already checked, as the sweep
-    runner's pre-check does for every tile: one validation pass per tile).
+    runner's pre-check does for every tile: one validation pass per tile).  `first`/`total`:
+    these starts are trajectories first.. of total (for the message naming a refused one).
     """
     code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
     n = b.size
@@ -248,7 +278,8 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
         bad = z < -zc
         if check and code != 0 and bad.any():
             i = int(np.nonzero(bad)[0][0])
-            raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], lo + i, n))
+            raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], first + lo + i,
+                                         n if total is None else total))
         consts.append(np.asarray(cr)[:k])
         rows.append(np.asarray(lr)[:k])
     return np.concatenate(consts), np.concatenate(rows)
@@ -291,8 +322,7 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
     in order, not exactly.  Stopping the generator (or Ctrl-C) stops the devices after the
     chunk in flight.
     """
-    if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
-        raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
+    chunk_steps = check_chunk_steps(chunk_steps)
     devs = resolve_devices(devices)
     B = batch_lanes(batch_size)
     prog, shardings = mesh_program(B, lane_width(), const_width(), min(int(block), B),
@@ -489,12 +519,65 @@ def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
 
     Returns numpy arrays keyed by `RESULT_KEYS` (see the sweep file schema for meanings).
     `batch_size` is the number of lanes computed side by side (the compiled shape, rounded up
-    to a multiple of MIN_BATCH) on each of `devices` ("all", the default, or how many of the
-    local devices): keep both fixed across calls to reuse the compiled programs.  Results do
-    not depend on `devices`.
+    to a multiple of MIN_BATCH, at most MAX_BATCH_SIZE) on each of `devices` ("all", the
+    default, or how many of the local devices): keep both fixed across calls to reuse the
+    compiled programs.  Results do not depend on `devices`.
+
+    Any number of trajectories: they are prepared and run in pieces of PIECE_LANES (streamed
+    through one engine, `run_stream`, so the batch stays full across pieces), and only the
+    results are kept, so the memory beyond the inputs and results (~100 bytes a trajectory)
+    does not grow with their number.  Every start is checked before anything is integrated.
     """
-    batch_lanes(batch_size)
-    consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size, chi0=chi0)
-    final = run_rows(consts, rows, batch_size=batch_size, chunk_steps=chunk_steps,
-                     progress=progress, stats=stats, devices=devices)
-    return results_from_rows(final)
+    B = batch_lanes(batch_size)
+    check_chunk_steps(chunk_steps)
+    _, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
+    n = b.size
+    check_param_shapes(params, n)
+    piece = max(B, PIECE_LANES // B * B)
+    if n <= piece:
+        consts, rows = prepare_rows(params, mode, b, o, batch_size=batch_size,
+                                    **{given: s})
+        final = run_rows(consts, rows, batch_size=batch_size, chunk_steps=chunk_steps,
+                         progress=progress, stats=stats, devices=devices)
+        return results_from_rows(final)
+    spans = [(lo, min(lo + piece, n)) for lo in range(0, n, piece)]
+
+    def rows_of(lo, hi, check):
+        return prepare_rows(param_slice(params, n, lo, hi), mode, b[lo:hi], o[lo:hi],
+                            batch_size=batch_size, check=check, first=lo, total=n,
+                            **{given: s[lo:hi]})
+
+    for lo, hi in spans:            # every start checked (nothing kept) before any work
+        rows_of(lo, hi, True)
+
+    def pieces():
+        for lo, hi in spans:
+            yield (lo, hi), *rows_of(lo, hi, False)
+
+    out: dict[str, np.ndarray] = {}
+    for (lo, hi), rows in run_stream(pieces(), batch_size=batch_size, chunk_steps=chunk_steps,
+                                     progress=progress, stats=stats, devices=devices):
+        res = results_from_rows(rows)
+        for k, v in res.items():
+            if k not in out:
+                out[k] = np.empty((n,) + v.shape[1:], dtype=v.dtype)
+            out[k][lo:hi] = v
+    return {k: out[k] for k in RESULT_KEYS}
+
+
+def check_param_shapes(params: Params, n: int) -> None:
+    """Every Params leaf a scalar or of shape (n,) (as `lane_params` requires)."""
+    for name in FIELD_NAMES:
+        a = np.asarray(getattr(params, name))
+        if a.ndim > 1 or (a.ndim == 1 and a.size not in (1, n)):
+            raise ParamError(f"parameter {name} has shape {a.shape}; expected a scalar or ({n},)")
+
+
+def param_slice(params: Params, n: int, lo: int, hi: int) -> Params:
+    """Trajectories lo..hi-1 of `params` (leaves of shape (n,) sliced, the others kept)."""
+    def cut(a):
+        a = np.asarray(a)
+        return a[lo:hi] if a.ndim == 1 and a.size == n and n > 1 else a
+
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(Params()),
+                                        [cut(getattr(params, k)) for k in FIELD_NAMES])

@@ -30,11 +30,31 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     name, raw = name.strip(), raw.strip()
     if not name:
         raise UserError(f"missing name in {text!r}")
+    if "\0" in text:
+        raise UserError(f"{text!r} contains a NUL character")
     try:
         value = tomllib.loads(f"x = {raw}")["x"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except ValueError as exc:       # an integer of more digits than Python converts (4300)
+        raise UserError(f"{name}=<{len(raw)} characters>: {' '.join(str(exc).split()[:12])}"
+                        ) from None
+    except RecursionError:
+        raise UserError(f"{name}=<{len(raw)} characters>: nested too deeply") from None
+    _check_nesting(name, value)
     return name, value
+
+
+def _check_nesting(name: str, value: Any, limit: int = 16) -> None:
+    stack = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        if d > limit:
+            raise UserError(f"{name}=...: nested more than {limit} levels deep")
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
 
 
 def parse_assignments(items: list[str] | None) -> dict[str, Any]:

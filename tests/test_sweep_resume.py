@@ -95,10 +95,12 @@ def setup_dir(path: Path) -> Path:
 
 
 def file_content(path: Path):
-    """Every dataset (values, dtype, attributes) and every file attribute but the creation time."""
+    """Every dataset (values, dtype, attributes) and every file attribute but the creation time
+    (and the integrity digest, which covers the creation time)."""
     out = {}
     with h5py.File(path, "r") as f:
-        out["/attrs"] = {k: _plain(v) for k, v in f.attrs.items() if k != "date_created"}
+        out["/attrs"] = {k: _plain(v) for k, v in f.attrs.items()
+                         if k not in ("date_created", "integrity_sha256")}
 
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):

@@ -25,8 +25,10 @@ grid with ``suitcase-jax run``, which resumes by tiles, and pass it as ``--coars
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
+import json
 import os
 import sys
 import time
@@ -124,6 +126,23 @@ def run_boundary(cfg: SweepConfig, *, along: str = "beta0", tol: float = 1e-3,
                             make_parents=True)
     if out.name.endswith(".partial"):
         raise UserError(f"output path {str(out)!r} must not end in .partial")
+    from ..io.lock import output_lock
+    from ..sweep.runner import make_folders, remove_empty_folders
+
+    made = make_folders(out.parent)
+    try:
+        with output_lock(out):      # one writer per output, before the output is looked at
+            return _boundary_locked(cfg, k, along, tol, out, coarse, resume, force, devices,
+                                    classifier, stable, log, t0)
+    finally:
+        remove_empty_folders(made)
+
+
+def _boundary_locked(cfg, k, along, tol, out, coarse, resume, force, devices, classifier,
+                     stable, log, t0) -> BoundaryResult:
+    """`run_boundary` under the output's lock."""
+    from ..io.paths import os_cause
+
     part = hdf5.partial_path(out)
     if out.exists() and not force:
         raise UserError(f"output {str(out)!r} exists; use --force to overwrite it")
@@ -159,9 +178,15 @@ def run_boundary(cfg: SweepConfig, *, along: str = "beta0", tol: float = 1e-3,
     br = rf.make_brackets(cb.lo, cb.hi, cb.lab_lo, cb.lab_hi, stable) if cb.n else None
     n_rounds = rf.rounds_needed(br.width, tol) if br is not None else 0
     if recorded is None:
-        if part.exists():
+        if os.path.lexists(part):           # only with --force (checked above), under the lock
             part.unlink()
-        f = _create(part, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
+        try:
+            f = _create(part, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
+        except OSError as exc:
+            if os.path.lexists(part):
+                part.unlink()
+            raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
+                            "written") from None
         rounds_done = 0
     else:
         f = recorded
@@ -181,6 +206,7 @@ def run_boundary(cfg: SweepConfig, *, along: str = "beta0", tol: float = 1e-3,
         log(f"resuming {part}: {rounds_done} of {n_rounds} rounds done")
     n_before = br.evaluations if br is not None else 0
     interrupted = False
+    ident = hdf5.file_identity(f)
     try:
         if br is not None and rounds_done < n_rounds:
             clf = classifier or make_classifier(cfg, devices)
@@ -203,20 +229,36 @@ def run_boundary(cfg: SweepConfig, *, along: str = "beta0", tol: float = 1e-3,
         n_refine = (br.evaluations if br is not None else 0) - n_before
         rb = rf.finish(cb, br, k) if br is not None else _empty(cb, k)
         _write_final(f, rb, n_coarse, n_refine)
+        f.close()
     except KeyboardInterrupt:
         interrupted = True
         n_refine = (br.evaluations if br is not None else 0) - n_before
         rb = None
+    except OSError as exc:      # disk full, file size limit, folder gone
+        with contextlib.suppress(Exception):
+            f.close()
+        cause = os_cause(exc)
+        if not part.parent.exists():
+            raise UserError(f"cannot write {str(part)!r}: its folder was removed during the "
+                            f"run ({cause}); the results are lost") from None
+        if rounds_done == 0:
+            with contextlib.suppress(OSError):
+                part.unlink()
+            raise UserError(f"cannot write {str(part)!r}: {cause}; no round was finished, "
+                            "nothing was kept") from None
+        raise UserError(f"cannot write {str(part)!r}: {cause}; the {rounds_done} rounds "
+                        "finished before are kept in it: fix the cause and continue with "
+                        "--resume") from None
     finally:
-        f.close()
+        with contextlib.suppress(Exception):
+            f.close()
     wall = time.perf_counter() - t0
     if interrupted:
         log(f"interrupted: {rounds_done} of {n_rounds} rounds done, kept in {part}; "
             "continue with --resume")
         return BoundaryResult(part, "interrupted", None, n_coarse, n_refine, rounds_done,
                               n_rounds, wall)
-    hdf5.sync_file(part)
-    os.replace(part, out)
+    hdf5.rename_into_place(part, out, ident)
     return BoundaryResult(out, "complete", rb, n_coarse, n_refine, rounds_done, n_rounds, wall)
 
 
@@ -235,6 +277,10 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
             cb: rf.ColumnBrackets, n_rounds: int, coarse, stable):
     import h5netcdf
 
+    def ck(shape) -> dict:
+        """HDF5's per-chunk Fletcher-32 checksums (not on an empty variable: no chunks)."""
+        return {"fletcher32": True} if all(int(n) > 0 for n in shape) else {}
+
     path.parent.mkdir(parents=True, exist_ok=True)
     f = h5netcdf.File(path, "w")
     try:
@@ -242,10 +288,10 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
                         "round": n_rounds}
         for a in cfg.axes:
             vals = a.values.astype(np.int8) if a.values.dtype == bool else a.values
-            v = f.create_variable(a.name, (a.name,), data=vals)
+            v = f.create_variable(a.name, (a.name,), data=vals, **ck((a.size,)))
             v.attrs["units"] = units_of(a.name)
             v.attrs["long_name"] = long_name_of(a.name)
-        v = f.create_variable("coarse_outcome", cfg.axis_names, dtype=np.int8,
+        v = f.create_variable("coarse_outcome", cfg.axis_names, dtype=np.int8, **ck(cfg.shape),
                               data=codes.astype(np.int8))
         v.attrs["long_name"] = "outcome of the coarse map"
         _flag_attrs(v)
@@ -253,34 +299,40 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
         for j, a in enumerate(cfg.axes):
             if j == k:
                 continue
-            v = f.create_variable(f"column_{a.name}", ("crossing",), data=cb.lo[:, j])
+            v = f.create_variable(f"column_{a.name}", ("crossing",), data=cb.lo[:, j],
+                                  **ck((cb.n,)))
             v.attrs["units"] = units_of(a.name)
             v.attrs["long_name"] = f"{a.name} of the crossing's column"
-        v = f.create_variable("branch", ("crossing",), data=cb.branch.astype(np.int32))
+        v = f.create_variable("branch", ("crossing",), data=cb.branch.astype(np.int32),
+                              **ck((cb.n,)))
         v.attrs["long_name"] = (f"order of the crossing in its column, going up {along} "
                                 "(0 = first)")
-        v = f.create_variable("coarse_cell", ("crossing",), data=cb.cell.astype(np.int32))
+        v = f.create_variable("coarse_cell", ("crossing",), data=cb.cell.astype(np.int32),
+                              **ck((cb.n,)))
         v.attrs["long_name"] = f"index along {along} of one of the two coarse cells bracketed"
         for name, long in (("location", f"{along} at the crossing (midpoint of the final "
                                         "bracket)"),
                            ("lower", f"lower end of the final bracket in {along}"),
                            ("upper", f"upper end of the final bracket in {along}")):
-            v = f.create_variable(name, ("crossing",), dtype=np.float64, fillvalue=np.nan)
+            v = f.create_variable(name, ("crossing",), dtype=np.float64, fillvalue=np.nan,
+                                  **ck((cb.n,)))
             v.attrs["units"] = units_of(along)
             v.attrs["long_name"] = long
         for name, long in (("outcome_below", f"outcome at the lower end ({along} = lower)"),
                            ("outcome_above", f"outcome at the upper end ({along} = upper)")):
-            v = f.create_variable(name, ("crossing",), dtype=np.int8)
+            v = f.create_variable(name, ("crossing",), dtype=np.int8, **ck((cb.n,)))
             v[...] = np.full(cb.n, hdf5.INT8_FILL, dtype=np.int8)
             v.attrs["long_name"] = long
             _flag_attrs(v)
-        v = f.create_variable("kind", ("crossing",), dtype=np.int8)
+        v = f.create_variable("kind", ("crossing",), dtype=np.int8, **ck((cb.n,)))
         v.attrs["long_name"] = "+1: stable below the crossing, non-stable above; -1: reverse"
         v = f.create_variable("round_point", ("round", "crossing"), dtype=np.float64,
+                              **ck((n_rounds, cb.n)),
                               fillvalue=np.nan)
         v.attrs["units"] = units_of(along)
         v.attrs["long_name"] = f"{along} bisected in that round (NaN: bracket not bisected)"
-        v = f.create_variable("round_outcome", ("round", "crossing"), dtype=np.int8)
+        v = f.create_variable("round_outcome", ("round", "crossing"), dtype=np.int8,
+                              **ck((n_rounds, cb.n)))
         v[...] = np.full((n_rounds, cb.n), hdf5.INT8_FILL, dtype=np.int8)
         v.attrs["long_name"] = "outcome at round_point"
         _flag_attrs(v)
@@ -303,11 +355,17 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
 def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
     import h5netcdf
 
+    from ..errors import InputError
+    from ..io.paths import check_input_file
+
+    check_input_file(path, "partial run")
     try:
         f = h5netcdf.File(path, "r+")
     except OSError as exc:
-        raise UserError(f"cannot open {str(path)!r} to resume: {exc}; rerun with --force") \
-            from None
+        raise UserError(f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}; "
+                        "rerun with --force") from None
+    except hdf5.READ_ERRORS as exc:
+        raise hdf5.damaged(path, exc) from None
     try:
         if f.attrs.get("file_format") != FILE_FORMAT or "rounds_done" not in f.attrs:
             raise UserError(f"cannot resume {str(path)!r}: not a complete suitcase_jax "
@@ -316,11 +374,28 @@ def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
         if old != cfg.sha256:
             raise UserError(f"cannot resume {str(path)!r}: its config hash {old[:12]} differs "
                             f"from this config's {cfg.sha256[:12]}; rerun with --force")
+        if "build_identity" not in f.attrs:
+            raise UserError(f"cannot resume {str(path)!r}: it was written by an older "
+                            "suitcase_jax (no build record); rerun with --force")
+        diff = hdf5.identity_difference(json.loads(f.attrs["build_identity"]),
+                                        hdf5.build_identity())
+        if diff:
+            raise UserError(f"cannot resume {str(path)!r}: it was written by another build "
+                            f"({diff}); resume with the build that wrote it, or rerun with "
+                            "--force")
         if str(f.attrs["along"]) != along or float(f.attrs["tol"]) != tol:
             raise UserError(f"cannot resume {str(path)!r}: it refines {f.attrs['along']} to "
                             f"tol {float(f.attrs['tol']):g}, not {along} to {tol:g}; rerun "
                             "with those or with --force")
         codes = np.asarray(f["coarse_outcome"][...], dtype=np.int64)
+        np.asarray(f["round_point"][...])       # every chunk's checksum read once
+        np.asarray(f["round_outcome"][...])
+    except InputError:
+        f.close()
+        raise
+    except hdf5.READ_ERRORS as exc:
+        f.close()
+        raise hdf5.damaged(path, exc) from None
     except BaseException:
         f.close()
         raise

@@ -13,6 +13,7 @@ same uniforms whatever the round size: the samples of a point are the same seque
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -432,18 +433,38 @@ def to_dataset(res: FractionsResult, cfg=None):
 
 def write_fractions(path: str | Path, ds, *, force: bool = False) -> Path:
     """Write `ds` to `path` (netCDF-4 via h5netcdf): into PATH.partial, renamed at the end, so
-    that a failure leaves no half-written file under the final name."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise UserError(f"output {str(path)!r} exists: use --force to overwrite it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
+    that a failure leaves no half-written file under the final name; under the output's lock
+    (`io.lock.output_lock`; re-entered when the caller holds it).  A disk error is one
+    `UserError` naming the file and the cause, and leaves nothing."""
+    from ..io.hdf5 import sync_file
+    from ..io.lock import output_lock
+    from ..io.paths import check_output_path, os_cause
+
+    path = check_output_path(path, "output", make_parents=True)
+    if path.name.endswith(".partial"):
+        raise UserError(f"output path {str(path)!r} must not end in .partial")
     try:
-        ds.to_netcdf(tmp, engine="h5netcdf", invalid_netcdf=True)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot make the output folder {str(path.parent)!r}: "
+                        f"{os_cause(exc)}") from None
+    with output_lock(path):
+        if path.exists() and not force:
+            raise UserError(f"output {str(path)!r} exists: use --force to overwrite it")
+        tmp = path.with_name(path.name + ".partial")
+        try:
+            if os.path.lexists(tmp):        # a killed writer's leftover, under the lock
+                tmp.unlink()
+            ds.to_netcdf(tmp, engine="h5netcdf", invalid_netcdf=True)
+            sync_file(tmp)
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise UserError(f"cannot write {str(tmp)!r}: {os_cause(exc)}; nothing was kept") \
+                from None
+        finally:
+            if os.path.lexists(tmp):
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
     return path
 
 

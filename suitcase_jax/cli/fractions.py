@@ -55,18 +55,29 @@ def cmd_fractions(args: argparse.Namespace) -> int:
         max_samples=args.max_samples, round_size=args.round_size, interval=args.interval,
         confidence=args.confidence)
     out = Path(args.out) if args.out else cfg.out.with_name(cfg.out.stem + "_fractions.nc")
+    from ..io.lock import output_lock
+    from ..io.paths import check_image_path, check_output_path
+
+    out = check_output_path(out, "output", make_parents=True)
     if out.name.endswith(".partial"):
         raise UserError(f"output path {str(out)!r} must not end in .partial")
-    if out.exists() and not args.force:
-        raise UserError(f"output {str(out)!r} exists: use --force to overwrite it")
-    png = Path(args.plot) if args.plot else out.with_suffix(".png")
-    say = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    if say:
-        say(f"seed {sampling.seed}; distribution "
-            + ", ".join(f"{v.name}: {v.to_dict()}" for v in sampling.variables))
-    res = run_fractions(cfg, sampling, progress=say, devices=args.devices)
-    ds = to_dataset(res, cfg)
-    write_fractions(out, ds, force=args.force)
+    png = check_image_path(args.plot, "--plot") if args.plot else out.with_suffix(".png")
+    from ..sweep.runner import make_folders, remove_empty_folders
+
+    made = make_folders(out.parent)
+    try:
+        with output_lock(out):      # one writer per output, before the output is looked at
+            if out.exists() and not args.force:
+                raise UserError(f"output {str(out)!r} exists: use --force to overwrite it")
+            say = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+            if say:
+                say(f"seed {sampling.seed}; distribution "
+                    + ", ".join(f"{v.name}: {v.to_dict()}" for v in sampling.variables))
+            res = run_fractions(cfg, sampling, progress=say, devices=args.devices)
+            ds = to_dataset(res, cfg)
+            write_fractions(out, ds, force=args.force)
+    finally:
+        remove_empty_folders(made)
     import matplotlib
 
     matplotlib.use("Agg")

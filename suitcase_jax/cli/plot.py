@@ -60,8 +60,13 @@ def run_plot(args: argparse.Namespace) -> int:
     ds = open_results(args.results)
     try:
         fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
-        plot_basin(ds, args.x, args.y, sel=sel, abs_y=abs_y, ax=ax, var=args.var,
-                   boundary=not args.no_boundary, title=args.title)
+        try:
+            plot_basin(ds, args.x, args.y, sel=sel, abs_y=abs_y, ax=ax, var=args.var,
+                       boundary=not args.no_boundary, title=args.title)
+        except OSError as exc:      # a chunk that fails its checksum as it is read
+            from ..io.hdf5 import damaged
+
+            raise damaged(args.results, exc) from None
         try:
             fig.savefig(args.output, dpi=args.dpi)
         except (ValueError, OSError) as exc:

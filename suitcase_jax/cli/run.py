@@ -34,6 +34,9 @@ def register(subparsers) -> None:
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run the tiles as Dask tasks on the running cluster of this "
                             "scheduler (tcp://host:8786; needs the [dask] extra)")
+    p.add_argument("--dashboard", nargs="?", const=True, default=None, metavar="ADDRESS",
+                   help="with --workers: serve the local cluster's Dask dashboard (default "
+                        "127.0.0.1:8787; without this flag the cluster opens no HTTP port)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -47,6 +50,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--resume and --force exclude each other")
     if args.max_points is not None and args.max_points < 1:
         raise UserError(f"--max-points {args.max_points} must be a positive integer")
+    if args.dashboard is not None and args.workers is None:
+        raise UserError("--dashboard needs --workers (it serves the local cluster's dashboard)")
     from ..batch import resolve_devices
     from ..errors import InputError
 
@@ -65,7 +70,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError(msg if msg.startswith("--") else f"--devices: {msg}") from None
     cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
     res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
-                    devices=args.devices, workers=args.workers, scheduler=args.scheduler)
+                    devices=args.devices, workers=args.workers, scheduler=args.scheduler,
+                    dashboard=args.dashboard)
     print(format_summary(res))
     if res.status == "interrupted":
         cmd = ["suitcase-jax", "run", args.config, "--resume"]

@@ -1,9 +1,13 @@
-"""Output paths checked before any work: a bad path is an `UserError` naming it, nothing written.
+"""Paths checked before any work: a bad path is an `UserError` naming it, nothing written.
 
-`check_output_path` refuses an empty path, a path that is a directory, a path under a regular
-file, and a place where no file can be created (probed by creating and removing a temporary file,
-so that it also holds for root and read-only file systems).  Missing folders are allowed when
-the caller creates them (``make_parents``), else refused.
+`check_output_path` refuses an empty path, a path with a NUL character, a path that is a
+directory, a path under a regular file, and a place where no file can be created (probed by
+creating and removing a temporary file, so that it also holds for root and read-only file
+systems).  Missing folders are allowed when the caller creates them (``make_parents``), else
+refused.  `check_input_file` refuses a missing file, a NUL in the name, and anything that is
+not a regular file (a folder, a FIFO, a device: opening a FIFO would wait for a writer).
+`os_cause` is the one-line cause of an `OSError` (errno name and text, also from h5py's long
+messages).
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ def check_output_path(path: str | os.PathLike | None, what: str = "output", *,
                         "file name")
     p = Path(path)
     shown = str(path)
+    check_no_nul(shown, what)
     if p.is_dir():
         raise UserError(f"{what} path {shown!r} is a directory: give a file name inside it")
     parent = p.parent
@@ -46,6 +51,52 @@ def check_output_path(path: str | os.PathLike | None, what: str = "output", *,
     os.close(fd)
     os.unlink(probe)
     return p
+
+
+def check_no_nul(text: str, what: str) -> None:
+    """A NUL in a path would cut the name short in C (HDF5 would write to the part before it)."""
+    if "\0" in text:
+        raise UserError(f"{what} path {text!r} contains a NUL character")
+
+
+def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
+    """``path`` as a Path if it names an existing regular file; else a `UserError`."""
+    import stat
+
+    shown = os.fspath(path)
+    if not isinstance(shown, str):
+        shown = os.fsdecode(shown)
+    check_no_nul(shown, what)
+    try:
+        st = os.stat(shown)
+    except FileNotFoundError:
+        raise UserError(f"{what} {shown!r} does not exist") from None
+    except OSError as exc:
+        raise UserError(f"cannot read {what} {shown!r}: {os_cause(exc)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"{what} {shown!r} is a directory, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else
+                "a socket" if stat.S_ISSOCK(st.st_mode) else "a device")
+        raise UserError(f"{what} {shown!r} is {kind}, not a regular file")
+    return Path(shown)
+
+
+def os_cause(exc: BaseException) -> str:
+    """The cause of an OSError in one line: ``No space left on device (ENOSPC)``.  h5py's
+    messages carry the errno inside a long text (``errno = 28, error message = ...``)."""
+    import errno as _errno
+    import re
+
+    code = getattr(exc, "errno", None)
+    if not isinstance(code, int):
+        m = re.search(r"errno = (\d+)", str(exc))
+        code = int(m.group(1)) if m else None
+    if isinstance(code, int) and code > 0:
+        name = _errno.errorcode.get(code, str(code))
+        return f"{os.strerror(code)} ({name})"
+    text = " ".join(str(exc).split())
+    return text[:300] + ("..." if len(text) > 300 else "")
 
 
 def check_image_path(path, what: str) -> Path:

@@ -91,6 +91,10 @@ def _first_bad(name: str, value: Any, bad: np.ndarray, rule: str) -> None:
 def _as_float(name: str, value: Any) -> np.ndarray:
     try:
         return np.asarray(value, dtype=float)
+    except OverflowError:
+        shown = (f"<an integer of {len(str(abs(value)))} digits>" if isinstance(value, int)
+                 else repr(value)[:80])
+        raise ParamError(f"invalid parameter {name}={shown}: too large for a float64") from None
     except (TypeError, ValueError):
         raise ParamError(f"invalid parameter {name}={value!r}: must be a number (or an array "
                          "of numbers)") from None

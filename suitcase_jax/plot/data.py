@@ -33,16 +33,40 @@ SHORT_NAMES: dict[str, str] = {
 
 
 def open_results(path: str | os.PathLike):
-    """Open a results file as an `xarray.Dataset` (engine h5netcdf); UserError if unreadable."""
+    """Open a results file as an `xarray.Dataset` (engine h5netcdf); UserError if unreadable.
+
+    A suitcase_jax sweep file is checked first (`io.hdf5.check_results`: layout and
+    attributes against their digest, config hash, done mask, the outcome codes of done tiles
+    and their checksums), so a damaged one is one error line, not a wrong picture."""
     import xarray as xr
 
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise UserError(f"results file {path!r} does not exist")
+    from ..io import hdf5
+    from ..io.paths import check_input_file
+
+    path = os.fspath(check_input_file(path, "results file"))
+    if _is_sweep_file(path):
+        hdf5.check_results(path, "results file")
     try:
         return xr.open_dataset(path, engine="h5netcdf")
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad input file
-        raise UserError(f"cannot read results file {path!r}: {exc}") from None
+        raise UserError(f"cannot read results file {path!r}: {' '.join(str(exc).split())}"
+                        ) from None
+
+
+def _is_sweep_file(path: str) -> bool:
+    """Whether `path` says it is a sweep file (HDF5 with a suitcase_jax.sweep format);
+    unreadable files are left to the reader's own error."""
+    import h5py
+
+    from ..io import hdf5
+
+    try:
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("file_format")
+    except Exception:  # noqa: BLE001 - not HDF5, or damaged: xarray says which
+        return False
+    return isinstance(fmt, str) and fmt.startswith("suitcase_jax.sweep/") or fmt in \
+        hdf5.SWEEP_FORMATS
 
 
 def as_dataset(data):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
 import math
 import tomllib
 from pathlib import Path
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserError, parse_assignments
-from ..io.hdf5 import canonical_json
+from ..io.hdf5 import config_sha256
 from ..model.params import FIELDS, Params, ParamError
 from ..schema import ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, units_of
 from .grid import point_values, tile_inputs, tile_range
@@ -43,6 +42,14 @@ DEFAULT_CHUNK_STEPS = 256
 # are ~2.5 days of the Fig. 9 map on 2 cores and a ~1 GB file; a typo (num = 10000000000) must
 # not hang in validation or die of memory.  Checked before any axis is built.
 DEFAULT_MAX_POINTS = 10_000_000
+# Sizes bounded before anything is allocated (a typo such as 1e30 must be one line, not an
+# allocation): a tile's inputs and rows are held at once (~1 kB a point), a batch's lanes
+# live on every device (batch.MAX_BATCH_SIZE), a chunk's step count is an int32 on the device.
+MAX_TILE_SIZE = 1 << 20
+MAX_CHUNK_STEPS = 1 << 20
+MAX_AXIS_VALUES = 10_000_000   # values of one axis (they are listed in the recorded config)
+MAX_GRID_POINTS = 10 ** 12     # the most sweep.max_points / --max-points may allow
+MAX_DEPTH = 16              # tables/arrays nested deeper than this are no sweep config
 
 SECTIONS = ("sweep", "params", "initial", "integration", "axes")
 SWEEP_KEYS = ("name", "mode", "out", "tile_size", "max_points")
@@ -107,17 +114,47 @@ class SweepConfig:
 
 # --------------------------------------------------------------------------- reading
 def read_toml(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
+    from ..io.paths import check_input_file
+
+    shown = str(path)
+    if "\0" in shown:
+        raise UserError(f"config file path {shown!r} contains a NUL character")
+    if not Path(path).exists():
+        raise UserError(f"config file not found: {shown!r}")
+    p = check_input_file(path, "config file")        # a FIFO or a device: refused, not read
     try:
         text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise UserError(f"config file not found: {str(p)!r}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"cannot read config file {str(p)!r}: {exc}") from None
+    return parse_toml(text, f"config file {str(p)!r}")
+
+
+def parse_toml(text: str, what: str) -> dict[str, Any]:
+    """`tomllib.loads` with every failure one `UserError`: bad syntax, integers of more
+    digits than Python converts (4300), nesting deeper than MAX_DEPTH."""
     try:
-        return tomllib.loads(text)
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        raise UserError(f"{what} is not valid TOML: {exc}") from None
+    except ValueError as exc:             # an integer of thousands of digits
+        raise UserError(f"{what}: {' '.join(str(exc).split()[:12])}") from None
+    except RecursionError:
+        raise UserError(f"{what} is nested too deeply (more than {MAX_DEPTH} levels)") from None
+    check_depth(raw, what)
+    return raw
+
+
+def check_depth(value: Any, what: str, limit: int = MAX_DEPTH) -> None:
+    """Refuse tables/arrays nested more than `limit` deep (walked without recursion)."""
+    stack = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        if d > limit:
+            raise UserError(f"{what} is nested too deeply (more than {limit} levels)")
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
 
 
 def load_config(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
@@ -225,20 +262,34 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _shown(x: Any) -> str:
+    """repr of a value, an integer of many digits shortened (its repr could be 4000 digits)."""
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 10 ** 30:
+        return f"an integer of {len(str(abs(x)))} digits"
+    text = repr(x)
+    return text if len(text) <= 200 else text[:200] + "..."
+
+
 def _number(key: str, x: Any, *, finite: bool = True) -> float:
     if not _is_number(x):
-        raise UserError(f"config: {key} = {x!r} must be a number")
-    v = float(x)
+        raise UserError(f"config: {key} = {_shown(x)} must be a number")
+    try:
+        v = float(x)
+    except OverflowError:
+        raise UserError(f"config: {key} = {_shown(x)} is too large for a float64") from None
     if finite and not math.isfinite(v):
-        raise UserError(f"config: {key} = {x!r} must be a finite number")
+        raise UserError(f"config: {key} = {_shown(x)} must be a finite number")
     return v
 
 
-def _int(key: str, x: Any, lo: int = 1) -> int:
+def _int(key: str, x: Any, lo: int = 1, hi: int | None = None, why: str = "") -> int:
     if isinstance(x, bool) or not isinstance(x, int):
-        raise UserError(f"config: {key} = {x!r} must be an integer")
+        raise UserError(f"config: {key} = {_shown(x)} must be an integer")
     if x < lo:
-        raise UserError(f"config: {key} = {x!r} must be >= {lo}")
+        raise UserError(f"config: {key} = {_shown(x)} must be >= {lo}")
+    if hi is not None and x > hi:
+        raise UserError(f"config: {key} = {_shown(x)} is more than the limit of {hi}"
+                        + (f" ({why})" if why else ""))
     return int(x)
 
 
@@ -253,14 +304,14 @@ def _check_keys(section: str, table: dict[str, Any], allowed: tuple[str, ...], h
     for k in table:
         if k not in allowed:
             extra = f" ({hint})" if hint else ""
-            raise UserError(f"config: unknown key {section}.{k} = {table[k]!r}{extra}; "
+            raise UserError(f"config: unknown key {section}.{k} = {_shown(table[k])}{extra}; "
                             f"known: {', '.join(allowed)}")
 
 
 def _param_value(key: str, name: str, x: Any) -> Any:
     if name == "flight":
         if not isinstance(x, bool):
-            raise UserError(f"config: {key} = {x!r} must be true or false")
+            raise UserError(f"config: {key} = {_shown(x)} must be true or false")
         return x
     if name in ("c", "J_axle", "J_length", "J_normal"):
         return _number(key, x, finite=False)  # NaN = derive; Params says the rest
@@ -285,7 +336,7 @@ def _parse_axis(name: str, spec: Any, max_points: int = DEFAULT_MAX_POINTS) -> A
         raise UserError(f"config: unknown axis {key}: not a parameter or initial condition; "
                         f"known: {', '.join(AXIS_NAMES)}")
     if not isinstance(spec, dict):
-        raise UserError(f"config: {key} = {spec!r} must be a table with start/stop/num or values")
+        raise UserError(f"config: {key} = {_shown(spec)} must be a table with start/stop/num or values")
     _check_keys(key, spec, AXIS_KEYS)
     if "values" in spec:
         other = [k for k in ("start", "stop", "num") if k in spec]
@@ -294,11 +345,14 @@ def _parse_axis(name: str, spec: Any, max_points: int = DEFAULT_MAX_POINTS) -> A
                             " use either values or start/stop/num")
         vals = spec["values"]
         if not isinstance(vals, list) or not vals:
-            raise UserError(f"config: {key}.values = {vals!r} must be a non-empty list")
+            raise UserError(f"config: {key}.values = {_shown(vals)} must be a non-empty list")
+        if len(vals) > min(max_points, MAX_AXIS_VALUES):
+            raise UserError(f"config: {key}.values lists {len(vals)} values, more than the limit "
+                            f"of {min(max_points, MAX_AXIS_VALUES)}")
         if name == "flight":
             for i, v in enumerate(vals):
                 if not isinstance(v, bool):
-                    raise UserError(f"config: {key}.values[{i}] = {v!r} must be true or false")
+                    raise UserError(f"config: {key}.values[{i}] = {_shown(v)} must be true or false")
             arr = np.asarray(vals, dtype=bool)
         else:
             arr = np.asarray([_number(f"{key}.values[{i}]", v) for i, v in enumerate(vals)],
@@ -315,8 +369,12 @@ def _parse_axis(name: str, spec: Any, max_points: int = DEFAULT_MAX_POINTS) -> A
     stop = _number(f"{key}.stop", spec["stop"])
     num = _int(f"{key}.num", spec["num"], 1)
     if num > max_points:  # before numpy allocates it
-        raise UserError(f"config: {key}.num = {num} is more than the grid limit of {max_points} "
-                        "points; raise sweep.max_points (or run --max-points) if you mean it")
+        raise UserError(f"config: {key}.num = {_shown(num)} is more than the grid limit of "
+                        f"{max_points} points; raise sweep.max_points (or run --max-points) if "
+                        "you mean it")
+    if num > MAX_AXIS_VALUES:
+        raise UserError(f"config: {key}.num = {_shown(num)} is more than the limit of "
+                        f"{MAX_AXIS_VALUES} values of one axis")
     arr = np.linspace(start, stop, num, dtype=np.float64)
     _no_duplicates(key, arr, f"(start = {start:g}, stop = {stop:g}, num = {num}) gives")
     return Axis(name, arr, {"start": start, "stop": stop, "num": num})
@@ -346,7 +404,10 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     _check_keys("sweep", sweep, SWEEP_KEYS)
     name = sweep.get("name", default_name)
     if not isinstance(name, str) or not name.strip():
-        raise UserError(f"config: sweep.name = {name!r} must be a non-empty string")
+        raise UserError(f"config: sweep.name = {_shown(name)} must be a non-empty string")
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        raise UserError(f"config: sweep.name = {name!r} must not contain control characters "
+                        "(NUL, newline, ...)")
     mode = sweep.get("mode", "L")
     if not isinstance(mode, str) or mode.upper() not in MODES:
         raise UserError(f"config: sweep.mode = {mode!r} must be one of L, R, B")
@@ -354,15 +415,24 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     if out is None:
         out = sweep.get("out", f"results/{name}.h5")
         if not isinstance(out, str) or not out.strip():
-            raise UserError(f"config: sweep.out = {out!r} must be a non-empty path string")
+            raise UserError(f"config: sweep.out = {_shown(out)} must be a non-empty path "
+                            "string")
     elif not str(out).strip():
         raise UserError(f"output path {str(out)!r} is empty: give a file name")
+    if "\0" in str(out):
+        raise UserError(f"output path {str(out)!r} contains a NUL character")
     out_path = Path(out)
     if out_path.name.endswith(".partial"):
         raise UserError(f"config: output path {str(out_path)!r} must not end in .partial")
-    tile_size = _int("sweep.tile_size", sweep.get("tile_size", DEFAULT_TILE_SIZE), 1)
+    tile_size = _int("sweep.tile_size", sweep.get("tile_size", DEFAULT_TILE_SIZE), 1,
+                     MAX_TILE_SIZE, "points a tile holds in memory at once")
     if max_points is None:
-        max_points = _int("sweep.max_points", sweep.get("max_points", DEFAULT_MAX_POINTS), 1)
+        max_points = _int("sweep.max_points", sweep.get("max_points", DEFAULT_MAX_POINTS), 1,
+                          MAX_GRID_POINTS)
+    elif isinstance(max_points, bool) or not isinstance(max_points, int) or not (
+            1 <= max_points <= MAX_GRID_POINTS):
+        raise UserError(f"max_points {_shown(max_points)} must be an integer from 1 to "
+                        f"{MAX_GRID_POINTS}")
 
     for k in params_t:
         if k in INTEGRATION_FIELDS:
@@ -372,10 +442,13 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     _check_keys("params", params_t, PARAM_FIELDS, "Params fields")
     _check_keys("initial", initial_t, INITIAL_NAMES)
     _check_keys("integration", integ_t, INTEGRATION_KEYS)
+    from ..batch import MAX_BATCH_SIZE
+
     batch_size = _int("integration.batch_size",
-                      integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)), 1)
+                      integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)), 1,
+                      MAX_BATCH_SIZE, "lanes computed side by side on each device")
     chunk_steps = _int("integration.chunk_steps", integ_t.get("chunk_steps", DEFAULT_CHUNK_STEPS),
-                       1)
+                       1, MAX_CHUNK_STEPS, "steps between refills of the batch")
 
     # axes (table order = dimension order)
     axes: list[Axis] = []
@@ -400,7 +473,7 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
                 continue
             key = f"{sec}.{k}"
             if k in axis_set:
-                raise UserError(f"config: {key} = {v!r} is also swept as axes.{k}; "
+                raise UserError(f"config: {key} = {_shown(v)} is also swept as axes.{k}; "
                                 "a value is either fixed or an axis")
             if k in INITIAL_NAMES:
                 given[k] = (key, _number(key, v))
@@ -506,6 +579,4 @@ def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[
 def config_hash(resolved: dict[str, Any]) -> str:
     """SHA-256 of the resolved config without ``sweep.out`` (where the file goes is not what it
     contains)."""
-    d = copy.deepcopy(resolved)
-    d.get("sweep", {}).pop("out", None)
-    return hashlib.sha256(canonical_json(d).encode("utf-8")).hexdigest()
+    return config_sha256(resolved)

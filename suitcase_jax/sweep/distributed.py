@@ -100,25 +100,58 @@ def worker_devices(n_workers: int, devices=None) -> int:
     return max(1, cpu_cores() // n_workers)
 
 
-def local_cluster(n_workers: int, **kwargs):
-    """A `distributed.LocalCluster` of ``n_workers`` spawned worker processes, one thread
-    each (a task is a whole tile; the engine inside it drives the worker's devices).  No
-    dashboard unless ``dashboard_address`` is given; ``kwargs`` go to LocalCluster.
+LOOPBACK = "127.0.0.1"
+
+
+def local_cluster(n_workers: int, *, dashboard: str | bool | None = None, **kwargs):
+    """A local Dask cluster of ``n_workers`` spawned worker processes, one thread each (a task
+    is a whole tile; the engine inside it drives the worker's devices), its scheduler and
+    workers listening on 127.0.0.1 only.
+
+    No HTTP server at all unless ``dashboard`` is given (an address, or True for
+    127.0.0.1:8787): stock `distributed` opens one on the scheduler (port 8787) and on every
+    worker even without a dashboard, serving unauthenticated routes; here the scheduler and
+    workers are `_dask_services.QuietScheduler`/`QuietWorker`, which skip it.  With
+    ``dashboard`` it is a `distributed.LocalCluster` with its dashboard on that address
+    (``kwargs`` go to it).
 
     The workers inherit this process's environment, so their JAX has the same devices as
     this one (on CPU one per core) and their compiled programs have the same persistent-cache
     keys (the key has the device topology): a program compiled here, or by an earlier run, is
     loaded, not compiled.  Each uses only `worker_devices` of them (`connect`)."""
     distributed = import_distributed()
-    opts = dict(n_workers=n_workers, threads_per_worker=1, processes=True,
-                dashboard_address=None)
-    opts.update(kwargs)
-    return distributed.LocalCluster(**opts)
+    if dashboard:
+        address = f"{LOOPBACK}:8787" if dashboard is True else str(dashboard)
+        opts = dict(n_workers=n_workers, threads_per_worker=1, processes=True,
+                    host=LOOPBACK, dashboard_address=address)
+        opts.update(kwargs)
+        return distributed.LocalCluster(**opts)
+    if kwargs:
+        raise TypeError(f"local_cluster without a dashboard takes no {sorted(kwargs)}")
+    import logging
+
+    from distributed.worker_memory import parse_memory_limit
+
+    from ._dask_services import QuietScheduler, QuietWorker
+
+    scheduler = {"cls": QuietScheduler,
+                 "options": dict(host=LOOPBACK, port=0, protocol="tcp://", dashboard=False,
+                                 dashboard_address=None)}
+    worker = {"cls": distributed.Nanny,
+              "options": dict(host=LOOPBACK, protocol="tcp://", nthreads=1, dashboard=False,
+                              dashboard_address=None, worker_class=QuietWorker,
+                              memory_limit=parse_memory_limit("auto", 1, n_workers,
+                                                             logger=logging.getLogger(__name__)),
+                              silence_logs=logging.WARN)}
+    return distributed.SpecCluster(scheduler=scheduler, worker=worker,
+                                   workers={i: worker for i in range(n_workers)},
+                                   silence_logs=logging.WARN)
 
 
 @contextlib.contextmanager
 def connect(*, workers: int | None = None, scheduler=None, devices=None,
-            log: Callable[[str], None] = lambda s: None) -> Iterator[tuple[Any, Any]]:
+            log: Callable[[str], None] = lambda s: None,
+            dashboard: str | bool | None = None) -> Iterator[tuple[Any, Any]]:
     """(client, devices for each worker's tiles): a `distributed.Client` of a new
     LocalCluster of ``workers`` processes (closed on exit), each running its tiles on
     `worker_devices`; or of ``scheduler``: an address (``tcp://host:8786``), a cluster
@@ -127,12 +160,13 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
     distributed = import_distributed()
     if workers is not None:
         per = worker_devices(workers, devices)
-        cluster = local_cluster(workers)
+        cluster = local_cluster(workers, dashboard=dashboard)
         try:
             client = distributed.Client(cluster)
             try:
                 log(f"local Dask cluster: {workers} worker process(es), {per} JAX "
-                    "device(s) each")
+                    f"device(s) each, on {LOOPBACK}"
+                    + (f"; dashboard {cluster.dashboard_link}" if dashboard else ""))
                 yield client, per
             finally:
                 client.close()

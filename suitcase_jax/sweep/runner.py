@@ -144,7 +144,7 @@ def _stderr(msg: str) -> None:
 def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
               progress: bool = True, log: Callable[[str], None] = _stderr,
               devices=None, workers: int | None = None, scheduler=None,
-              stats: dict | None = None) -> SweepResult:
+              stats: dict | None = None, dashboard: str | bool | None = None) -> SweepResult:
     """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md.
 
     The pending tiles are streamed through the engine (`batch.run_tiles`: the batches stay
@@ -155,7 +155,13 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     running cluster: its address, a cluster object or a `distributed.Client`) the tiles are
     Dask tasks instead (`sweep.distributed`; `devices` then counts each worker's devices);
     this process still writes the file, through the same loop.  See docs/scaling.md.
+    The local cluster opens no HTTP server unless `dashboard` (an address, or True for
+    127.0.0.1:8787) is given.
     `stats`, a dict, receives the engine's counters (in process) or the tasks' timings.
+
+    One writer per output: the output's lock (`io.lock.output_lock`) is taken before the
+    output or its partial file is looked at and held to the end; a second run on the same
+    output is refused at once.
     """
     from .. import batch
 
@@ -166,24 +172,80 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         workers = dist.check_options(workers, scheduler)
         dist.check_devices(devices)         # the number is checked by each worker
         dist.import_distributed()           # a missing extra is refused before any work
+        if dashboard and workers is None:
+            raise UserError("--dashboard needs --workers (a --scheduler's cluster has its own)")
     else:
+        if dashboard:
+            raise UserError("--dashboard needs --workers (it is the local cluster's)")
         batch.resolve_devices(devices)      # a bad value is refused before any work
 
+    from ..io.lock import output_lock
     from ..io.paths import check_output_path
 
     out = check_output_path(cfg.out, "output", make_parents=True)
     part = check_output_path(hdf5.partial_path(out), "partial output", make_parents=True)
-    t0 = time.perf_counter()
+    made = make_folders(out.parent)
+    try:
+        # one writer per output: taken before the output or its partial is looked at, held
+        # until the file is renamed (or kept) and closed
+        with output_lock(out):
+            return _sweep_locked(cfg, out, part, resume=resume, force=force,
+                                 progress=progress, log=log, devices=devices,
+                                 cluster=cluster, workers=workers, scheduler=scheduler,
+                                 stats=stats, dashboard=dashboard)
+    finally:
+        remove_empty_folders(made)
 
-    if resume and not part.exists() and out.exists():
-        import h5py
 
+def make_folders(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; returns those made (innermost first), so
+    that a run refused later can remove them again (`remove_empty_folders`)."""
+    missing = []
+    p = Path(folder)
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from ..io.paths import os_cause
+
+        raise UserError(f"cannot make the output folder {str(folder)!r}: {os_cause(exc)}") \
+            from None
+    return missing
+
+
+def remove_empty_folders(folders: list[Path]) -> None:
+    for d in folders:               # innermost first; a folder with anything in it stays
         try:
-            with h5py.File(out, "r") as f:
+            d.rmdir()
+        except OSError:
+            return
+
+
+class _WriteError(Exception):
+    """An OSError while writing the results file (disk full, file too large, folder gone)."""
+
+    def __init__(self, path: Path, exc: OSError, doing: str = "write"):
+        super().__init__(str(exc))
+        self.path, self.exc, self.doing = path, exc, doing
+
+
+def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, force: bool,
+                  progress: bool, log: Callable[[str], None], devices, cluster: bool,
+                  workers, scheduler, stats, dashboard=None) -> SweepResult:
+    """`run_sweep` under the output's lock."""
+    t0 = time.perf_counter()
+    if cluster:
+        from . import distributed as dist
+
+    if resume and not os.path.lexists(part) and out.exists():
+        with hdf5.open_results(out, "output") as f:
+            try:
                 old = str(f.attrs.get("config_sha256", ""))
                 counts = hdf5.outcome_counts(f)
-        except OSError as exc:
-            raise UserError(f"cannot read {str(out)!r}: {exc}") from None
+            except hdf5.READ_ERRORS as exc:
+                raise hdf5.damaged(out, exc) from None
         if old != cfg.sha256:
             raise UserError(f"cannot resume: {str(out)!r} is complete but from a different "
                             f"config (hash {old[:12]} vs {cfg.sha256[:12]}); use --force to "
@@ -193,14 +255,14 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
 
     f = derived = None
     prechecked = False      # every start checked here: the run does not check them again
-    if resume and part.exists():
+    if resume and os.path.lexists(part):
         f = hdf5.open_for_resume(part, cfg)
     else:
         if resume:
             log(f"no partial run {part} to resume; starting a new one")
         if out.exists() and not force:
             raise UserError(f"output {str(out)!r} exists; use --force to overwrite it")
-        if part.exists() and not force:
+        if os.path.lexists(part) and not force:
             raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
                             "--force to start over")
         precheck(cfg)
@@ -212,17 +274,43 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
             client = None
             if cluster:   # connected before a new file is made: a bad address leaves none
                 client, devices = stack.enter_context(dist.connect(
-                    workers=workers, scheduler=scheduler, devices=devices, log=log))
+                    workers=workers, scheduler=scheduler, devices=devices, log=log,
+                    dashboard=dashboard))
             if f is None:
-                if part.exists():
-                    part.unlink()
-                f = hdf5.create(part, cfg, derived)
+                f = _create(part, cfg, derived, force)
             # the file is closed (and, if complete, renamed) before the cluster is
             return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
                               devices=devices, client=client, stats=stats,
                               prechecked=prechecked)
     finally:
         if f is not None:
+            _close_quietly(f)
+
+
+def _create(part: Path, cfg: SweepConfig, derived, force: bool):
+    """A new partial file (an old one removed first: only with --force, under the lock); a
+    failed create leaves nothing behind."""
+    from ..io.paths import os_cause
+
+    if os.path.lexists(part):
+        assert force, "a partial file is removed only with --force"
+        try:
+            part.unlink()
+        except OSError as exc:
+            raise UserError(f"cannot remove the old partial run {str(part)!r}: "
+                            f"{os_cause(exc)}") from None
+    try:
+        return hdf5.create(part, cfg, derived)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            part.unlink()
+        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was written"
+                        ) from None
+
+
+def _close_quietly(f) -> None:
+    with contextlib.suppress(Exception):
+        if f.id.valid:
             f.close()
 
 
@@ -232,13 +320,18 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
     """The pending tiles of the open (partial) file `f`, computed in this process or, with a
     Dask `client`, on its cluster; written here, each as it arrives; then the file is closed
     and, if every tile is done, renamed to `out`.  `prechecked`: every start was checked
-    before (`precheck`), the engine does not check them again."""
+    before (`precheck`), the engine does not check them again.
+
+    A failed write (disk full, file size limit, the folder gone) ends the run with one line
+    naming the file and the cause: the partial file is kept for ``--resume`` when it holds
+    finished tiles, removed when it holds none."""
     from .. import batch
 
     interrupted = False
     n_computed = 0
+    ident = hdf5.file_identity(f)       # the file this run writes: the one renamed at the end
+    done = hdf5.done_mask(f)
     try:
-        done = hdf5.done_mask(f)
         pending = [int(t) for t in np.nonzero(~done)[0]]
         done_points = sum(tile_range(cfg, t)[1] - tile_range(cfg, t)[0]
                           for t in range(cfg.n_tiles) if done[t])
@@ -274,7 +367,10 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                         if missing:
                             raise RuntimeError(f"engine result lacks {missing}")
                         a, b = tile_range(cfg, t)
-                        hdf5.write_tile(f, t, a, b, res)
+                        try:
+                            hdf5.write_tile(f, t, a, b, res)
+                        except OSError as exc:
+                            raise _WriteError(part, exc) from None
                         n_computed += b - a
                         done[t] = True
                         bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}",
@@ -290,18 +386,44 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
         if interrupted or not done.all():
             interrupted = True
         counts = hdf5.outcome_counts(f)
-        tiles_done = int(hdf5.done_mask(f).sum())
+        tiles_done = int(done.sum())
+        try:
+            f.close()
+        except OSError as exc:
+            raise _WriteError(part, exc) from None
+    except _WriteError as err:
+        _close_quietly(f)
+        raise _write_failed(err, int(done.sum()), cfg.n_tiles) from None
     finally:
-        f.close()
+        _close_quietly(f)
     wall = time.perf_counter() - t0
 
     if interrupted:
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
         return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
                            wall)
-    hdf5.sync_file(part)  # contents on disk before the rename makes the file "complete"
-    os.replace(part, out)
+    hdf5.rename_into_place(part, out, ident)
     return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
+
+
+def _write_failed(err: _WriteError, tiles_done: int, n_tiles: int) -> UserError:
+    """The one-line error of a failed write; the partial file kept only if it holds tiles."""
+    from ..io.paths import os_cause
+
+    part = err.path
+    cause = os_cause(err.exc)
+    if not part.parent.exists():
+        return UserError(f"cannot {err.doing} {str(part)!r}: its folder "
+                         f"{str(part.parent)!r} was removed during the run ({cause}); the "
+                         "results are lost")
+    if tiles_done == 0:
+        with contextlib.suppress(OSError):
+            part.unlink()
+        return UserError(f"cannot {err.doing} {str(part)!r}: {cause}; no tile was finished, "
+                         "nothing was kept")
+    return UserError(f"cannot {err.doing} {str(part)!r}: {cause}; the {tiles_done} of "
+                     f"{n_tiles} tiles finished before are kept in it: fix the cause and "
+                     "continue with --resume")
 
 
 def _progress_bar(cfg: SweepConfig, initial: int, tiles_done: int, *, enabled: bool):

@@ -87,12 +87,28 @@ def work(tmp_path, monkeypatch):
 
 
 def snapshot(root: Path) -> dict:
+    import stat
+
     out = {}
     for p in sorted(root.rglob("*")):
         st = p.stat()
-        out[str(p.relative_to(root))] = (p.is_dir(), None if p.is_dir() else p.read_bytes(),
+        regular = stat.S_ISREG(st.st_mode)          # a FIFO is listed, never read
+        out[str(p.relative_to(root))] = (p.is_dir(), p.read_bytes() if regular else None,
                                          st.st_mtime_ns)
     return out
+
+
+def fifo(name: str) -> str:
+    """A FIFO (named pipe): reading it would wait for a writer; it must be refused at once."""
+    if not Path(name).exists():
+        os.mkfifo(name)
+    return name
+
+
+DIGITS_5000 = "1" * 5000
+DIGITS_400 = "9" * 400
+DEEP_ARRAY = "[" * 3000 + "]" * 3000        # tomllib recurses: RecursionError
+DEEP_TABLE = "{a = " * 40 + "1" + "}" * 40  # parsed, then refused by depth
 
 
 def cfg_file(text: str, name: str = "bad.toml") -> str:
@@ -165,11 +181,53 @@ CLI_CASES = [
     ("run-huge-step", ["run", "good.toml", "--out", "new.h5", "--set", "dt=1.0"], ["dt=1"]),
     ("run-unknown-override", ["run", "good.toml", "--set", "vee=1"], ["'vee'"]),
     ("run-text-param", ["run", "good.toml", "--set", "params.m='heavy'"], ["params.m", "heavy"]),
+    # ---- issue 25: inputs that ended in tracebacks
+    ("run-int-5000-digits", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DIGITS_5000}\n"
+                                                     "[axes.v]\nvalues = [1.0]\n")],
+     ["'bad.toml'", "4300 digits"]),
+    ("run-set-int-5000-digits", ["run", "good.toml", "--set", f"v={DIGITS_5000}"],
+     ["v=", "4300 digits"]),
+    ("run-int-too-big-for-float", lambda: ["run", cfg_file(
+        BASE_AXES + f"[params]\nm = {DIGITS_400}\n[axes.v]\nvalues = [1.0]\n")],
+     ["params.m", "400 digits", "float64"]),
+    ("run-set-int-too-big-for-float", ["run", "good.toml", "--set", f"m={DIGITS_400}"],
+     ["params.m", "400 digits", "float64"]),
+    ("sim-int-too-big-for-float", ["simulate", "--set", f"v={DIGITS_400}"],
+     ["v=", "400 digits", "float64"]),
+    ("run-deep-toml", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_ARRAY}\n")],
+     ["'bad.toml'", "nested too deeply"]),
+    ("run-deep-toml-table", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_TABLE}\n")],
+     ["'bad.toml'", "nested too deeply"]),
+    ("run-set-deep", ["run", "good.toml", "--set", f"m={DEEP_ARRAY}"], ["m=", "nested too deeply"]),
+    ("run-tile-size-1e30", ["run", "good.toml", "--set", "sweep.tile_size=" + "1" + "0" * 30],
+     ["sweep.tile_size", "31 digits", "limit of 1048576"]),
+    ("run-tile-size-1e30-float", ["run", "good.toml", "--set", "sweep.tile_size=1e30"],
+     ["sweep.tile_size", "1e+30", "integer"]),
+    ("run-batch-size-1e30", ["run", "good.toml", "--set",
+                             "integration.batch_size=" + "1" + "0" * 30],
+     ["integration.batch_size", "limit of 65536"]),
+    ("run-batch-size-1e8", ["run", "good.toml", "--set", "integration.batch_size=100000000"],
+     ["integration.batch_size = 100000000", "limit of 65536"]),
+    ("run-chunk-steps-1e30", ["run", "good.toml", "--set",
+                              "integration.chunk_steps=" + "1" + "0" * 30],
+     ["integration.chunk_steps", "limit of 1048576"]),
+    ("run-name-nul", lambda: ["run", cfg_file(GOOD.replace('name = "good"', 'name = "a\\u0000b"'))],
+     ["sweep.name", "control characters"]),
+    ("run-out-nul", lambda: ["run", cfg_file(GOOD.replace('out = "existing.h5"',
+                                                          'out = "x\\u0000y.h5"'))],
+     ["output path", "NUL"]),
+    ("run-config-fifo", lambda: ["run", fifo("pipe.toml")], ["'pipe.toml'", "FIFO"]),
+    ("run-max-points-huge", ["run", "good.toml", "--max-points", "1" + "0" * 13],
+     ["max_points 10000000000000", "1000000000000"]),
+    ("run-dashboard-without-workers", ["run", "good.toml", "--dashboard"],
+     ["--dashboard", "--workers"]),
     # ---- info
     ("info-missing", ["info", "nope.h5"], ["'nope.h5'"]),
     ("info-not-hdf5", ["info", "notes.txt"], ["'notes.txt'"]),
     ("info-not-a-sweep", ["info", "other.h5"], ["'other.h5'"]),
     ("info-half-created", ["info", "half.h5.partial"], ["'half.h5.partial'"]),
+    ("info-fifo", lambda: ["info", fifo("pipe.h5")], ["'pipe.h5'", "FIFO"]),
+    ("info-dir", ["info", "adir"], ["'adir'", "directory"]),
     # ---- plot
     ("plot-missing", ["plot", "nope.h5", "-o", "f.png"], ["'nope.h5'"]),
     ("plot-not-a-sweep", ["plot", "notes.txt", "-o", "f.png"], ["'notes.txt'"]),
@@ -181,6 +239,7 @@ CLI_CASES = [
                                 "--sel", "e=0.2", "-o", "f.png"], ["'e'"]),
     ("plot-dpi", ["plot", "results.h5", "--dpi", "0", "-o", "f.png"], ["--dpi 0"]),
     ("plot-bad-var", ["plot", "results.h5", "--var", "nope", "-o", "f.png"], ["'nope'"]),
+    ("plot-fifo", lambda: ["plot", fifo("pipe.h5"), "-o", "f.png"], ["'pipe.h5'", "FIFO"]),
 ]
 
 
@@ -214,6 +273,24 @@ API_CASES = [
     ("resolve-config", lambda: resolve_config({"axes": {"v": {"values": []}}}), ["axes.v"]),
     ("run-sweep-out-dir", lambda: run_sweep(resolve_config(
         __import__("tomllib").loads(GOOD), out="adir"), progress=False), ["'adir'", "directory"]),
+    # ---- issue 25
+    ("run-batch-batch-size-1e8", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
+                                                      batch_size=10 ** 8),
+     ["batch_size=100000000", "limit of 65536"]),
+    ("run-batch-batch-size-inf", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
+                                                      batch_size=float("inf")),
+     ["batch_size=inf"]),
+    ("run-batch-chunk-steps-1e30", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
+                                                        chunk_steps=10 ** 30),
+     ["chunk_steps=", "1048576"]),
+    ("params-int-too-big-for-float", lambda: sj.Params(v=10 ** 400), ["v=", "float64"]),
+    ("resolve-config-out-nul", lambda: resolve_config(__import__("tomllib").loads(GOOD),
+                                                      out="x\0y.h5"), ["NUL"]),
+    ("resolve-config-deep", lambda: resolve_config(
+        {"params": __import__("functools").reduce(lambda d, _: {"a": d}, range(5000), {})}),
+     ["nested too deeply"]),
+    ("check-output-nul", lambda: __import__("suitcase_jax.io.paths", fromlist=["x"])
+     .check_output_path("a\0b.h5"), ["NUL"]),
 ]
 
 

@@ -28,7 +28,11 @@ def register(subparsers) -> None:
 def _number(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"{name}={value!r} is not a number")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        raise UserError(f"{name}=<an integer of {len(str(abs(value)))} digits> is too large "
+                        "for a float64") from None
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -29,6 +29,7 @@ tiles not yet done hold the fill value; ``done`` says which tiles are valid.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import functools
 import hashlib
@@ -49,6 +50,14 @@ FILE_FORMAT = "suitcase_jax.sweep/2"
 LEGACY_FORMATS = ("suitcase_jax.sweep/1",)
 SWEEP_FORMATS = (FILE_FORMAT,) + LEGACY_FORMATS
 INTEGRITY_ATTR = "integrity_sha256"
+# The first USERBLOCK bytes of a sweep file are an HDF5 user block (HDF5 skips it): a complete
+# file carries the SHA-256 of everything after it there (`seal_file`), checked before HDF5
+# parses the file (`check_whole_file`): a damaged file must not reach the library, whose
+# parser can crash on one flipped bit.  A partial file (still written, or killed) has none;
+# it is read once by a child process first (`probe_in_child`), so that a crash is a message.
+USERBLOCK = 512
+SEAL_MAGIC = b"suitcase_jax results file\n"
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 # the variables, their attributes and fill values are declared in suitcase_jax/schema.py
 VARIABLES = schema.VARIABLES
 DATA_VARS = schema.DATA_VARS
@@ -249,7 +258,16 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
     file must not exist (the caller removed an old one, under the output's lock)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    f = h5py.File(path, "w-", track_order=True, libver="earliest")
+    f = h5py.File(path, "w-", track_order=True, libver="earliest",
+                  userblock_size=USERBLOCK)
+    try:
+        # the whole file's room first (`reserve_space`): a full disk or a file-size limit is
+        # an OSError of this call, before HDF5 has written more than its superblock
+        _fallocate(f.id.get_vfd_handle(), estimate_size(cfg, derived))
+    except OSError:
+        with contextlib.suppress(Exception):
+            f.close()
+        raise
     try:
         coords = {}
         for ax in cfg.axes:
@@ -430,6 +448,7 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
 
     check_input_file(path, "partial run")
     hint = "rerun with --force to start over"
+    screen(path, "partial run")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:  # e.g. killed while the file was being created
@@ -445,6 +464,7 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
             raise UserError(f"cannot resume {str(path)!r}: it is not a complete suitcase_jax "
                             f"sweep file (was the run killed while creating it?); {hint}")
         verify(f)
+        outcome_counts(f)           # the done tiles' codes (and their chunks' checksums)
         old = str(f.attrs.get("config_sha256", ""))
         if old != cfg.sha256:
             raise UserError(
@@ -491,6 +511,99 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
     return f
 
 
+def _digest_after_userblock(fh) -> str:
+    h = hashlib.sha256()
+    fh.seek(USERBLOCK)
+    while chunk := fh.read(1 << 20):
+        h.update(chunk)
+    return h.hexdigest()
+
+
+def seal_file(path: str | Path) -> None:
+    """Write the SHA-256 of everything after the user block into the user block of the closed
+    file `path` (made by `create`: HDF5's signature follows the block)."""
+    with open(path, "r+b") as fh:
+        fh.seek(USERBLOCK)
+        if fh.read(len(HDF5_SIGNATURE)) != HDF5_SIGNATURE:
+            return                      # no user block: nothing to seal
+        head = SEAL_MAGIC + b"sha256 " + _digest_after_userblock(fh).encode("ascii") + b"\n"
+        fh.seek(0)
+        fh.write(head.ljust(USERBLOCK, b"\0"))
+
+
+def check_whole_file(path: str | Path) -> bool:
+    """True if `path` carries a whole-file checksum and matches it; False if it carries none
+    (a partial or older file, or a user block damaged beyond reading: the checks after this
+    one decide); `DamagedFile` if it does not match."""
+    with open(path, "rb") as fh:
+        head = fh.read(USERBLOCK)
+        if not head.startswith(SEAL_MAGIC):
+            return False
+        rest = head[len(SEAL_MAGIC):].split(b"\n", 1)[0]
+        if not rest.startswith(b"sha256 ") or len(rest) != 7 + 64:
+            return False
+        if _digest_after_userblock(fh).encode("ascii") != rest[7:]:
+            raise DamagedFile("its contents do not match their recorded SHA-256 (damaged, or "
+                              "modified after it was written)")
+    return True
+
+
+# Read every object, attribute and value of an HDF5 file (in a child process: `probe_in_child`)
+_PROBE = r"""
+import sys
+import h5py
+import numpy as np
+
+def attrs(o):
+    for k in o.attrs:
+        o.attrs[k]
+
+with h5py.File(sys.argv[1], "r") as f:
+    attrs(f)
+    names = []
+    f.visit(names.append)
+    for n in names:
+        o = f[n]
+        attrs(o)
+        if isinstance(o, h5py.Dataset):
+            [[s.name for s in d.values()] for d in o.dims]
+        if isinstance(o, h5py.Dataset) and o.size:
+            if o.ndim == 0:
+                o[()]
+            else:
+                step = max(1, int(4e6 // max(1, o.size // max(1, o.shape[0]))))
+                for i in range(0, o.shape[0], step):
+                    o[i:i + step]
+"""
+
+
+def probe_in_child(path: str | Path, what: str = "results file") -> None:
+    """Read all of `path` with h5py in a child process (no JAX: ~0.3 s), so that an HDF5 file
+    damaged in a way that crashes the library (it can: one flipped bit of metadata, a double
+    free) is reported as damaged instead of killing this process.  Python errors in the child
+    are left to the checks in this process (they give the better message)."""
+    import subprocess
+    import sys
+
+    size = os.path.getsize(path)
+    timeout = 60 + size / 20e6
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONSTARTUP"}
+    try:
+        proc = subprocess.run([sys.executable, "-I", "-c", _PROBE, os.fspath(path)],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        raise DamagedFile(f"reading it did not finish in {timeout:.0f} s") from None
+    if proc.returncode < 0:
+        import signal
+
+        try:
+            name = signal.Signals(-proc.returncode).name
+        except ValueError:
+            name = f"signal {-proc.returncode}"
+        raise DamagedFile(f"reading it crashed the HDF5 library ({name})")
+
+
 def file_identity(f) -> tuple[int, int]:
     """(device, inode) of the open file `f` (h5py, or h5netcdf's wrapper of it): what
     `rename_into_place` must rename at the end."""
@@ -499,10 +612,12 @@ def file_identity(f) -> tuple[int, int]:
     return st.st_dev, st.st_ino
 
 
-def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = None) -> None:
+def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = None, *,
+                      seal: bool = False) -> None:
     """fsync the closed partial file and rename it to `out` -- if `part` is still the file
     this run wrote (`ident`, from `file_identity`); a `UserError` (one line) if not, or if the
-    rename fails (the partial file is then kept, complete: ``--resume`` renames it)."""
+    rename fails (the partial file is then kept, complete: ``--resume`` renames it).  `seal`:
+    write the whole-file checksum into its user block first (`seal_file`)."""
     from ..errors import UserError
     from .paths import os_cause
 
@@ -518,6 +633,9 @@ def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = Non
         raise UserError(f"{str(part)!r} is no longer the file this run wrote (replaced by "
                         f"another process?); not renamed to {str(out)!r}")
     try:
+        if seal:
+            trim_to_eoa(part)
+            seal_file(part)
         sync_file(part)   # contents on disk before the rename makes the file "complete"
         os.replace(part, out)
     except OSError as exc:
@@ -542,6 +660,15 @@ def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np
     f.flush()
 
 
+def is_write_failure(exc: BaseException) -> bool:
+    """An h5py error that is a failed write of the file (an OSError, or one of the
+    RuntimeErrors h5py raises for a failed flush or close: ``file write failed ... errno``)."""
+    if isinstance(exc, OSError):
+        return True
+    text = str(exc)
+    return isinstance(exc, RuntimeError) and ("write failed" in text or "errno =" in text)
+
+
 def sync_file(path: str | Path) -> None:
     """fsync a closed file (before it is renamed into place: the rename must not reach the disk
     before the file's contents)."""
@@ -552,6 +679,79 @@ def sync_file(path: str | Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+# ------------------------------------------------------------------ room on the disk, up front
+def estimate_size(cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]) -> int:
+    """A generous estimate of the final size of the sweep file of `cfg` (what `create` and
+    the tiles will write): every chunk with its checksum, their index nodes, the coordinates,
+    the attributes, plus a margin."""
+    chunks = result_chunks(cfg.shape, cfg.tile_size)
+    k = int(np.prod([-(-int(n) // int(c)) for n, c in zip(cfg.shape, chunks)], dtype=np.int64))
+    per_chunk = int(np.prod(chunks, dtype=np.int64))
+    data = sum(k * (per_chunk * np.dtype(v.dtype).itemsize + 4) for v in schema.RESULTS)
+    data += sum(a.size * 8 for a in cfg.axes) + 5 * cfg.n_tiles
+    data += sum(np.asarray(arr).nbytes for _, arr in derived.values())
+    meta = (256 << 10) + 4 * len(canonical_json(cfg.resolved)) + 96 * k * len(schema.RESULTS)
+    return int(1.1 * (data + meta))
+
+
+def _fallocate(fd: int, size: int) -> int:
+    """Make the file of `fd` at least `size` bytes, its blocks allocated (0 if the file system
+    cannot: nothing reserved)."""
+    if os.fstat(fd).st_size >= size:
+        return size
+    try:
+        os.posix_fallocate(fd, 0, size)
+    except OSError as exc:
+        import errno
+
+        if exc.errno in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+            return 0
+        raise
+    return size
+
+
+def expected_size(f: h5py.File) -> int:
+    """A generous estimate of the final size of the sweep file `f` (open, every dataset made):
+    its size now, every chunk of every chunked dataset (with its checksum) and their index
+    nodes, plus a margin."""
+    data = n_chunks = 0
+    for name in f:
+        ds = f[name]
+        if not isinstance(ds, h5py.Dataset) or not ds.chunks:
+            continue
+        k = int(np.prod([-(-int(n) // int(c)) for n, c in zip(ds.shape, ds.chunks)],
+                        dtype=np.int64))
+        n_chunks += k
+        data += k * (int(np.prod(ds.chunks, dtype=np.int64)) * ds.dtype.itemsize + 4)
+    now = os.fstat(f.id.get_vfd_handle()).st_size
+    return int(1.1 * (now + data + 96 * n_chunks)) + (256 << 10)
+
+
+def reserve_space(f: h5py.File) -> int:
+    """Reserve the disk space the sweep file `f` will need (`expected_size`), so that a full
+    disk or a file-size limit shows here, as an `OSError` of this call, before anything is
+    computed -- not inside HDF5, whose state after a failed write is not safe to use (its
+    clean-up can crash the process).  Returns the size reserved."""
+    return _fallocate(f.id.get_vfd_handle(), expected_size(f))
+
+
+def trim_to_eoa(path: str | Path) -> None:
+    """Cut the closed file `path` back to HDF5's end of allocation (the reserve not used),
+    read from its superblock (version 0, 8-byte addresses: what `create` writes)."""
+    import struct
+
+    with open(path, "r+b") as fh:
+        fh.seek(USERBLOCK)
+        sb = fh.read(48)
+        if len(sb) < 48 or not sb.startswith(HDF5_SIGNATURE) or sb[8] != 0 or sb[13] != 8:
+            return
+        base, eoa = struct.unpack("<Q", sb[24:32])[0], struct.unpack("<Q", sb[40:48])[0]
+        end = eoa if base == USERBLOCK else base + eoa
+        size = os.fstat(fh.fileno()).st_size
+        if USERBLOCK < end < size:
+            fh.truncate(end)
 
 
 def done_mask(f: h5py.File) -> np.ndarray:
@@ -612,16 +812,36 @@ def _static_lines(cfg) -> list[str]:
     return out
 
 
-def open_results(path: str | Path, what: str = "") -> h5py.File:
-    """A sweep results file opened read-only and checked (`verify`); a clear `UserError`
-    (naming `what` and the path) if it is missing, not a regular file, not HDF5, not a
-    suitcase_jax sweep file, or damaged."""
+def screen(path: str | Path, what: str = "results file") -> bool:
+    """Check a file before this process lets HDF5 parse it: its whole-file checksum if it has
+    one (`check_whole_file`; returns True), else a read of all of it in a child process
+    (`probe_in_child`, for a file that starts like HDF5; returns False).  A damaged file is
+    a `UserError`."""
+    from ..errors import UserError
+
+    try:
+        if check_whole_file(path):
+            return True
+        _probe_if_hdf5(Path(path), what)
+    except OSError as exc:
+        raise UserError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
+    except DamagedFile as exc:
+        raise damaged(path, exc) from None
+    return False
+
+
+def open_results(path: str | Path, what: str = "", *, screened: bool = False) -> h5py.File:
+    """A sweep results file opened read-only and checked (`screen`, unless `screened`, then
+    `verify`); a clear `UserError` (naming `what` and the path) if it is missing, not a
+    regular file, not HDF5, not a suitcase_jax sweep file, or damaged."""
     from ..errors import UserError
     from .paths import check_input_file
 
     label = what or "results file"
     path = check_input_file(path, label)
     name = f"{label} {str(path)!r}"
+    if not screened:
+        screen(path, label)
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -645,12 +865,20 @@ def open_results(path: str | Path, what: str = "") -> h5py.File:
     return f
 
 
-def check_results(path: str | Path, what: str = "") -> None:
+def _probe_if_hdf5(path: Path, what: str) -> None:
+    """`probe_in_child` for a file that starts like HDF5 (anything else: h5py's own error)."""
+    with open(path, "rb") as fh:
+        head = fh.read(USERBLOCK + len(HDF5_SIGNATURE))
+    if head.startswith(HDF5_SIGNATURE) or head[USERBLOCK:].startswith(HDF5_SIGNATURE):
+        probe_in_child(path, what)
+
+
+def check_results(path: str | Path, what: str = "", *, screened: bool = False) -> None:
     """`open_results` plus the outcome codes of every done tile (read in full, so every
     chunk's checksum is checked): the check a reader runs before trusting the file."""
     from ..errors import UserError
 
-    with open_results(path, what) as f:
+    with open_results(path, what, screened=screened) as f:
         try:
             outcome_counts(f)
         except UserError:

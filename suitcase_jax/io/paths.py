@@ -82,17 +82,24 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
     return Path(shown)
 
 
+def errno_of(exc: BaseException) -> int | None:
+    """The errno of an OSError, or the one inside h5py's message (``errno = 28``)."""
+    import re
+
+    code = getattr(exc, "errno", None)
+    if not isinstance(code, int) or code <= 0:
+        m = re.search(r"errno = (\d+)", str(exc))
+        code = int(m.group(1)) if m else None
+    return code if isinstance(code, int) and code > 0 else None
+
+
 def os_cause(exc: BaseException) -> str:
     """The cause of an OSError in one line: ``No space left on device (ENOSPC)``.  h5py's
     messages carry the errno inside a long text (``errno = 28, error message = ...``)."""
     import errno as _errno
-    import re
 
-    code = getattr(exc, "errno", None)
-    if not isinstance(code, int):
-        m = re.search(r"errno = (\d+)", str(exc))
-        code = int(m.group(1)) if m else None
-    if isinstance(code, int) and code > 0:
+    code = errno_of(exc)
+    if code is not None:
         name = _errno.errorcode.get(code, str(code))
         return f"{os.strerror(code)} ({name})"
     text = " ".join(str(exc).split())

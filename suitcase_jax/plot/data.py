@@ -44,8 +44,9 @@ def open_results(path: str | os.PathLike):
     from ..io.paths import check_input_file
 
     path = os.fspath(check_input_file(path, "results file"))
+    hdf5.screen(path, "results file")        # before anything here parses the file
     if _is_sweep_file(path):
-        hdf5.check_results(path, "results file")
+        hdf5.check_results(path, "results file", screened=True)
     try:
         return xr.open_dataset(path, engine="h5netcdf")
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad input file

@@ -390,6 +390,7 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     """
     if not isinstance(raw, dict):
         raise UserError("config: top level must be a table")
+    check_depth(raw, "config")
     raw = apply_overrides(raw, overrides)
     for k in raw:
         if k not in SECTIONS:

@@ -277,7 +277,9 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
                     workers=workers, scheduler=scheduler, devices=devices, log=log,
                     dashboard=dashboard))
             if f is None:
-                f = _create(part, cfg, derived, force)
+                f = _create(part, cfg, derived, force)      # its room reserved in there
+            else:
+                _reserve(f, part, cfg)
             # the file is closed (and, if complete, renamed) before the cluster is
             return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
                               devices=devices, client=client, stats=stats,
@@ -301,17 +303,62 @@ def _create(part: Path, cfg: SweepConfig, derived, force: bool):
                             f"{os_cause(exc)}") from None
     try:
         return hdf5.create(part, cfg, derived)
+    except (OSError, RuntimeError) as exc:
+        if not hdf5.is_write_failure(exc):
+            raise
+        err = _plain_error(exc)
+        gc_and_remove(part)
+        need = hdf5.estimate_size(cfg, derived) / 1e6
+        raise UserError(f"cannot write {str(part)!r}: {os_cause(err)} (the results need "
+                        f"about {need:.3g} MB); nothing was kept") from None
+
+
+def gc_and_remove(part: Path) -> None:
+    """Remove a partial file that holds nothing (after its HDF5 objects are released)."""
+    import gc
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda *a: None
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    with contextlib.suppress(OSError):
+        part.unlink()
+
+
+def _reserve(f, part: Path, cfg: SweepConfig) -> None:
+    """The disk space a resumed file still needs, reserved before anything is computed
+    (`hdf5.reserve_space`): a full disk or a file-size limit is one line here, and the
+    partial file is kept."""
+    from ..io.paths import os_cause
+
+    try:
+        hdf5.reserve_space(f)
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            part.unlink()
-        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was written"
-                        ) from None
+        need = hdf5.expected_size(f) / 1e6
+        done = int(hdf5.done_mask(f).sum())
+        raise UserError(f"cannot write {str(part)!r}: {os_cause(exc)} (the results need "
+                        f"about {need:.3g} MB); its {done} of {cfg.n_tiles} tiles done are "
+                        "kept: make room and continue with --resume") from None
 
 
 def _close_quietly(f) -> None:
-    with contextlib.suppress(Exception):
-        if f.id.valid:
-            f.close()
+    """Close `f`, whatever state a failed write left it in.  HDF5 can crash releasing
+    objects after a failed close, so nothing is left referring to them then, and what it
+    reports while releasing them (unraisable errors) is not printed."""
+    import gc
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda *a: None
+    try:
+        gc.collect()                 # objects of a failed write: released while f is open
+        with contextlib.suppress(Exception):
+            if f.id.valid:
+                f.close()
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progress: bool,
@@ -369,8 +416,10 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                         a, b = tile_range(cfg, t)
                         try:
                             hdf5.write_tile(f, t, a, b, res)
-                        except OSError as exc:
-                            raise _WriteError(part, exc) from None
+                        except (OSError, RuntimeError) as exc:
+                            if not hdf5.is_write_failure(exc):
+                                raise
+                            raise _WriteError(part, _plain_error(exc)) from None
                         n_computed += b - a
                         done[t] = True
                         bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}",
@@ -389,8 +438,10 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
         tiles_done = int(done.sum())
         try:
             f.close()
-        except OSError as exc:
-            raise _WriteError(part, exc) from None
+        except (OSError, RuntimeError) as exc:
+            if not hdf5.is_write_failure(exc):
+                raise
+            raise _WriteError(part, _plain_error(exc)) from None
     except _WriteError as err:
         _close_quietly(f)
         raise _write_failed(err, int(done.sum()), cfg.n_tiles) from None
@@ -402,8 +453,23 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
         return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
                            wall)
-    hdf5.rename_into_place(part, out, ident)
+    hdf5.rename_into_place(part, out, ident, seal=True)
     return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
+
+
+def _plain_error(exc: BaseException) -> OSError:
+    """The cause of a failed write without its traceback (whose frames hold HDF5 objects that
+    must be released before the file is closed: `_close_quietly`)."""
+    import traceback
+
+    if exc.__traceback__ is not None:
+        traceback.clear_frames(exc.__traceback__)
+    from ..io.paths import errno_of
+
+    code = errno_of(exc)
+    if code is not None:
+        return OSError(code, os.strerror(code))
+    return OSError(" ".join(str(exc).split())[:300])
 
 
 def _write_failed(err: _WriteError, tiles_done: int, n_tiles: int) -> UserError:

@@ -41,8 +41,9 @@ MIN_BATCH = 8
 # allocation that ends in std::bad_alloc.
 MAX_BATCH_SIZE = 1 << 16
 # run_batch prepares and holds the rows of at most this many lanes at a time (a piece), so its
-# memory is ~1 kB x PIECE_LANES plus the caller's inputs and the results (~100 B a lane)
-PIECE_LANES = 1 << 16
+# memory is ~2 kB x PIECE_LANES (~35 MB) plus the caller's inputs and the results (~100 B a
+# lane; benchmarks/batch_memory.py)
+PIECE_LANES = 1 << 14
 BLOCK = 64         # lanes per block of a motion-state class (schedule.py; at most 64: see there)
 SLOW_BLOCK = 1     # lanes per block of the complete step (1: not vmapped, see schedule._slow_rows)
 INNER = 16         # no-event steps of a block per gather (schedule._fast_rows)

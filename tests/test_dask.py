@@ -199,6 +199,28 @@ def test_client_killed_then_resume(reference, cluster, tmp_path, capsys):
     assert_same_file(reference, d / "dk.h5")
 
 
+def test_local_cluster_opens_no_http_server(cluster):
+    """The local cluster listens on 127.0.0.1 only and serves no HTTP (stock distributed opens
+    8787 on the scheduler and a port on each worker, unauthenticated, even without a
+    dashboard)."""
+    distributed = dist.import_distributed()
+    assert cluster.scheduler.http_server is None and "dashboard" not in cluster.scheduler.services
+    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+    with distributed.Client(cluster.scheduler_address, timeout=30) as c:
+        servers = c.run(lambda dask_worker: (dask_worker.http_server is None,
+                                             dask_worker.address))
+        pids = list(c.run(os.getpid).values())
+    assert servers and all(none and addr.startswith("tcp://127.0.0.1:")
+                           for none, addr in servers.values()), servers
+    listening = []
+    for pid in [os.getpid(), *pids]:
+        for conn in psutil.Process(pid).net_connections(kind="inet"):
+            if conn.status == psutil.CONN_LISTEN:
+                listening.append((pid, conn.laddr.ip, conn.laddr.port))
+    assert listening and all(ip == "127.0.0.1" for _, ip, _ in listening), listening
+    assert 8787 not in {port for _, _, port in listening}, listening
+
+
 # --------------------------------------------------------------------------- options
 @pytest.mark.parametrize("args, msg", [
     (["--workers", "0"], "--workers '0': must be a positive integer"),

@@ -178,13 +178,23 @@ def _boundary_locked(cfg, k, along, tol, out, coarse, resume, force, devices, cl
     br = rf.make_brackets(cb.lo, cb.hi, cb.lab_lo, cb.lab_hi, stable) if cb.n else None
     n_rounds = rf.rounds_needed(br.width, tol) if br is not None else 0
     if recorded is None:
-        if os.path.lexists(part):           # only with --force (checked above), under the lock
-            part.unlink()
+        from ..sweep.runner import creating_path
+
+        new = creating_path(part)           # made there, renamed when complete (as for run)
+        for old in (part, new):             # part: only with --force (checked above)
+            if os.path.lexists(old):
+                old.unlink()
         try:
-            f = _create(part, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
-        except OSError as exc:
-            if os.path.lexists(part):
-                part.unlink()
+            f = _create(new, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
+            hdf5.sync_file(new)
+            os.rename(new, part)
+        except (OSError, RuntimeError) as exc:
+            if not hdf5.is_write_failure(exc):
+                raise
+            with contextlib.suppress(Exception):
+                f.close()
+            if os.path.lexists(new):
+                new.unlink()
             raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
                             "written") from None
         rounds_done = 0
@@ -365,7 +375,7 @@ def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
         raise UserError(f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}; "
                         "rerun with --force") from None
     except hdf5.READ_ERRORS as exc:
-        raise hdf5.damaged(path, exc) from None
+        raise hdf5.damaged(path, exc, "rerun with --force") from None
     try:
         if f.attrs.get("file_format") != FILE_FORMAT or "rounds_done" not in f.attrs:
             raise UserError(f"cannot resume {str(path)!r}: not a complete suitcase_jax "
@@ -395,7 +405,7 @@ def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
         raise
     except hdf5.READ_ERRORS as exc:
         f.close()
-        raise hdf5.damaged(path, exc) from None
+        raise hdf5.damaged(path, exc, "rerun with --force") from None
     except BaseException:
         f.close()
         raise

@@ -387,15 +387,15 @@ READ_ERRORS = (OSError, KeyError, ValueError, TypeError, IndexError, RuntimeErro
                OverflowError, UnicodeError, DamagedFile)
 
 
-def damaged(path: str | Path, exc: BaseException | str) -> Exception:
-    """The `UserError` for a damaged or inconsistent file (one line)."""
+def damaged(path: str | Path, exc: BaseException | str, hint: str = "") -> Exception:
+    """The `UserError` for a damaged or inconsistent file (one line; `hint`: what to do)."""
     from ..errors import UserError
 
     cause = exc if isinstance(exc, str) else " ".join(str(exc).split()) or type(exc).__name__
     if len(cause) > 300:
         cause = cause[:300] + "..."
     return UserError(f"results file {str(path)!r} is damaged or not a valid suitcase_jax file: "
-                     f"{cause}")
+                     f"{cause}" + (f"; {hint}" if hint else ""))
 
 
 def verify(f: h5py.File) -> None:
@@ -448,7 +448,7 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
 
     check_input_file(path, "partial run")
     hint = "rerun with --force to start over"
-    screen(path, "partial run")
+    screen(path, "partial run", f"it cannot be resumed: {hint}")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:  # e.g. killed while the file was being created
@@ -488,7 +488,7 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
         raise
     except READ_ERRORS as exc:
         f.close()
-        raise damaged(path, exc) from None
+        raise damaged(path, exc, f"it cannot be resumed: {hint}") from None
     except BaseException:
         f.close()
         raise
@@ -812,7 +812,7 @@ def _static_lines(cfg) -> list[str]:
     return out
 
 
-def screen(path: str | Path, what: str = "results file") -> bool:
+def screen(path: str | Path, what: str = "results file", hint: str = "") -> bool:
     """Check a file before this process lets HDF5 parse it: its whole-file checksum if it has
     one (`check_whole_file`; returns True), else a read of all of it in a child process
     (`probe_in_child`, for a file that starts like HDF5; returns False).  A damaged file is
@@ -826,7 +826,7 @@ def screen(path: str | Path, what: str = "results file") -> bool:
     except OSError as exc:
         raise UserError(f"cannot read {what} {str(path)!r}: {exc.strerror or exc}") from None
     except DamagedFile as exc:
-        raise damaged(path, exc) from None
+        raise damaged(path, exc, hint) from None
     return False
 
 

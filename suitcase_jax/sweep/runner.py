@@ -289,28 +289,47 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
             _close_quietly(f)
 
 
+def creating_path(part: Path) -> Path:
+    """Where a new partial file is made: renamed to `part` once it is complete and flushed,
+    so that a kill while it is made never leaves a partial file that cannot be resumed."""
+    return part.with_name(part.name + ".creating")
+
+
 def _create(part: Path, cfg: SweepConfig, derived, force: bool):
-    """A new partial file (an old one removed first: only with --force, under the lock); a
-    failed create leaves nothing behind."""
+    """A new partial file (an old one removed first: only with --force, under the lock): made
+    as `creating_path` and renamed into place when complete; a failed create leaves nothing
+    behind."""
     from ..io.paths import os_cause
 
-    if os.path.lexists(part):
-        assert force, "a partial file is removed only with --force"
-        try:
-            part.unlink()
-        except OSError as exc:
-            raise UserError(f"cannot remove the old partial run {str(part)!r}: "
-                            f"{os_cause(exc)}") from None
+    new = creating_path(part)
+    for old in (part, new):
+        if os.path.lexists(old):
+            assert force or old == new, "a partial file is removed only with --force"
+            try:            # a killed create's leftover (`new`) goes whatever the flags
+                old.unlink()
+            except OSError as exc:
+                raise UserError(f"cannot remove the old {str(old)!r}: {os_cause(exc)}") \
+                    from None
     try:
-        return hdf5.create(part, cfg, derived)
+        f = hdf5.create(new, cfg, derived)
     except (OSError, RuntimeError) as exc:
         if not hdf5.is_write_failure(exc):
             raise
         err = _plain_error(exc)
-        gc_and_remove(part)
+        gc_and_remove(new)
         need = hdf5.estimate_size(cfg, derived) / 1e6
         raise UserError(f"cannot write {str(part)!r}: {os_cause(err)} (the results need "
                         f"about {need:.3g} MB); nothing was kept") from None
+    try:
+        hdf5.sync_file(new)
+        os.rename(new, part)        # the open file keeps its inode: `file_identity` holds
+    except OSError as exc:
+        _close_quietly(f)
+        with contextlib.suppress(OSError):
+            new.unlink()
+        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was kept") \
+            from None
+    return f
 
 
 def gc_and_remove(part: Path) -> None:

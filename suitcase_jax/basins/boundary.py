@@ -51,8 +51,10 @@ it as ``--coarse``).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
+import json
 import os
 import sys
 import time
@@ -167,19 +169,28 @@ def run_boundary(cfg: SweepConfig, *, method: str = "quadtree", along: str = "be
         if tol_across is not None:
             tol_across = rf.check_tol(tol_across)
         pad = qt.check_pad(pad)
-    out, part = _check_out(cfg, out, resume, force)
-    if classifier is None:
-        from ..batch import resolve_devices
+    out = _check_out(cfg, out, resume, force)
+    from ..io.lock import output_lock
+    from ..sweep.runner import make_folders, remove_empty_folders
 
-        resolve_devices(devices)
-    if method == "quadtree":
-        return _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume,
-                             devices, classifier, stable, log, t0)
-    return _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifier,
-                       stable, log, t0)
+    made = make_folders(out.parent)
+    try:
+        with output_lock(out):      # one writer per output, before the output is looked at
+            part = _check_existing(out, resume, force)
+            if classifier is None:
+                from ..batch import resolve_devices
+
+                resolve_devices(devices)
+            if method == "quadtree":
+                return _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse,
+                                     resume, devices, classifier, stable, log, t0)
+            return _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices,
+                               classifier, stable, log, t0)
+    finally:
+        remove_empty_folders(made)
 
 
-def _check_out(cfg, out, resume, force):
+def _check_out(cfg, out, resume, force) -> Path:
     from ..io.paths import check_output_path
 
     if resume and force:
@@ -188,13 +199,19 @@ def _check_out(cfg, out, resume, force):
                             make_parents=True)
     if out.name.endswith(".partial"):
         raise UserError(f"output path {str(out)!r} must not end in .partial")
+    return out
+
+
+def _check_existing(out: Path, resume: bool, force: bool) -> Path:
+    """Under the output's lock: the partial path, once an existing output or partial run is
+    allowed by the flags."""
     part = hdf5.partial_path(out)
     if out.exists() and not force:
         raise UserError(f"output {str(out)!r} exists; use --force to overwrite it")
     if part.exists() and not (resume or force):
         raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
                         "--force to start over")
-    return out, part
+    return part
 
 
 def check_across(cfg: SweepConfig, along: str, across: str | None) -> int:
@@ -219,6 +236,8 @@ def check_across(cfg: SweepConfig, along: str, across: str | None) -> int:
 
 def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifier, stable,
                 log, t0) -> BoundaryResult:
+    from ..io.paths import os_cause
+
     axes = [a.values.astype(np.float64) for a in cfg.axes]
     n_coarse = 0
     if resume and part.exists():
@@ -244,9 +263,25 @@ def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifi
     br = rf.make_brackets(cb.lo, cb.hi, cb.lab_lo, cb.lab_hi, stable) if cb.n else None
     n_rounds = rf.rounds_needed(br.width, tol) if br is not None else 0
     if recorded is None:
-        if part.exists():
-            part.unlink()
-        f = _create(part, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
+        from ..sweep.runner import creating_path
+
+        new = creating_path(part)           # made there, renamed when complete (as for run)
+        for old in (part, new):             # part: only with --force (checked above)
+            if os.path.lexists(old):
+                old.unlink()
+        try:
+            f = _create(new, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
+            hdf5.sync_file(new)
+            os.rename(new, part)
+        except (OSError, RuntimeError) as exc:
+            if not hdf5.is_write_failure(exc):
+                raise
+            with contextlib.suppress(Exception):
+                f.close()
+            if os.path.lexists(new):
+                new.unlink()
+            raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
+                            "written") from None
         rounds_done = 0
     else:
         f = recorded
@@ -266,6 +301,7 @@ def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifi
         log(f"resuming {part}: {rounds_done} of {n_rounds} rounds done")
     n_before = br.evaluations if br is not None else 0
     interrupted = False
+    ident = hdf5.file_identity(f)
     try:
         if br is not None and rounds_done < n_rounds:
             clf = classifier or make_classifier(cfg, devices)
@@ -289,20 +325,36 @@ def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifi
         rb = rf.finish(cb, br, k) if br is not None else _empty(cb, k)
         loops = bisect_loops(cfg, k, cb, rb, stable)
         _write_final(f, rb, n_coarse, n_refine, loops)
+        f.close()
     except KeyboardInterrupt:
         interrupted = True
         n_refine = (br.evaluations if br is not None else 0) - n_before
         rb = None
+    except OSError as exc:      # disk full, file size limit, folder gone
+        with contextlib.suppress(Exception):
+            f.close()
+        cause = os_cause(exc)
+        if not part.parent.exists():
+            raise UserError(f"cannot write {str(part)!r}: its folder was removed during the "
+                            f"run ({cause}); the results are lost") from None
+        if rounds_done == 0:
+            with contextlib.suppress(OSError):
+                part.unlink()
+            raise UserError(f"cannot write {str(part)!r}: {cause}; no round was finished, "
+                            "nothing was kept") from None
+        raise UserError(f"cannot write {str(part)!r}: {cause}; the {rounds_done} rounds "
+                        "finished before are kept in it: fix the cause and continue with "
+                        "--resume") from None
     finally:
-        f.close()
+        with contextlib.suppress(Exception):
+            f.close()
     wall = time.perf_counter() - t0
     if interrupted:
         log(f"interrupted: {rounds_done} of {n_rounds} rounds done, kept in {part}; "
             "continue with --resume")
         return BoundaryResult(part, "interrupted", None, n_coarse, n_refine, rounds_done,
                               n_rounds, wall)
-    hdf5.sync_file(part)
-    os.replace(part, out)
+    hdf5.rename_into_place(part, out, ident)
     return BoundaryResult(out, "complete", rb, n_coarse, n_refine, rounds_done, n_rounds, wall,
                           loops=loops)
 
@@ -335,6 +387,10 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
             cb: rf.ColumnBrackets, n_rounds: int, coarse, stable):
     import h5netcdf
 
+    def ck(shape) -> dict:
+        """HDF5's per-chunk Fletcher-32 checksums (not on an empty variable: no chunks)."""
+        return {"fletcher32": True} if all(int(n) > 0 for n in shape) else {}
+
     path.parent.mkdir(parents=True, exist_ok=True)
     f = h5netcdf.File(path, "w")
     try:
@@ -342,10 +398,10 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
                         "round": n_rounds}
         for a in cfg.axes:
             vals = a.values.astype(np.int8) if a.values.dtype == bool else a.values
-            v = f.create_variable(a.name, (a.name,), data=vals)
+            v = f.create_variable(a.name, (a.name,), data=vals, **ck((a.size,)))
             v.attrs["units"] = units_of(a.name)
             v.attrs["long_name"] = long_name_of(a.name)
-        v = f.create_variable("coarse_outcome", cfg.axis_names, dtype=np.int8,
+        v = f.create_variable("coarse_outcome", cfg.axis_names, dtype=np.int8, **ck(cfg.shape),
                               data=codes.astype(np.int8))
         v.attrs["long_name"] = "outcome of the coarse map"
         _flag_attrs(v)
@@ -353,34 +409,40 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
         for j, a in enumerate(cfg.axes):
             if j == k:
                 continue
-            v = f.create_variable(f"column_{a.name}", ("crossing",), data=cb.lo[:, j])
+            v = f.create_variable(f"column_{a.name}", ("crossing",), data=cb.lo[:, j],
+                                  **ck((cb.n,)))
             v.attrs["units"] = units_of(a.name)
             v.attrs["long_name"] = f"{a.name} of the crossing's column"
-        v = f.create_variable("branch", ("crossing",), data=cb.branch.astype(np.int32))
+        v = f.create_variable("branch", ("crossing",), data=cb.branch.astype(np.int32),
+                              **ck((cb.n,)))
         v.attrs["long_name"] = (f"order of the crossing in its column, going up {along} "
                                 "(0 = first)")
-        v = f.create_variable("coarse_cell", ("crossing",), data=cb.cell.astype(np.int32))
+        v = f.create_variable("coarse_cell", ("crossing",), data=cb.cell.astype(np.int32),
+                              **ck((cb.n,)))
         v.attrs["long_name"] = f"index along {along} of one of the two coarse cells bracketed"
         for name, long in (("location", f"{along} at the crossing (midpoint of the final "
                                         "bracket)"),
                            ("lower", f"lower end of the final bracket in {along}"),
                            ("upper", f"upper end of the final bracket in {along}")):
-            v = f.create_variable(name, ("crossing",), dtype=np.float64, fillvalue=np.nan)
+            v = f.create_variable(name, ("crossing",), dtype=np.float64, fillvalue=np.nan,
+                                  **ck((cb.n,)))
             v.attrs["units"] = units_of(along)
             v.attrs["long_name"] = long
         for name, long in (("outcome_below", f"outcome at the lower end ({along} = lower)"),
                            ("outcome_above", f"outcome at the upper end ({along} = upper)")):
-            v = f.create_variable(name, ("crossing",), dtype=np.int8)
+            v = f.create_variable(name, ("crossing",), dtype=np.int8, **ck((cb.n,)))
             v[...] = np.full(cb.n, hdf5.INT8_FILL, dtype=np.int8)
             v.attrs["long_name"] = long
             _flag_attrs(v)
-        v = f.create_variable("kind", ("crossing",), dtype=np.int8)
+        v = f.create_variable("kind", ("crossing",), dtype=np.int8, **ck((cb.n,)))
         v.attrs["long_name"] = "+1: stable below the crossing, non-stable above; -1: reverse"
         v = f.create_variable("round_point", ("round", "crossing"), dtype=np.float64,
+                              **ck((n_rounds, cb.n)),
                               fillvalue=np.nan)
         v.attrs["units"] = units_of(along)
         v.attrs["long_name"] = f"{along} bisected in that round (NaN: bracket not bisected)"
-        v = f.create_variable("round_outcome", ("round", "crossing"), dtype=np.int8)
+        v = f.create_variable("round_outcome", ("round", "crossing"), dtype=np.int8,
+                              **ck((n_rounds, cb.n)))
         v[...] = np.full((n_rounds, cb.n), hdf5.INT8_FILL, dtype=np.int8)
         v.attrs["long_name"] = "outcome at round_point"
         _flag_attrs(v)
@@ -403,11 +465,17 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
 def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
     import h5netcdf
 
+    from ..errors import InputError
+    from ..io.paths import check_input_file
+
+    check_input_file(path, "partial run")
     try:
         f = h5netcdf.File(path, "r+")
     except OSError as exc:
-        raise UserError(f"cannot open {str(path)!r} to resume: {exc}; rerun with --force") \
-            from None
+        raise UserError(f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}; "
+                        "rerun with --force") from None
+    except hdf5.READ_ERRORS as exc:
+        raise hdf5.damaged(path, exc, "rerun with --force") from None
     try:
         if f.attrs.get("file_format") != FILE_FORMAT or "rounds_done" not in f.attrs:
             raise UserError(f"cannot resume {str(path)!r}: not a complete suitcase_jax "
@@ -416,11 +484,28 @@ def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
         if old != cfg.sha256:
             raise UserError(f"cannot resume {str(path)!r}: its config hash {old[:12]} differs "
                             f"from this config's {cfg.sha256[:12]}; rerun with --force")
+        if "build_identity" not in f.attrs:
+            raise UserError(f"cannot resume {str(path)!r}: it was written by an older "
+                            "suitcase_jax (no build record); rerun with --force")
+        diff = hdf5.identity_difference(json.loads(f.attrs["build_identity"]),
+                                        hdf5.build_identity())
+        if diff:
+            raise UserError(f"cannot resume {str(path)!r}: it was written by another build "
+                            f"({diff}); resume with the build that wrote it, or rerun with "
+                            "--force")
         if str(f.attrs["along"]) != along or float(f.attrs["tol"]) != tol:
             raise UserError(f"cannot resume {str(path)!r}: it refines {f.attrs['along']} to "
                             f"tol {float(f.attrs['tol']):g}, not {along} to {tol:g}; rerun "
                             "with those or with --force")
         codes = np.asarray(f["coarse_outcome"][...], dtype=np.int64)
+        np.asarray(f["round_point"][...])       # every chunk's checksum read once
+        np.asarray(f["round_outcome"][...])
+    except InputError:
+        f.close()
+        raise
+    except hdf5.READ_ERRORS as exc:
+        f.close()
+        raise hdf5.damaged(path, exc, "rerun with --force") from None
     except BaseException:
         f.close()
         raise
@@ -520,9 +605,24 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
             classifier = clf
             n_coarse = cfg.n_points
     if recorded is None:
-        if part.exists():
-            part.unlink()
-        f = _create_quadtree(part, cfg, plane, tol, tol_across, pad, codes, coarse, stable)
+        from ..io.paths import os_cause
+        from ..sweep.runner import creating_path
+
+        new = creating_path(part)           # made there, renamed when complete (as for run)
+        for old in (part, new):             # part: only with --force (checked under the lock)
+            if os.path.lexists(old):
+                old.unlink()
+        try:
+            f = _create_quadtree(new, cfg, plane, tol, tol_across, pad, codes, coarse, stable)
+            hdf5.sync_file(new)
+            os.rename(new, part)
+        except (OSError, RuntimeError) as exc:
+            if not hdf5.is_write_failure(exc):
+                raise
+            if os.path.lexists(new):
+                new.unlink()
+            raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
+                            "written") from None
         calls_done = 0
     else:
         f = recorded
@@ -556,6 +656,7 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
 
     interrupted = False
     res = None
+    ident = hdf5.file_identity(f)
     try:
         res = qt.refine_quadtree(evaluate, plane.x, plane.y, plane.layer_codes(codes), tol,
                                  tol_across, stable=stable, pad=pad, on_call=on_call, log=log)
@@ -571,8 +672,7 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
         return BoundaryResult(part, "interrupted", None, n_coarse, counter["computed"],
                               calls_done, 0, wall, method="quadtree")
     assert res is not None
-    hdf5.sync_file(part)
-    os.replace(part, out)
+    hdf5.rename_into_place(part, out, ident)
     return BoundaryResult(out, "complete", None, n_coarse, counter["computed"], res.calls,
                           res.calls, wall, method="quadtree", quadtree=res)
 

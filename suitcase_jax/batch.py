@@ -6,8 +6,10 @@
 same few programs for every tile.  Inside a step each lane costs only what it needs (its own
 state's RHS; the complete hybrid step only where something happens; nothing once finished).
 Between chunks the finished lanes are read out and replaced by waiting trajectories, so the
-batch stays full.  Memory is bounded by n (the caller's tile): a lane is one row of ~50
-numbers plus its ~70 constants.
+batch stays full.  A prepared trajectory is one row of ~50 numbers plus its ~70 constants;
+`run_batch` prepares them a piece (`PIECE_LANES`) at a time, so beyond its inputs and results
+(~100 bytes a trajectory) its memory does not grow with n (benchmarks/batch_memory.py), and
+`batch_size` is bounded (`MAX_BATCH_SIZE`) before anything is allocated.
 """
 from __future__ import annotations
 

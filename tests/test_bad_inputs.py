@@ -60,7 +60,7 @@ def write_results(path: Path) -> None:
         for t in range(cfg.n_tiles):
             a, b = t * cfg.tile_size, min((t + 1) * cfg.tile_size, cfg.n_points)
             hdf5.write_tile(f, t, a, b, _fake_results(b - a))
-    os.replace(hdf5.partial_path(path), path)
+    hdf5.rename_into_place(hdf5.partial_path(path), path, seal=True)   # as a run completes it
 
 
 @pytest.fixture

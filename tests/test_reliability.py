@@ -215,7 +215,7 @@ def interrupted_partial(d: Path, engine, at: int = 3, capsys=None) -> Path:
         if call == at:
             raise KeyboardInterrupt
 
-    engine.hook = stop
+    engine.hook, engine.calls = stop, 0
     assert run_in(d) == 130
     if capsys is not None:
         capsys.readouterr()

@@ -699,8 +699,17 @@ def estimate_size(cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]) -
 def _fallocate(fd: int, size: int) -> int:
     """Make the file of `fd` at least `size` bytes, its blocks allocated (0 if the file system
     cannot: nothing reserved)."""
+    import signal
+    import threading
+
     if os.fstat(fd).st_size >= size:
         return size
+    # past a file-size limit (ulimit -f) the kernel sends SIGXFSZ, which kills the process:
+    # ignored here (main thread), the call fails with EFBIG instead, and is reported
+    xfsz = getattr(signal, "SIGXFSZ", None)
+    old: Any = None
+    if xfsz is not None and threading.current_thread() is threading.main_thread():
+        old = signal.signal(xfsz, signal.SIG_IGN)
     try:
         os.posix_fallocate(fd, 0, size)
     except OSError as exc:
@@ -709,6 +718,9 @@ def _fallocate(fd: int, size: int) -> int:
         if exc.errno in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
             return 0
         raise
+    finally:
+        if old is not None and xfsz is not None:
+            signal.signal(xfsz, old)
     return size
 
 

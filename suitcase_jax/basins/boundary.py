@@ -234,6 +234,48 @@ def check_across(cfg: SweepConfig, along: str, across: str | None) -> int:
     return cfg.axis_names.index(across)
 
 
+def _coarse_map(cfg, coarse, classifier, devices, log):
+    """(coarse outcome codes, the classifier, trajectories computed): read from `coarse`, or
+    computed (its starts checked first, before any work or file)."""
+    if coarse is not None:
+        return read_coarse(coarse, cfg), classifier, 0
+    from ..sweep.runner import precheck
+
+    precheck(cfg)
+    clf = classifier or make_classifier(cfg, devices)
+    log(f"coarse map: {cfg.n_points} trajectories ({' x '.join(map(str, cfg.shape))})")
+    return np.asarray(clf(coarse_rows(cfg))).reshape(cfg.shape), clf, cfg.n_points
+
+
+def _create_partial(part: Path, make):
+    """`make(path)` (the open new file) made beside `part` and renamed to it once created
+    (as for `run`): a failed create leaves nothing; any old partial run is removed first
+    (only with --force, checked under the output's lock)."""
+    from ..io.paths import os_cause
+    from ..sweep.runner import creating_path
+
+    new = creating_path(part)
+    for old in (part, new):
+        if os.path.lexists(old):
+            old.unlink()
+    f = None
+    try:
+        f = make(new)
+        hdf5.sync_file(new)
+        os.rename(new, part)
+    except (OSError, RuntimeError) as exc:
+        if not hdf5.is_write_failure(exc):
+            raise
+        if f is not None:
+            with contextlib.suppress(Exception):
+                f.close()
+        if os.path.lexists(new):
+            new.unlink()
+        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
+                        "written") from None
+    return f
+
+
 def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifier, stable,
                 log, t0) -> BoundaryResult:
     from ..io.paths import os_cause
@@ -247,41 +289,14 @@ def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifi
     else:
         if resume:
             log(f"no partial run {part} to resume; starting a new one")
-        if coarse is not None:
-            codes = read_coarse(coarse, cfg)
-        else:
-            from ..sweep.runner import precheck
-
-            precheck(cfg)                       # refused starts: before any work or file
-            clf = classifier or make_classifier(cfg, devices)
-            log(f"coarse map: {cfg.n_points} trajectories ({' x '.join(map(str, cfg.shape))})")
-            codes = np.asarray(clf(coarse_rows(cfg))).reshape(cfg.shape)
-            classifier = clf
-            n_coarse = cfg.n_points
+        codes, classifier, n_coarse = _coarse_map(cfg, coarse, classifier, devices, log)
         recorded = None
     cb = rf.column_brackets(axes, codes, k, stable)
     br = rf.make_brackets(cb.lo, cb.hi, cb.lab_lo, cb.lab_hi, stable) if cb.n else None
     n_rounds = rf.rounds_needed(br.width, tol) if br is not None else 0
     if recorded is None:
-        from ..sweep.runner import creating_path
-
-        new = creating_path(part)           # made there, renamed when complete (as for run)
-        for old in (part, new):             # part: only with --force (checked above)
-            if os.path.lexists(old):
-                old.unlink()
-        try:
-            f = _create(new, cfg, along, tol, codes, cb, n_rounds, coarse, stable)
-            hdf5.sync_file(new)
-            os.rename(new, part)
-        except (OSError, RuntimeError) as exc:
-            if not hdf5.is_write_failure(exc):
-                raise
-            with contextlib.suppress(Exception):
-                f.close()
-            if os.path.lexists(new):
-                new.unlink()
-            raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
-                            "written") from None
+        f = _create_partial(part, lambda new: _create(new, cfg, along, tol, codes, cb, n_rounds,
+                                                     coarse, stable))
         rounds_done = 0
     else:
         f = recorded
@@ -593,36 +608,10 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
     else:
         if resume:
             log(f"no partial run {part} to resume; starting a new one")
-        if coarse is not None:
-            codes = read_coarse(coarse, cfg)
-        else:
-            from ..sweep.runner import precheck
-
-            precheck(cfg)                       # refused starts: before any work or file
-            clf = classifier or make_classifier(cfg, devices)
-            log(f"coarse map: {cfg.n_points} trajectories ({' x '.join(map(str, cfg.shape))})")
-            codes = np.asarray(clf(coarse_rows(cfg))).reshape(cfg.shape)
-            classifier = clf
-            n_coarse = cfg.n_points
+        codes, classifier, n_coarse = _coarse_map(cfg, coarse, classifier, devices, log)
     if recorded is None:
-        from ..io.paths import os_cause
-        from ..sweep.runner import creating_path
-
-        new = creating_path(part)           # made there, renamed when complete (as for run)
-        for old in (part, new):             # part: only with --force (checked under the lock)
-            if os.path.lexists(old):
-                old.unlink()
-        try:
-            f = _create_quadtree(new, cfg, plane, tol, tol_across, pad, codes, coarse, stable)
-            hdf5.sync_file(new)
-            os.rename(new, part)
-        except (OSError, RuntimeError) as exc:
-            if not hdf5.is_write_failure(exc):
-                raise
-            if os.path.lexists(new):
-                new.unlink()
-            raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was "
-                            "written") from None
+        f = _create_partial(part, lambda new: _create_quadtree(new, cfg, plane, tol, tol_across,
+                                                              pad, codes, coarse, stable))
         calls_done = 0
     else:
         f = recorded

@@ -101,8 +101,14 @@ def test_cluster_run_identical(reference, cluster, tmp_path, monkeypatch):
     monkeypatch.setattr(hdf5, "write_tile", lambda f, t, *a: (written.append(t),
                                                               write_tile(f, t, *a)))
     stats = {}
+    import dask
+
+    before = dask.config.get("scheduler", None)
     res = sweep_in(setup_dir(tmp_path / "c"), scheduler=cluster.scheduler_address, devices=1,
                    stats=stats)
+    # the library's client is never the process's default Dask scheduler (xarray asked a
+    # closed default client for its scheduler when writing a file afterwards)
+    assert dask.config.get("scheduler", None) == before
     assert res.status == "complete" and res.n_computed == 32
     assert sorted(written) == list(range(N_TILES)) and stats["tiles"] == N_TILES
     assert os.getpid() not in stats["pids"]          # computed by the workers

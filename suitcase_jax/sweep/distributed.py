@@ -162,7 +162,10 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
         per = worker_devices(workers, devices)
         cluster = local_cluster(workers, dashboard=dashboard)
         try:
-            client = distributed.Client(cluster)
+            # not the process's default Dask scheduler: the library leaves the user's Dask
+            # configuration as it was (a default client stays in dask.config after a close
+            # on another thread, and xarray then asks for it when writing a file)
+            client = distributed.Client(cluster, set_as_default=False)
             try:
                 log(f"local Dask cluster: {workers} worker process(es), {per} JAX "
                     f"device(s) each, on {LOOPBACK}"
@@ -177,7 +180,7 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
         yield scheduler, devices
         return
     try:
-        client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         where = scheduler if isinstance(scheduler, str) else type(scheduler).__name__
         raise UserError(f"--scheduler {where!r}: cannot connect: "
@@ -259,7 +262,7 @@ def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = l
                      pids=set())
     stopped = False
     try:
-        for fut in distributed.as_completed(list(futures)):
+        for fut in distributed.as_completed(list(futures), loop=client.loop):
             t = futures.pop(fut)
             if fut.cancelled():
                 continue

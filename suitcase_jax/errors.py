@@ -41,16 +41,17 @@ def parse_assignment(text: str) -> tuple[str, Any]:
                         ) from None
     except RecursionError:
         raise UserError(f"{name}=<{len(raw)} characters>: nested too deeply") from None
-    _check_nesting(name, value)
+    check_nesting(value, f"{name}=...")
     return name, value
 
 
-def _check_nesting(name: str, value: Any, limit: int = 16) -> None:
+def check_nesting(value: Any, what: str, limit: int = 16) -> None:
+    """Refuse tables/arrays nested more than `limit` deep (walked without recursion)."""
     stack = [(value, 0)]
     while stack:
         v, d = stack.pop()
         if d > limit:
-            raise UserError(f"{name}=...: nested more than {limit} levels deep")
+            raise UserError(f"{what} is nested too deeply (more than {limit} levels)")
         if isinstance(v, dict):
             stack.extend((x, d + 1) for x in v.values())
         elif isinstance(v, list):

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UserError, parse_assignments
+from ..errors import UserError, check_nesting, parse_assignments
 from ..io.hdf5 import config_sha256
 from ..model.params import FIELDS, Params, ParamError
 from ..schema import ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, units_of
@@ -145,16 +145,8 @@ def parse_toml(text: str, what: str) -> dict[str, Any]:
 
 
 def check_depth(value: Any, what: str, limit: int = MAX_DEPTH) -> None:
-    """Refuse tables/arrays nested more than `limit` deep (walked without recursion)."""
-    stack = [(value, 0)]
-    while stack:
-        v, d = stack.pop()
-        if d > limit:
-            raise UserError(f"{what} is nested too deeply (more than {limit} levels)")
-        if isinstance(v, dict):
-            stack.extend((x, d + 1) for x in v.values())
-        elif isinstance(v, list):
-            stack.extend((x, d + 1) for x in v)
+    """Refuse tables/arrays nested more than `limit` deep (`errors.check_nesting`)."""
+    check_nesting(value, what, limit)
 
 
 def load_config(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,

@@ -250,3 +250,298 @@ def test_the_seam_checks_can_fail(tmp_path):
     planted = 'os.environ["XLA_FLAGS"] = "--xla_cpu_max_isa=AVX"'
     assert re.search(r"--xla_|xla_cpu_\w+=", planted)
     assert re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", planted)
+
+
+# ------------------------------------------------------------------ the engine pages' code names
+# docs/engine.md and docs/performance.md describe the engine in the present tense, so every code
+# name they cite must exist (issue 28: the old performance.md named `device_programs`,
+# `TAIL_BLOCKS`, `_export_cache.py` long after they were gone; its history is now
+# docs/performance-log.md, which this check does not read).  What counts as a code name:
+#
+# - inline code (`...`, outside fenced blocks) without whitespace that starts with a letter, `_`,
+#   `.`, `~`, `$` or `-` and either contains `.`, `/`, `_` or `(`, starts with a capital letter,
+#   or starts with `--` (single letters and plain lowercase words, e.g. `slow`, are prose);
+#   `X(...)` and `X[...]` count as `X`, `name=value` as `name`;
+# - `path: name, name` (docs/model.md's form) and `path::test_name`: the file and each name;
+# - a span with whitespace is prose or a command line: only its path-like words are checked;
+# - in fenced blocks, `python benchmarks/X.py --flag ...` and `suitcase-jax CMD --flag ...`
+#   lines: the script or sweep files exist, and each --flag is in X's (the CLI's) source;
+# - Markdown links to repository files (and their #anchors, GitHub's heading slugs).
+#
+# How a name resolves: a path (with `/` or a file extension) is a file or folder of the
+# repository, of suitcase_jax/ or of tests/ (names outside it: `~/`, `/tmp`, `../`, `$VAR` are not
+# checked); a dotted name is an attribute, found by importing: its first part a package module
+# (by its last name: `stepper`, `xla_cpu`, `batch`), a name defined in one (`Carry.t`), an alias
+# (`sj`, `jnp`, `np`, `lax`) or a library (THIRD_PARTY); a single name is defined (def, class,
+# assignment, field) in suitcase_jax/, benchmarks/ or tests/, or, for the names the code reads
+# as strings (environment variables, JAX options, result fields), occurs as a word in that
+# source; `--xla_...` flags are in the compiler seam, other flags in a benchmark's or the CLI's
+# source.  PROSE_IN_BACKTICKS lists the few backticked words that are not code.
+ENGINE_PAGES = ("docs/engine.md", "docs/performance.md")
+PROSE_IN_BACKTICKS = frozenset({
+    "suitcase-jax",          # the console script (pyproject.toml [project.scripts])
+})
+ALIASES = {"sj": "suitcase_jax", "jnp": "jax.numpy", "np": "numpy", "lax": "jax.lax"}
+THIRD_PARTY = ("jax", "jaxlib", "numpy", "os", "dask", "xarray", "h5py", "scipy", "threading")
+_EXTENSIONS = (".py", ".md", ".toml", ".npz", ".h5", ".ipynb", ".json", ".cfg", ".txt", ".png")
+
+
+def _defined_names() -> dict[str, list[str]]:
+    """name -> the package modules (dotted) that define it, and the names of benchmarks/ and
+    tests/ (under the pseudo-modules 'benchmarks' and 'tests')."""
+    repo = ROOT.parent
+    out: dict[str, list[str]] = {}
+    files = [(module_name(p), p) for p in sorted(ROOT.rglob("*.py"))]
+    files += [(d, p) for d in ("benchmarks", "tests") for p in sorted((repo / d).glob("*.py"))]
+    for mod, path in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names = [node.name]
+            elif isinstance(node, ast.Assign):
+                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                names = [node.target.id]
+            for n in names:
+                out.setdefault(n, []).append(mod)
+    return out
+
+
+def _source_words() -> set[str]:
+    import re
+
+    repo = ROOT.parent
+    text = "\n".join(p.read_text(encoding="utf-8") for d in (ROOT, repo / "benchmarks",
+                                                             repo / "tests")
+                     for p in d.rglob("*.py"))
+    return set(re.findall(r"[A-Za-z_]\w*", text))
+
+
+def _module_by_last_name() -> dict[str, str]:
+    out: dict[str, list[str]] = {}
+    for p in ROOT.rglob("*.py"):
+        mod = module_name(p)
+        out.setdefault(mod.rpartition(".")[2], []).append(mod)
+        if mod.startswith(PKG + "."):
+            out.setdefault(mod[len(PKG) + 1:], []).append(mod)   # integrate.stepper
+    return {k: v[0] for k, v in out.items() if len(set(v)) == 1}
+
+
+def _has_attr(obj, name: str):
+    """(found, value) of obj.name, dataclass fields without defaults included."""
+    if hasattr(obj, name):
+        return True, getattr(obj, name)
+    fields = getattr(obj, "__dataclass_fields__", {})
+    return (name in fields), None
+
+
+def _attr_chain(obj, parts) -> bool:
+    for part in parts:
+        found, obj = _has_attr(obj, part)
+        if not found:
+            return False
+        if obj is None:
+            return part == parts[-1]
+    return True
+
+
+def _import(name: str):
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        return None
+
+
+class _Resolver:
+    def __init__(self):
+        self.repo = ROOT.parent
+        self.defined = _defined_names()
+        self.words = _source_words()
+        self.modules = _module_by_last_name()
+        self.seam = SEAM.read_text(encoding="utf-8")
+
+    def path(self, p: str) -> bool:
+        p = p.rstrip("/")
+        if p.startswith(("~", "/", "../", "$", "http")):
+            return True                        # outside the repository: not checked
+        if "/" not in p and p.endswith(".py"):     # a file by its name: `lanes.py`, `conftest.py`
+            return any(any(d.rglob(p)) for d in (ROOT, self.repo / "tests", self.repo / "benchmarks"))
+        return any((base / p).exists() for base in (self.repo, ROOT, self.repo / "tests"))
+
+    def dotted(self, name: str) -> bool:
+        head, *rest = name.split(".")
+        head = ALIASES.get(head, head)
+        candidates = []
+        if head.split(".")[0] in THIRD_PARTY + (PKG,):
+            candidates.append((head, rest))
+        if name.split(".")[0] in self.modules:
+            candidates.append((self.modules[name.split(".")[0]], name.split(".")[1:]))
+        if "." in name and ".".join(name.split(".")[:2]) in self.modules:
+            candidates.append((self.modules[".".join(name.split(".")[:2])], name.split(".")[2:]))
+        for mod in self.defined.get(head, []):
+            if mod not in ("benchmarks", "tests"):
+                candidates.append((mod, [head, *rest]))
+        for mod, parts in candidates:
+            # the longest importable module prefix, then attributes
+            parts = list(parts)
+            while True:
+                m = _import(mod)
+                if m is not None and _attr_chain(m, parts):
+                    return True
+                if not parts or m is None:
+                    break
+                mod, parts = f"{mod}.{parts[0]}", parts[1:]
+        return False
+
+    def single(self, name: str) -> bool:
+        # a capitalised name must be defined; a name the code reads as a string (an environment
+        # variable, a JAX option, a result field) may occur as a word
+        return name in self.defined or ((name.isupper() or name[0].islower())
+                                        and "_" in name and name in self.words)
+
+    def flag(self, flag: str, sources=()) -> bool:
+        name = flag.split("=")[0]
+        if name.startswith("--xla_"):
+            return name in self.seam
+        texts = sources or [p for d in ("benchmarks", "suitcase_jax/cli")
+                            for p in (self.repo / d).rglob("*.py")]
+        return any(f'"{name}"' in p.read_text(encoding="utf-8") for p in texts)
+
+    def code(self, span: str) -> str | None:
+        """None if `span` resolves (or is not a code name), else what is missing."""
+        import re
+
+        span = span.strip()
+        if span in PROSE_IN_BACKTICKS:
+            return None
+        m = re.fullmatch(r"([\w./-]+\.\w+)\s*(::|:)\s*(.+)", span)
+        if m and "/" in m.group(1):
+            path = m.group(1)
+            if not self.path(path):
+                return f"no file {path}"
+            src = self._file(path)
+            tree = ast.parse(src) if path.endswith(".py") else None
+            for n in (x.strip().strip("`").rstrip("()") for x in m.group(3).split(",")):
+                if not n:
+                    continue
+                ok = (tree is not None and any(
+                    getattr(node, "name", None) == n.split(".")[0]
+                    or (isinstance(node, ast.Assign) and any(
+                        isinstance(t, ast.Name) and t.id == n for t in node.targets))
+                    for node in ast.walk(tree))) or bool(re.search(rf"\b{re.escape(n)}\b", src))
+                if not ok:
+                    return f"{path} defines no {n}"
+            return None
+        if re.search(r"\s", span):
+            for word in re.findall(r"(?<![\w.~/$-])((?:[\w.-]+/)+[\w.-]*\w)", span):
+                if re.search(r"\.\w+$|/$", word) or "/" in word:
+                    if word.endswith(_EXTENSIONS) and not self.path(word):
+                        return f"no file {word}"
+            return None
+        if not re.match(r"[A-Za-z_.~$-]", span):
+            return None                                          # a number, an operator ...
+        if span.startswith("--"):
+            return None if self.flag(span) else f"no flag {span.split('=')[0]}"
+        name = re.split(r"[(\[]", span, maxsplit=1)[0]
+        if "/" in name or name.endswith(_EXTENSIONS):
+            return None if self.path(name) else f"no file {name}"
+        name = name.split("=")[0]
+        if not name or name.startswith((".", "-", "~", "$")):
+            return None
+        is_code = ("." in name or "_" in name or "(" in span or name[0].isupper())
+        if not is_code or len(name) < 2 or not re.fullmatch(r"[A-Za-z_][\w.]*", name):
+            return None
+        if "." in name:
+            return None if self.dotted(name) else f"no attribute {name}"
+        return None if self.single(name) else f"no name {name}"
+
+    def _file(self, path: str) -> str:
+        for base in (self.repo, ROOT, self.repo / "tests"):
+            if (base / path).is_file():
+                return (base / path).read_text(encoding="utf-8")
+        return ""
+
+    def command(self, line: str) -> str | None:
+        """A fenced block's line: `python benchmarks/X.py --flag` or `suitcase-jax CMD --flag`."""
+        import re
+
+        for path in re.findall(r"(?<![\w./-])((?:benchmarks|sweeps|tests|docs)/[\w./-]+)", line):
+            if not self.path(path):
+                return f"no file {path}"
+        script = re.search(r"python\s+(benchmarks/[\w.-]+\.py)", line)
+        sources = ([self.repo / script.group(1)] if script else
+                   list((ROOT / "cli").rglob("*.py")) if re.search(r"suitcase-jax\s", line)
+                   else None)
+        if sources:
+            for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line):
+                if not self.flag(flag, sources):
+                    return f"no flag {flag} in {'/'.join(sources[0].parts[-2:])}"
+        return None
+
+    def link(self, page: Path, target: str) -> str | None:
+        import re
+
+        if re.match(r"\w+:", target):
+            return None                                          # http:, mailto: ...
+        path, _, anchor = target.partition("#")
+        f = (page.parent / path).resolve() if path else page
+        if not f.exists():
+            return f"link to {path}, which is not in the repository"
+        if anchor and f.suffix == ".md":
+            slugs = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+                     for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"), re.M)}
+            if anchor not in slugs:
+                return f"link to {target}: no such heading"
+        return None
+
+
+def unresolved_code_names(page: Path, text: str | None = None) -> list[str]:
+    """Every code name of a page (the convention above) that does not resolve, with its line."""
+    import re
+
+    text = page.read_text(encoding="utf-8") if text is None else text
+    res = _Resolver()
+    problems, fenced = [], False
+    lines = text.split("\n")
+    for no, line in enumerate(lines, 1):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+            continue
+        if fenced:
+            whole = line
+            k = no
+            while whole.rstrip().endswith("\\") and k < len(lines):   # continued commands
+                whole = whole.rstrip()[:-1] + " " + lines[k]
+                k += 1
+            why = res.command(whole)
+            if why:
+                problems.append(f"{page.name}:{no}: {why}")
+            continue
+        for span in re.findall(r"(?<!`)`([^`]+)`(?!`)", line):
+            why = res.code(span)
+            if why:
+                problems.append(f"{page.name}:{no}: `{span}`: {why}")
+        for target in re.findall(r"\]\(([^)\s]+)\)", line):
+            why = res.link(page, target)
+            if why:
+                problems.append(f"{page.name}:{no}: {why}")
+    return problems
+
+
+def test_the_engine_pages_cite_only_code_that_exists():
+    """Every code name in docs/engine.md and docs/performance.md resolves (the convention
+    above); and the resolver fails on names that do not exist (a planted page)."""
+    repo = ROOT.parent
+    for page in ENGINE_PAGES:
+        problems = unresolved_code_names(repo / page)
+        assert not problems, "\n".join(problems)
+    planted = ("`stepper.no_such_stage` `integrate/nothing.py` `NoSuchRecord` `TAIL_BLOCKS`\n"
+               "`tests/test_runtime.py::test_nope` `--xla_cpu_no_such_flag`\n"
+               "[gone](no_such_page.md) [here](engine.md#no-such-heading)\n"
+               "```\npython benchmarks/map_speed.py --no-such-option\n```\n"
+               "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n")
+    found = unresolved_code_names(repo / "docs" / "engine.md", planted)
+    assert len(found) == 8, "\n".join(found)
+    assert all(":1:" in f or ":2:" in f or ":3:" in f or ":5:" in f for f in found), found

@@ -274,9 +274,10 @@ def test_the_seam_checks_can_fail(tmp_path):
 # (by its last name: `stepper`, `xla_cpu`, `batch`), a name defined in one (`Carry.t`), an alias
 # (`sj`, `jnp`, `np`, `lax`) or a library (THIRD_PARTY); a single name is defined (def, class,
 # assignment, field) in suitcase_jax/, benchmarks/ or tests/, or, for the names the code reads
-# as strings (environment variables, JAX options, result fields), occurs as a word in that
-# source; `--xla_...` flags are in the compiler seam, other flags in a benchmark's or the CLI's
-# source.  PROSE_IN_BACKTICKS lists the few backticked words that are not code.
+# as strings (environment variables, JAX options, result fields), occurs as a word in a
+# string literal of that source, or is a name of jax, jax.lax or jax.numpy (`fori_loop`);
+# `--xla_...` flags are in the compiler seam, other flags in a benchmark's or the CLI's source.
+# PROSE_IN_BACKTICKS lists the few backticked words that are not code.
 ENGINE_PAGES = ("docs/engine.md", "docs/performance.md")
 PROSE_IN_BACKTICKS = frozenset({
     "suitcase-jax",          # the console script (pyproject.toml [project.scripts])
@@ -308,13 +309,22 @@ def _defined_names() -> dict[str, list[str]]:
 
 
 def _source_words() -> set[str]:
+    """The words of the string literals (not docstrings, not comments) in suitcase_jax/,
+    benchmarks/ and tests/: the names the code reads as strings."""
     import re
 
     repo = ROOT.parent
-    text = "\n".join(p.read_text(encoding="utf-8") for d in (ROOT, repo / "benchmarks",
-                                                             repo / "tests")
-                     for p in d.rglob("*.py"))
-    return set(re.findall(r"[A-Za-z_]\w*", text))
+    words: set[str] = set()
+    for d in (ROOT, repo / "benchmarks", repo / "tests"):
+        for p in d.rglob("*.py"):
+            if p.resolve() == Path(__file__).resolve():
+                continue                          # this file's planted names do not count
+            tree = ast.parse(p.read_text(encoding="utf-8"))
+            docs = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr)}
+            for n in ast.walk(tree):
+                if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs:
+                    words.update(re.findall(r"[A-Za-z_]\w*", n.value))
+    return words
 
 
 def _module_by_last_name() -> dict[str, str]:
@@ -367,7 +377,8 @@ class _Resolver:
         if p.startswith(("~", "/", "../", "$", "http")):
             return True                        # outside the repository: not checked
         if "/" not in p and p.endswith(".py"):     # a file by its name: `lanes.py`, `conftest.py`
-            return any(any(d.rglob(p)) for d in (ROOT, self.repo / "tests", self.repo / "benchmarks"))
+            return any(any(d.rglob(p))
+                       for d in (ROOT, self.repo / "tests", self.repo / "benchmarks"))
         return any((base / p).exists() for base in (self.repo, ROOT, self.repo / "tests"))
 
     def dotted(self, name: str) -> bool:
@@ -398,8 +409,10 @@ class _Resolver:
     def single(self, name: str) -> bool:
         # a capitalised name must be defined; a name the code reads as a string (an environment
         # variable, a JAX option, a result field) may occur as a word
-        return name in self.defined or ((name.isupper() or name[0].islower())
-                                        and "_" in name and name in self.words)
+        if name in self.defined or ((name.isupper() or name[0].islower())
+                                    and "_" in name and name in self.words):
+            return True
+        return any(self.dotted(f"{lib}.{name}") for lib in ("jax", "lax", "jnp"))  # `fori_loop`
 
     def flag(self, flag: str, sources=()) -> bool:
         name = flag.split("=")[0]
@@ -436,9 +449,8 @@ class _Resolver:
             return None
         if re.search(r"\s", span):
             for word in re.findall(r"(?<![\w.~/$-])((?:[\w.-]+/)+[\w.-]*\w)", span):
-                if re.search(r"\.\w+$|/$", word) or "/" in word:
-                    if word.endswith(_EXTENSIONS) and not self.path(word):
-                        return f"no file {word}"
+                if word.endswith(_EXTENSIONS) and not self.path(word):
+                    return f"no file {word}"
             return None
         if not re.match(r"[A-Za-z_.~$-]", span):
             return None                                          # a number, an operator ...
@@ -491,7 +503,8 @@ class _Resolver:
             return f"link to {path}, which is not in the repository"
         if anchor and f.suffix == ".md":
             slugs = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
-                     for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"), re.M)}
+                     for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"),
+                                         re.MULTILINE)}
             if anchor not in slugs:
                 return f"link to {target}: no such heading"
         return None
@@ -537,11 +550,23 @@ def test_the_engine_pages_cite_only_code_that_exists():
     for page in ENGINE_PAGES:
         problems = unresolved_code_names(repo / page)
         assert not problems, "\n".join(problems)
+
+
+def test_the_code_name_resolver_can_fail():
+    """Each kind of code name that does not resolve is reported (a planted page), and names
+    that exist are not."""
+    repo = ROOT.parent
     planted = ("`stepper.no_such_stage` `integrate/nothing.py` `NoSuchRecord` `TAIL_BLOCKS`\n"
                "`tests/test_runtime.py::test_nope` `--xla_cpu_no_such_flag`\n"
                "[gone](no_such_page.md) [here](engine.md#no-such-heading)\n"
                "```\npython benchmarks/map_speed.py --no-such-option\n```\n"
-               "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n")
+               "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n"
+               "`XLA_FLAGS` `jax_enable_x64` `tests/test_runtime.py::test_user_choices_win`\n")
     found = unresolved_code_names(repo / "docs" / "engine.md", planted)
-    assert len(found) == 8, "\n".join(found)
-    assert all(":1:" in f or ":2:" in f or ":3:" in f or ":5:" in f for f in found), found
+    expected = ["no_such_stage", "integrate/nothing.py", "NoSuchRecord", "TAIL_BLOCKS",
+                "test_nope", "--xla_cpu_no_such_flag", "no_such_page.md", "no-such-heading",
+                "--no-such-option"]
+    assert len(found) == len(expected), "\n".join(found)
+    for name, line in zip(expected, found):
+        assert name in line, (name, line)
+    assert not any(":7:" in f or ":8:" in f for f in found), found   # the names that exist

@@ -27,6 +27,7 @@ EXPECTED = ["01_fig3_time_histories", "02_fig4_basins", "03_fig9_boundary", "04_
             "05_results_with_xarray", "06_design_charts",
             "07_edge_state"]
 CELL_TIMEOUT = 600  # s per cell; compilation alone can take ~40 s on 2 cores
+FULL_CELL_TIMEOUT = 1800  # s per cell at the shipped size (a whole sweep is one cell)
 
 
 def test_all_notebooks_present():
@@ -34,13 +35,20 @@ def test_all_notebooks_present():
 
 
 @pytest.fixture(scope="session")
-def kernel_env(tmp_path_factory):
-    """Environment of the notebook kernels: tiny size, one shared JAX compilation cache."""
-    cache = tmp_path_factory.mktemp("jax_compilation_cache")
+def jax_cache(tmp_path_factory):
+    """One persistent JAX compilation cache for all the notebook kernels of the session."""
+    return tmp_path_factory.mktemp("jax_compilation_cache")
+
+
+def _kernel_env(cache: Path, size: str | None) -> dict[str, str]:
+    """Environment of a notebook kernel: ``size`` (None: the notebook's own default), the
+    shared compilation cache."""
     env = dict(os.environ)
     env.pop("SUITCASE_RESULTS", None)  # notebook 5 must make its own file
+    env.pop("SUITCASE_NOTEBOOK_SIZE", None)
+    if size is not None:
+        env["SUITCASE_NOTEBOOK_SIZE"] = size
     env.update({
-        "SUITCASE_NOTEBOOK_SIZE": "tiny",
         "JAX_COMPILATION_CACHE_DIR": str(cache),
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
         "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
@@ -56,15 +64,21 @@ def _repo_files(where: Path) -> set[str]:
             if "__pycache__" not in p.parts and ".ipynb_checkpoints" not in p.parts}
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs_tiny(path, kernel_env, tmp_path):
+def _run_notebook(path: Path, env: dict[str, str], where: Path, timeout: int | None) -> None:
+    """Execute the notebook in a fresh kernel in ``where`` (its outputs go there too), keep the
+    executed copy there (``NN_name.executed.ipynb``, also when a cell failed), and check that
+    it ran without errors, displayed a figure, saved its main figure and wrote nothing into the
+    repository's notebooks/."""
     nb = jupytext.read(path)
-    env = {**kernel_env, "SUITCASE_NOTEBOOK_OUT": str(tmp_path)}
     before = _repo_files(NB_DIR)
-    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+    client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
                                      allow_errors=False,
-                                     resources={"metadata": {"path": str(tmp_path)}})
-    client.execute(env=env)  # raises CellExecutionError (with the traceback) if a cell fails
+                                     resources={"metadata": {"path": str(where)}})
+    try:
+        # raises CellExecutionError (with the traceback) if a cell fails
+        client.execute(env={**env, "SUITCASE_NOTEBOOK_OUT": str(where)})
+    finally:
+        nbformat.write(nb, where / f"{path.stem}.executed.ipynb")
 
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
@@ -73,9 +87,24 @@ def test_notebook_runs_tiny(path, kernel_env, tmp_path):
               if o.get("output_type") in ("display_data", "execute_result")
               and "image/png" in o.get("data", {})]
     assert images, f"{path.name} displayed no figure"
-    main = tmp_path / f"{path.stem}_main.png"  # each notebook saves its main figure there
+    main = where / f"{path.stem}_main.png"  # each notebook saves its main figure there
     assert main.is_file() and main.stat().st_size > 5000, f"{path.name}: no {main.name}"
     assert _repo_files(NB_DIR) == before, "a notebook wrote into the repository"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs_tiny(path, jax_cache, tmp_path):
+    _run_notebook(path, _kernel_env(jax_cache, "tiny"), tmp_path, CELL_TIMEOUT)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs_at_shipped_size(path, jax_cache, tmp_path):
+    """What a new user runs: SUITCASE_NOTEBOOK_SIZE unset, i.e. each notebook's default size
+    (``full``, the shipped configs as they are). Minutes in all (notebooks/README.md has the
+    measured times); the executed notebooks stay in pytest's temporary folders
+    (``--basetemp=DIR`` to choose where)."""
+    _run_notebook(path, _kernel_env(jax_cache, None), tmp_path, FULL_CELL_TIMEOUT)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
@@ -84,7 +113,9 @@ def test_ipynb_in_sync_with_py(path):
     assert ipynb.is_file(), f"{ipynb.name} missing: run `jupytext --to ipynb {path.name}`"
     from_py = jupytext.read(path)
     stored = nbformat.read(ipynb, as_version=4)
-    cells = lambda nb: [(c.cell_type, c.source.strip()) for c in nb.cells]  # noqa: E731
+    def cells(nb):
+        return [(c.cell_type, c.source.strip()) for c in nb.cells]
+
     assert cells(stored) == cells(from_py), (
         f"{ipynb.name} differs from {path.name}: edit the .py, then `jupytext --sync {path.name}`")
     for c in stored.cells:

@@ -91,10 +91,17 @@ f_values, w_values = ds["f"].values, ds["omega0"].values
 fig, axes = plt.subplots(len(w_values), len(f_values),
                          figsize=(4.2 * len(f_values), 3.8 * len(w_values)),
                          layout="constrained", sharey=True, squeeze=False)
+entries = {}  # one legend for the figure: every outcome and line drawn in any of the maps
 for i, w in enumerate(w_values):
     for ax, f in zip(axes[i], f_values):
-        sp.plot_basin(ds, f=f, omega0=w, abs_y=True, ax=ax, legend=(i == 0 and ax is axes[0][0]))
+        sp.plot_basin(ds, f=f, omega0=w, abs_y=True, ax=ax)
+        legend = ax.get_legend()
+        for handle in legend.legend_handles:
+            entries.setdefault(handle.get_label(), handle)
+        legend.remove()
         ax.set_title(f"f = {f:g} m, Ω0 = {w:g} rad/s", fontsize="small", loc="right")
+fig.legend(handles=list(entries.values()), loc="outside upper center", ncol=len(entries),
+           fontsize="small", frameon=False)
 plt.show()
 
 # %% [markdown]

@@ -131,8 +131,9 @@ print("stable fraction per speed:", np.round(frac.values, 2).tolist())
 # %%
 V, BETA0 = 2.46, -0.177
 ax = sp.plot_basin(ds, abs_y=True)
-ax.plot(V, abs(BETA0), marker="*", color="k", ms=14, ls="none", label="opened below")
-ax.legend(fontsize="x-small", loc="upper right")
+star, = ax.plot(V, abs(BETA0), marker="*", color="k", ms=14, ls="none", label="opened below")
+ax.legend(handles=[*ax.get_legend().legend_handles, star], loc="lower left", ncol=3,
+          bbox_to_anchor=(0.0, 1.01), fontsize="small", frameon=False, borderaxespad=0.0)
 if sp.clicks_supported(ax.figure):
     sp.explore_on_click(ax, result.path, abs_y=True, show="snapshots")
     print("click a cell of the map to open it")

@@ -124,8 +124,10 @@ fig = plt.figure(figsize=(12, 6.4), layout="constrained")
 left, right = fig.subfigures(1, 2, width_ratios=[1, 1.6])
 ax = left.subplots()
 plot_basin(res.path, ax=ax, abs_y=True)
-ax.plot([V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none", label="edge start")
-ax.legend(loc="lower left", fontsize="small")
+star, = ax.plot([V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none",
+                label="edge start")
+ax.legend(handles=[*ax.get_legend().legend_handles, star], loc="lower left", ncol=2,
+          bbox_to_anchor=(0.0, 1.01), fontsize="small", frameon=False, borderaxespad=0.0)
 E.plot_edge(track, hist, fig=right, title=f"edge trajectory, v = {V} m/s",
             period=per["period"] if periodic else None)
 fig.savefig(OUT / "07_edge_state_main.png", dpi=110)

@@ -33,9 +33,10 @@
 # The paper (Sec. 4–6): larger e or f shrinks the domain of attraction, so v\* should fall and
 # the fraction should drop towards large e and f.
 #
-# `SIZE = "full"`: 6 × 6 designs per h, three h, 8 scan speeds, v\* to 0.02 m/s, 8 tilts, the
-# config's 10 s (a few minutes on 2 cores; saved to `results/notebooks/design_charts_full.nc`
-# and reused). `SIZE = "tiny"` (the tests): 2 × 2 designs, one h, 3 speeds, 2 s — a smoke test,
+# `SIZE = "full"`: 6 × 6 designs per h, three h (0.45, 0.50 and the Fig. 9 suitcase's 0.553 m),
+# 12 scan speeds from 0.5 to 6 m/s (at the lower towing heights v\* lies well above the
+# Fig. 9 range of 3 m/s), v\* to 0.02 m/s, 8 tilts, the config's 10 s (about a minute on 2
+# cores; saved to `results/notebooks/design_charts_full.nc` and reused). `SIZE = "tiny"` (the tests): 2 × 2 designs, one h, 3 speeds, 2 s — a smoke test,
 # not physics.
 
 # %%
@@ -65,7 +66,7 @@ S = {
                  v_grid=np.linspace(0.5, 2.5, 3), tol=0.25, tilts=np.linspace(-0.05, -0.3, 3),
                  t_end=2.0),
     "full": dict(e=np.linspace(0.05, 0.35, 6), f=np.linspace(0.0, 0.12, 6),
-                 h=[0.45, 0.50, 0.553], v_grid=np.linspace(0.3, 3.0, 8), tol=0.02,
+                 h=[0.45, 0.50, 0.553], v_grid=np.linspace(0.5, 6.0, 12), tol=0.02,
                  tilts=np.linspace(-0.02, -0.4, 8), t_end=10.0),
 }[SIZE]
 V_FRACTION = 1.5
@@ -140,14 +141,18 @@ plt.show()
 # %% [markdown]
 # ## The trend in numbers
 #
-# Mean v\* (over the bracketed designs) and mean fraction per e and per f: the paper expects
-# both to fall with e and with f.
+# Per towing height h: mean v\* (over the bracketed designs; the number of designs with v\*
+# above the scan in brackets) and mean fraction per e and per f: the paper expects both to fall
+# with e and with f.
 
 # %%
-for name in ("e", "f"):
-    other = [d for d in ("e", "f", "h") if d != name]
-    vs = charts["vstar"].mean(other, skipna=True).values
-    fr = charts["fraction"].mean(other).values
-    print(f"along {name}: mean v* {np.round(vs, 2).tolist()} m/s, "
-          f"mean fraction {np.round(fr, 2).tolist()}"
-          + ("  [tiny: not meaningful]" if SIZE == "tiny" else ""))
+for h in charts["h"].values:
+    c = charts.sel(h=h)
+    for name in ("e", "f"):
+        other = "f" if name == "e" else "e"
+        vs = c["vstar"].mean(other, skipna=True).values  # NaN where not bracketed
+        above = (c["vstar_status"] == ABOVE).sum(other).values
+        fr = c["fraction"].mean(other).values
+        print(f"h = {h:g} m, along {name}: mean v* {np.round(vs, 2).tolist()} m/s "
+              f"(above the scan: {above.tolist()}), mean fraction {np.round(fr, 2).tolist()}"
+              + ("  [tiny: not meaningful]" if SIZE == "tiny" else ""))

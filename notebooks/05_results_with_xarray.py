@@ -23,8 +23,8 @@
 # config is a JSON attribute (docs/sweeps.md has the full layout).
 #
 # The file comes from the shipped quick-start config `sweeps/quick.toml` (the Fig. 9 suitcase,
-# speed v × initial tilt β0): `SIZE = "full"` runs it as shipped (12 × 12, a couple of
-# minutes, `results/notebooks/quick_full.h5`, reused when complete); `SIZE = "tiny"` runs 3 × 3
+# speed v × initial tilt β0): `SIZE = "full"` runs it as shipped (12 × 12, well under a
+# minute, `results/notebooks/quick_full.h5`, reused when complete); `SIZE = "tiny"` runs 3 × 3
 # cells with a 2 s time limit. To explore a file you already have instead, set the environment
 # variable `SUITCASE_RESULTS=path/to/file.h5` (the cells below expect axes v and β0).
 

@@ -24,8 +24,8 @@
 # the boundary, which converges to the boundary's own attractor, the **edge state**.
 #
 # `SIZE = "full"`: the quick-start map (`sweeps/quick.toml`, 12 × 12) and 20 s of edge
-# trajectory at v = 1.5 m/s (about 10-20 min on 2 busy cores; the track is kept in
-# `results/notebooks/edge_v1.5.npz` and reused). `SIZE = "tiny"` (the tests): a 3 × 3 map and
+# trajectory at v = 1.5 m/s (1–1.5 min on 2 busy cores; the track is kept in
+# `results/notebooks/edge_v1.5_full.npz` and reused). `SIZE = "tiny"` (the tests): a 3 × 3 map and
 # a short, coarse track (eps = 1e-6, 0.5 s): it shows the machinery, not the edge state.
 
 # %%

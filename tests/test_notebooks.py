@@ -6,6 +6,9 @@ one ipykernel provides itself) in a temporary working directory, with
 ``SUITCASE_NOTEBOOK_SIZE=tiny``, its outputs directed there (``SUITCASE_NOTEBOOK_OUT``) and one
 persistent JAX compilation cache shared by all of them, so that only the first notebook pays for
 compiling the engine.  About 1–2 minutes in all on 2 CPU cores.
+
+A slow-marked test (``-m slow``) runs every notebook the same way at its shipped default size
+(``SUITCASE_NOTEBOOK_SIZE`` unset: ``full``), what a new user gets; about 3 minutes in all.
 """
 from __future__ import annotations
 

@@ -24,8 +24,8 @@
 # the boundary, which converges to the boundary's own attractor, the **edge state**.
 #
 # `SIZE = "full"`: the quick-start map (`sweeps/quick.toml`, 12 × 12) and 20 s of edge
-# trajectory at v = 1.5 m/s (about 10-20 min on 2 busy cores; the track is kept in
-# `results/notebooks/edge_v1.5.npz` and reused). `SIZE = "tiny"` (the tests): a 3 × 3 map and
+# trajectory at v = 1.5 m/s (1–1.5 min on 2 busy cores; the track is kept in
+# `results/notebooks/edge_v1.5_full.npz` and reused). `SIZE = "tiny"` (the tests): a 3 × 3 map and
 # a short, coarse track (eps = 1e-6, 0.5 s): it shows the machinery, not the edge state.
 
 # %%
@@ -124,8 +124,10 @@ fig = plt.figure(figsize=(12, 6.4), layout="constrained")
 left, right = fig.subfigures(1, 2, width_ratios=[1, 1.6])
 ax = left.subplots()
 plot_basin(res.path, ax=ax, abs_y=True)
-ax.plot([V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none", label="edge start")
-ax.legend(loc="lower left", fontsize="small")
+star, = ax.plot([V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none",
+                label="edge start")
+ax.legend(handles=[*ax.get_legend().legend_handles, star], loc="lower left", ncol=2,
+          bbox_to_anchor=(0.0, 1.01), fontsize="small", frameon=False, borderaxespad=0.0)
 E.plot_edge(track, hist, fig=right, title=f"edge trajectory, v = {V} m/s",
             period=per["period"] if periodic else None)
 fig.savefig(OUT / "07_edge_state_main.png", dpi=110)

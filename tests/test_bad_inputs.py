@@ -68,9 +68,10 @@ def work(tmp_path, monkeypatch):
     """A folder with a good config, a results file, an existing output, a regular file, a
     folder, a text file, an HDF5 file that is no sweep, and a half-created .partial."""
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(batch, "init_program", _tripwire)
-    monkeypatch.setattr(batch, "record_program", _tripwire)
-    monkeypatch.setattr(batch, "mesh_program", _tripwire)
+    # where the engine package looks them up (suitcase_jax/batch/programs.py)
+    monkeypatch.setattr(batch.programs, "init_program", _tripwire)
+    monkeypatch.setattr(batch.programs, "record_program", _tripwire)
+    monkeypatch.setattr(batch.programs, "mesh_program", _tripwire)
     # simulation bound these names at import: patch them where `simulate` looks them up
     monkeypatch.setattr(simulation, "record_program", _tripwire)
     monkeypatch.setattr(simulation, "program", _tripwire)

@@ -122,7 +122,7 @@ def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
             return fn(c, r, n)
         return wrapped, shardings
 
-    monkeypatch.setattr(batch, "mesh_program", spy)
+    monkeypatch.setattr(batch.programs, "mesh_program", spy)
     for n in (3, 16, 21, 40):
         consts, rows = _rows(n=n, t_end=0.5)
         batch.run_rows(consts, rows, batch_size=16, chunk_steps=64, devices=1)
@@ -231,10 +231,10 @@ def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkey
     monkeypatch.setattr(programs, "cache_dir", lambda: str(tmp_path))
     devs = tuple(jax.local_devices()[:2])
     key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
-    monkeypatch.setattr(batch, "_PROGRAMS", {})                # a fresh process: nothing loaded
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})                # a fresh process: nothing loaded
     monkeypatch.setattr(programs, "_MEMO", {})
     batch.mesh_program(*key)                                   # traced, exported and stored
-    monkeypatch.setattr(batch, "_PROGRAMS", {})
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})
     monkeypatch.setattr(programs, "_MEMO", {})
     monkeypatch.setattr(programs, "export", None)              # a warm start traces nothing
     prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)

@@ -150,8 +150,8 @@ def to_toml(cfg: dict) -> str:
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(cfg=configs, beta0=st.integers(0, 3))
 def test_random_configs_never_traceback_never_partial_output(monkeypatch, cfg, beta0):
-    monkeypatch.setattr(batch, "init_program", _tripwire)
-    monkeypatch.setattr(batch, "mesh_program", _tripwire)
+    monkeypatch.setattr(batch.programs, "init_program", _tripwire)
+    monkeypatch.setattr(batch.programs, "mesh_program", _tripwire)
     if beta0 == 0:  # some examples get the one required value, to go deeper into validation
         cfg = {**cfg, "initial": {"beta0": -0.2, **(cfg.get("initial") or {})}
                if isinstance(cfg.get("initial", {}), dict) else cfg["initial"]}

@@ -4,9 +4,10 @@ conditions.
 Everything that lists, labels or writes these derives from the declarations here:
 
 * `RESULTS`: every per-trajectory result variable of a sweep file, in file order: name, dtype,
-  units, fill value, long name, flag values/meanings, and where the engine keeps it (the lane-row
-  field ``column`` of integrate/lanes.py, a component ``index`` of a vector field).  The engine's
-  results (`batch.results_from_rows`, keyed by `RESULT_KEYS`), the HDF5 writer (io/hdf5.py), the
+  units, fill value, long name, flag values/meanings, and the component ``index`` of a result
+  the engine returns stacked (time_in_state).  The engine's results (`batch.LaneState.results`,
+  keyed by `RESULT_KEYS`; which lane field each comes from is the engine's:
+  batch/lane.py `RESULT_FIELDS`), the HDF5 writer (io/hdf5.py), the
   plots' colour-bar labels (via the file's attributes) and the table of docs/sweeps.md
   (`results_table`, checked by tests/test_schema.py) all read it.
 * `DERIVED`: the parameters `Params` derives when left NaN (damping, inertia), with the fields
@@ -16,8 +17,9 @@ Everything that lists, labels or writes these derives from the declarations here
 * `HISTORY`: the time histories of one simulated trajectory (`simulate(...).history`), the
   marker paths r_A, r_C, r_L, r_R among them.
 
-Adding a result variable is one `Variable(...)` line in `RESULTS` (and rerunning
-``python -m suitcase_jax.schema`` to refresh the docs table).
+Adding a result variable is one `Variable(...)` line in `RESULTS` and its source in
+batch/lane.py `RESULT_FIELDS` (and rerunning ``python -m suitcase_jax.schema`` to refresh the
+docs table).
 """
 from __future__ import annotations
 
@@ -53,8 +55,7 @@ class Variable:
     dtype: Any
     units: str | None               # None: a flag variable (no units attribute)
     long_name: str
-    column: str                     # lane-row field it is read from (integrate.lanes.lane_columns)
-    index: int | None = None        # component of a vector field
+    index: int | None = None        # component of the stacked result `result`
     result: str | None = None       # key in the engine's results if not `name` (stacked there)
     flags: tuple[tuple[int, ...], str] | None = None   # (flag_values, flag_meanings)
     notes: str = ""                 # extra words for the docs table
@@ -79,56 +80,40 @@ class Variable:
 
 
 RESULTS: tuple[Variable, ...] = (
-    Variable("outcome", np.int8, None, "outcome of the trajectory", "status",
+    Variable(name="outcome", dtype=np.int8, units=None, long_name="outcome of the trajectory",
              flags=(tuple(range(len(OUTCOMES))), " ".join(OUTCOMES)),
              notes="`undecided`: reached t_end; `unresolved`: stopped by the step cap before "
                    "t_end"),
-    Variable("overturn_side", np.int8, None,
-             "side of overturning (+1 left wheel up, -1 right wheel up)", "overturn_side",
+    Variable(name="overturn_side", dtype=np.int8, units=None,
+             long_name="side of overturning (+1 left wheel up, -1 right wheel up)",
              flags=((-1, 0, 1), "right_up none left_up")),
-    Variable("t_outcome", np.float64, "s", "time of the outcome (NaN if undecided)", "t_out",
+    Variable(name="t_outcome", dtype=np.float64, units="s",
+             long_name="time of the outcome (NaN if undecided)",
              notes="for `unresolved` the time the lane had reached"),
-    Variable("impacts_L", np.int32, "1", "number of impacts of the left wheel", "impacts", 0),
-    Variable("impacts_R", np.int32, "1", "number of impacts of the right wheel", "impacts", 1),
-    Variable("liftoffs", np.int32, "1", "number of wheel lift-offs", "liftoffs"),
-    Variable("captures", np.int32, "1", "number of wheel captures", "captures"),
-    Variable("energy_jumps", np.float64, "J", "energy changed by captures and instant switches",
-             "energy_jumps"),
-    Variable("max_roll", np.float64, "rad", "maximum absolute roll angle", "max_roll"),
-    Variable("max_heading", np.float64, "rad", "maximum absolute heading angle", "max_heading"),
-    *(Variable(f"time_in_{s}", np.float64, "s", f"time spent in motion state {s}",
-               "time_in_state", i, result="time_in_state",
+    Variable(name="impacts_L", dtype=np.int32, units="1",
+             long_name="number of impacts of the left wheel"),
+    Variable(name="impacts_R", dtype=np.int32, units="1",
+             long_name="number of impacts of the right wheel"),
+    Variable(name="liftoffs", dtype=np.int32, units="1", long_name="number of wheel lift-offs"),
+    Variable(name="captures", dtype=np.int32, units="1", long_name="number of wheel captures"),
+    Variable(name="energy_jumps", dtype=np.float64, units="J",
+             long_name="energy changed by captures and instant switches"),
+    Variable(name="max_roll", dtype=np.float64, units="rad",
+             long_name="maximum absolute roll angle"),
+    Variable(name="max_heading", dtype=np.float64, units="rad",
+             long_name="maximum absolute heading angle"),
+    *(Variable(name=f"time_in_{s}", dtype=np.float64, units="s",
+               long_name=f"time spent in motion state {s}", index=i, result="time_in_state",
                notes="the engine's `time_in_state` (n, 4), split by state")
       for i, s in enumerate(STATES)),
-    Variable("final_state", np.int8, None, "motion state at the end of the trajectory", "mode",
+    Variable(name="final_state", dtype=np.int8, units=None,
+             long_name="motion state at the end of the trajectory",
              flags=(tuple(range(len(STATES))), " ".join(STATES))),
 )
 VARIABLES: dict[str, Variable] = {v.name: v for v in RESULTS}
 DATA_VARS: tuple[str, ...] = tuple(VARIABLES)
 # the engine's result keys: one per variable, except the stacked ones (time_in_state)
 RESULT_KEYS: tuple[str, ...] = tuple(dict.fromkeys(v.result_key for v in RESULTS))
-
-
-def results_from_rows(rows: np.ndarray, columns: dict[str, int | slice]) -> dict[str, np.ndarray]:
-    """The engine's per-trajectory results (`RESULT_KEYS`) from final lane rows (n, width).
-
-    ``columns``: the lane-row layout (integrate.lanes.lane_columns).  Stacked variables (those
-    with ``result``) come back as one (n, k) array in declaration order.
-    """
-    out: dict[str, np.ndarray] = {}
-    stacked: dict[str, list[np.ndarray]] = {}
-    for v in RESULTS:
-        a = rows[:, columns[v.column]]
-        if v.index is not None:
-            a = a[:, v.index]
-        a = a.astype(v.dtype)
-        if v.result is None:
-            out[v.name] = a
-        else:
-            stacked.setdefault(v.result, []).append(a)
-    for key, parts in stacked.items():
-        out[key] = np.stack(parts, axis=1)
-    return {k: out[k] for k in RESULT_KEYS}
 
 
 def file_columns(result: dict[str, Any], n: int) -> dict[str, np.ndarray]:

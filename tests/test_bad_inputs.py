@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import suitcase_jax as sj
-from suitcase_jax import batch, simulation
+from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
@@ -72,9 +72,7 @@ def work(tmp_path, monkeypatch):
     monkeypatch.setattr(batch.programs, "init_program", _tripwire)
     monkeypatch.setattr(batch.programs, "record_program", _tripwire)
     monkeypatch.setattr(batch.programs, "mesh_program", _tripwire)
-    # simulation bound these names at import: patch them where `simulate` looks them up
-    monkeypatch.setattr(simulation, "record_program", _tripwire)
-    monkeypatch.setattr(simulation, "program", _tripwire)
+    monkeypatch.setattr(batch.history, "program", _tripwire)  # the observe programs
     Path("good.toml").write_text(textwrap.dedent(GOOD))
     write_results(tmp_path / "results.h5")
     Path("existing.h5").write_bytes(b"an earlier result")

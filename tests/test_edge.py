@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from suitcase_jax.basins import edge as E
+from suitcase_jax.batch import LaneState, lane_columns
 
 
 class CountingSystem(E.PolarSaddleSystem):
@@ -94,14 +95,16 @@ def test_suitcase_rows_interpolate_only_within_a_motion_state():
     S = E.SuitcaseSystem(p, "L", classify_time=2.0)
     a, b, mid = S.start([-0.1, -0.1 + 2e-6, -0.1 + 1e-6])
     m = S.interp(a, b, 0.5)
-    x = S.col["x"]
-    np.testing.assert_allclose(m.row[x], mid.row[x], atol=1e-12)
-    np.testing.assert_allclose(m.row[S.col["f0"]], mid.row[S.col["f0"]], rtol=1e-6, atol=1e-9)
+    col = lane_columns()
+    np.testing.assert_allclose(m.x, mid.x, atol=1e-12)
+    np.testing.assert_allclose(m.rows[:, col["f0"]], mid.rows[:, col["f0"]], rtol=1e-6,
+                               atol=1e-9)
     assert S.distance(a, b) == pytest.approx(2e-6, rel=1e-6)
-    other = a.row.copy()
-    other[S.col["mode"]] = 0
-    assert S.interp(a, E.RowState(other), 0.5) is None
-    assert S.distance(a, E.RowState(other)) == math.inf
+    other = a.rows.copy()
+    other[:, col["mode"]] = 0
+    other = LaneState(a.consts, other)
+    assert S.interp(a, other, 0.5) is None
+    assert S.distance(a, other) == math.inf
     labels = S.classify([a, b])          # both small tilts at v = 1.5: straight rolling
     assert labels.tolist() == [0, 0]
 

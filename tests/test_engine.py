@@ -169,17 +169,15 @@ def test_one_lane_program_equals_the_batch_bit_for_bit():
     """`simulate`'s one-lane program (schedule.lane_step: not vmapped, real branches) gives a
     lane the numbers the batch engine gives it, every field of the final row to the last bit,
     on starts that rock, fly, get captured and fall."""
-    from suitcase_jax.simulation import run_lane
-
     consts, rows = _rows(n=12, t_end=2.0, batch_size=8)
     final = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
     res = batch.results_from_rows(final)
     assert (res["liftoffs"] > 0).any() and (res["captures"] > 0).any()
     assert len(set(res["outcome"].tolist())) >= 2
     for i in range(len(rows)):
-        one, recs = run_lane(consts[i], rows[i], 2.0, float(sj.Params().dt), 500, True)
-        np.testing.assert_array_equal(one[0], final[i], err_msg=f"lane {i}")
-        np.testing.assert_array_equal(recs[-1], final[i], err_msg=f"lane {i}, last record")
+        one, recs = batch.LaneState(consts[i:i + 1], rows[i:i + 1]).record(500)
+        np.testing.assert_array_equal(one.rows[0], final[i], err_msg=f"lane {i}")
+        np.testing.assert_array_equal(recs.rows[-1], final[i], err_msg=f"lane {i}, last record")
 
 
 def test_both_wheels_lifting_from_B_map_the_pose_into_flight():

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import suitcase_jax as sj
-from suitcase_jax import schema, simulation
+from suitcase_jax import schema
 from suitcase_jax.cli import main
 from suitcase_jax.errors import UserError
 from suitcase_jax.plot import motion as M
@@ -52,6 +52,7 @@ def test_markers_are_the_models_pose(overturn):
     recorded lane rows applied to the reference vectors."""
     import jax
 
+    from suitcase_jax import batch
     from suitcase_jax.batch import MIN_BATCH, lane_columns, prepare_rows
     from suitcase_jax.integrate.lanes import unpack_const
     from suitcase_jax.model.derived import derive
@@ -75,7 +76,8 @@ def test_markers_are_the_models_pose(overturn):
     np.testing.assert_allclose(np.arcsin(axle[:, 2] / (2 * p.b)), h["alpha"], atol=1e-12)
     # the recorded lane rows through the model's pose function
     consts, rows = prepare_rows(p, "L", -0.177, 0.0, batch_size=MIN_BATCH, psi0=0.0)
-    _, recs = simulation.run_lane(consts[0], rows[0], float(p.t_end), float(p.dt))
+    _, steps = batch.LaneState(consts[:1], rows[:1]).record()
+    recs = steps.rows
     recs = recs[:t.size]
     col = lane_columns()
     assert np.array_equal(recs[:, col["t"]], t)
@@ -261,9 +263,9 @@ def _tripwire(*a, **k):
 def no_engine(monkeypatch):
     from suitcase_jax import batch
 
-    for mod in (batch, simulation):
-        monkeypatch.setattr(mod, "record_program", _tripwire)
-    monkeypatch.setattr(simulation, "program", _tripwire)
+    # where the engine package looks them up (suitcase_jax/batch/)
+    monkeypatch.setattr(batch.programs, "record_program", _tripwire)
+    monkeypatch.setattr(batch.history, "program", _tripwire)
 
 
 def _one_error(capsys, rc):

@@ -23,7 +23,7 @@ def test_docs_table_matches_the_schema():
 
 def test_every_variable_is_declared_completely():
     for v in schema.RESULTS:
-        assert v.long_name and v.column
+        assert v.long_name
         assert (v.units is None) == (v.flags is not None), v.name  # flags have no units
         fill = v.fill
         assert np.isnan(fill) if np.dtype(v.dtype).kind == "f" else fill < 0
@@ -35,36 +35,51 @@ def test_every_variable_is_declared_completely():
         assert set(d.depends_on) <= set(FIELDS)
 
 
-def _fake_columns():
-    """A lane-row layout with every column the schema reads (a scalar or a vector field)."""
-    cols, width, seen = {}, 0, {}
+def _layout():
+    """The engine's lane layout and the source of every result variable (batch/lane.py)."""
+    from suitcase_jax.batch import RESULT_FIELDS, lane_columns
+
+    return lane_columns(), RESULT_FIELDS
+
+
+def test_every_result_variable_has_one_source_in_the_lane():
+    cols, fields = _layout()
+    assert set(fields) == set(schema.DATA_VARS)
     for v in schema.RESULTS:
-        seen[v.column] = max(seen.get(v.column, 0), (v.index + 1) if v.index is not None else 0)
-    for name, k in seen.items():
-        cols[name] = width if k == 0 else slice(width, width + k)
-        width += max(k, 1)
-    return cols, width
+        field, index = fields[v.name]
+        assert field in cols, v.name
+        assert (index is None) == isinstance(cols[field], int), v.name
+        if v.result is not None:            # a stacked result: its component is the schema's
+            assert index == v.index, v.name
 
 
 def test_results_round_trip_rows_to_file_columns():
-    cols, width = _fake_columns()
+    from suitcase_jax.batch import LaneState, lane_width, results_from_rows
+
+    cols, fields = _layout()
     n = 5
+    width = lane_width()
     rows = np.arange(n * width, dtype=np.float64).reshape(n, width) % 7
-    res = schema.results_from_rows(rows, cols)
+    res = results_from_rows(rows)
     assert tuple(res) == schema.RESULT_KEYS
     assert res["time_in_state"].shape == (n, 4)
     out = schema.file_columns(res, n)
     assert tuple(out) == schema.DATA_VARS
     for v in schema.RESULTS:
-        c = rows[:, cols[v.column]]
-        want = (c if v.index is None else c[:, v.index]).astype(v.dtype)
+        field, index = fields[v.name]
+        c = rows[:, cols[field]]
+        want = (c if index is None else c[:, index]).astype(v.dtype)
         np.testing.assert_array_equal(out[v.name], want)
         assert out[v.name].dtype == np.dtype(v.dtype)
+    handle = LaneState(np.zeros((n, 1)), rows).results()
+    for k in res:
+        np.testing.assert_array_equal(handle[k], res[k])
 
 
 def test_file_columns_names_a_bad_shape():
-    cols, width = _fake_columns()
-    res = schema.results_from_rows(np.zeros((3, width)), cols)
+    from suitcase_jax.batch import lane_width, results_from_rows
+
+    res = results_from_rows(np.zeros((3, lane_width())))
     res["time_in_state"] = np.zeros((3, 3))
     with pytest.raises(RuntimeError, match="time_in_state of shape"):
         schema.file_columns(res, 3)

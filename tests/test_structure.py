@@ -146,6 +146,52 @@ def test_the_parser_sees_lazy_and_relative_imports():
     assert "suitcase_jax.sweep.config" in g["suitcase_jax.cli.run"]  # imported inside a function
 
 
+# The lane row's layout is the engine package's (batch/, integrate/): elsewhere a lane's state
+# is a `batch.LaneState` (its results, history, time, state, distance, interpolation).
+ENGINE = ("suitcase_jax.batch", "suitcase_jax.integrate")
+LANE_LAYOUT = "suitcase_jax.integrate.lanes"
+RAW_ROW_NAMES = {"lane_columns", "lane_width", "const_width", "prepare_rows", "run_rows",
+                 "results_from_rows", "set_state", "record_program", "RESULT_FIELDS"}
+
+
+def lane_layout_uses(path: Path) -> list[str]:
+    """What ``path`` uses of the lane layout: imports of integrate.lanes, and the raw-row names
+    of the batch package imported or read as ``batch.<name>``."""
+    mod = module_name(path)
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    out: list[str] = []
+    if LANE_LAYOUT in imports_of(path):
+        out.append(f"imports {LANE_LAYOUT}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and \
+                node.module.split(".")[-1] == "batch":
+            out += [f"imports batch.{a.name}" for a in node.names if a.name in RAW_ROW_NAMES]
+        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+              and node.value.id == "batch" and node.attr in RAW_ROW_NAMES):
+            out.append(f"reads batch.{node.attr}")
+    return [f"{mod}: {u}" for u in out]
+
+
+def test_only_the_engine_package_knows_the_lane_layout():
+    bad = [u for p in sorted(ROOT.rglob("*.py")) if not module_name(p).startswith(ENGINE)
+           for u in lane_layout_uses(p)]
+    assert not bad, "the lane layout used outside the engine package:\n  " + "\n  ".join(bad)
+
+
+def test_the_lane_layout_check_can_fail(tmp_path, monkeypatch):
+    """The check sees each kind of use (a planted module of the basins layer)."""
+    planted = ROOT / "basins" / "_planted_lane_use.py"
+    src = ("from ..integrate.lanes import lane_columns\n"
+           "from ..batch import prepare_rows, LaneState\n"
+           "from .. import batch\n"
+           "x = batch.run_rows\n")
+    monkeypatch.setattr(Path, "read_text", lambda self, **k: src if self == planted
+                        else Path.read_bytes(self).decode(k.get("encoding", "utf-8")))
+    uses = lane_layout_uses(planted)
+    assert uses == ["suitcase_jax.basins._planted_lane_use: " + u for u in
+                    (f"imports {LANE_LAYOUT}", "imports batch.prepare_rows",
+                     "reads batch.run_rows")], uses
+
 if __name__ == "__main__":
     g = graph()
     up, c = upward_arrows(g), circles(g)

@@ -15,8 +15,7 @@ from suitcase_jax.model.geometry import EX, zyx_to_matrix
 from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
-from suitcase_jax.simulation import run_lane
-from suitcase_jax.batch import lane_columns
+from suitcase_jax.batch import LaneState, lane_columns
 from helpers import FIG9
 
 FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
@@ -78,7 +77,9 @@ def _flight_run(params, x0, t_end):
     """Run the engine from a flight-state x0 (one lane); the rows after every step."""
     consts, rows = prepare_rows(params, "B", 0.0, 0.0, 0.0, 8)
     row = set_state(consts[0], rows[0], x0, STATE_N)
-    final, recs = run_lane(consts[0], row, t_end, float(params.dt), 500, True)
+    assert float(params.t_end) == t_end
+    done, steps = LaneState(consts[:1], row[None]).record(500)
+    final, recs = done.rows, steps.rows
     col = lane_columns()
     assert float(final[0, col["t"]]) == pytest.approx(t_end)
     t = recs[:, col["t"]]

@@ -28,6 +28,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..batch import LaneState
+from ..batch.lane import MUST_AGREE
+from ..outcomes import JACKKNIFED, OVERTURNED, STABLE, STATES
+
 UNDECIDED_LABEL = -1
 
 
@@ -259,136 +263,72 @@ class PolarSaddleSystem(System):
 
 
 # --------------------------------------------------------------------------- the suitcase
-#: lane-row fields a state interpolates (the rest must agree or is taken from the A side)
-CONTINUOUS = ("t", "x", "clock", "since_lo", "energy_jumps", "max_roll", "max_heading",
-              "time_in_state")
-MUST_AGREE = ("mode", "flags", "status")
-
-
-@dataclasses.dataclass(frozen=True)
-class RowState:
-    """A suitcase state: one lane row (with the constants it runs under)."""
-    row: np.ndarray
-
-
 class SuitcaseSystem(System):
     """The suitcase as an edge-tracking system: labels 0 = stable (straight rolling), 1 =
     overturned or jackknifed (any fall), -1 = anything else (undecided, chatter, ...).
 
-    States are lane rows of the engine (`batch.prepare_rows`); a start is `start(beta0,
-    omega0, psi0)`.  Classification runs up to `classify_time` beyond a state's own time, 8
-    lanes a batch (the shape the test suite compiles); `trajectory` records every step of one
-    lane (`simulation.run_lane`).  The distance of two rows is max |x_a - x_b| + |t_a - t_b|
-    (rad, rad/s, s) when they are in the same motion state with the same contacts, else inf.
+    States are one-lane `LaneState`s of the engine; a start is `start(beta0, omega0, psi0)`.
+    Classification runs up to `classify_time` beyond a state's own time, 8 lanes a batch (the
+    shape the test suite compiles); `trajectory` records every step of one lane
+    (`LaneState.record`).  The distance of two states is max |x_a - x_b| + |t_a - t_b|
+    (rad, rad/s, s) when they are in the same motion state, else inf (`LaneState.distance`);
+    two states interpolate only in the same motion state with the same contacts engaged
+    (`LaneState.interp`).
     """
 
     def __init__(self, params, mode: str = "L", *, classify_time: float = 20.0,
                  batch_size: int = 8, chunk_steps: int = 500):
-        from ..integrate.lanes import lane_columns
-
         self.params, self.mode = params, mode
         self.classify_time = float(classify_time)
         self.batch_size, self.chunk_steps = batch_size, chunk_steps
-        self.col = lane_columns()
-        self._consts: dict[float, np.ndarray] = {}
-        self.cont = np.zeros(self._width(), dtype=bool)
-        for name in CONTINUOUS:
-            self.cont[self.col[name]] = True
 
-    def _width(self) -> int:
-        from ..integrate.lanes import lane_width
-
-        return lane_width()
-
-    def consts(self, t_end: float) -> np.ndarray:
-        """The constant row with the lane's time limit at `t_end` (absolute time)."""
-        from ..batch import prepare_rows
-
-        key = round(float(t_end), 6)
-        if key not in self._consts:
-            c, _ = prepare_rows(self.params.replace(t_end=key), self.mode, -0.1, 0.0, 0.0,
-                                batch_size=self.batch_size)
-            self._consts[key] = c[0]
-        return self._consts[key]
-
-    def start(self, beta0, omega0=0.0, psi0=0.0) -> list[RowState]:
-        from ..batch import prepare_rows
-
+    def start(self, beta0, omega0=0.0, psi0=0.0) -> list[LaneState]:
         b = np.atleast_1d(np.asarray(beta0, dtype=np.float64))
-        _, rows = prepare_rows(self.params, self.mode, b, omega0, psi0,
-                               batch_size=self.batch_size)
-        return [RowState(r) for r in rows]
+        return LaneState.start(self.params, self.mode, b, omega0, psi0,
+                               batch_size=self.batch_size).lanes()
 
-    def t_of(self, s: RowState) -> float:
-        return float(s.row[self.col["t"]])
+    def t_of(self, s: LaneState) -> float:
+        return float(s.t[0])
 
     def _label(self, outcome: np.ndarray) -> np.ndarray:
-        from ..outcomes import JACKKNIFED, OVERTURNED, STABLE
-
         out = np.asarray(outcome)
         return np.where(out == STABLE, 0, np.where((out == OVERTURNED) | (out == JACKKNIFED),
                                                    1, UNDECIDED_LABEL))
 
     def classify(self, states):
-        from ..batch import results_from_rows, run_rows
-
-        rows = np.stack([s.row for s in states])
-        t0 = float(rows[:, self.col["t"]].max())
-        crow = self.consts(math.ceil(t0 + self.classify_time))
-        consts = np.repeat(crow[None], len(rows), axis=0)
-        final = run_rows(consts, rows, batch_size=self.batch_size,
-                         chunk_steps=self.chunk_steps, devices=1)
-        return self._label(results_from_rows(final)["outcome"])
+        lanes = LaneState.stack(states)
+        t0 = float(lanes.t.max())
+        final = lanes.until(_limit(t0 + self.classify_time)).advance(
+            batch_size=self.batch_size, chunk_steps=self.chunk_steps, devices=1)
+        return self._label(final.results()["outcome"])
 
     def trajectory(self, state, horizon):
-        from ..simulation import run_lane
-
         t0 = self.t_of(state)
-        crow = self.consts(math.ceil(t0 + horizon))
-        _, recs = run_lane(crow, state.row, float(horizon) + t0, float(self.params.dt),
-                           self.chunk_steps, True)
-        t = recs[:, self.col["t"]]
+        _, steps = state.until(_limit(t0 + horizon)).record(self.chunk_steps)
+        t = steps.t
         n = min(int(np.searchsorted(t, t[-1], side="left")) + 1, t.size)
-        return t[:n], [RowState(r) for r in recs[:n]]
+        return t[:n], steps[:n].lanes()
 
-    def same_kind(self, a: RowState, b: RowState, names=MUST_AGREE) -> bool:
+    def same_kind(self, a: LaneState, b: LaneState, names=MUST_AGREE) -> bool:
         """Both running, in the same motion state (and, by default, with the same contact
         elements engaged)."""
-        from ..outcomes import RUNNING
-
-        for name in names:
-            if not np.array_equal(a.row[self.col[name]], b.row[self.col[name]]):
-                return False
-        return int(a.row[self.col["status"]]) == RUNNING
+        return a.same_kind(b, names)
 
     def distance(self, a, b):
-        # contacts may differ for a step near a touch-down (the pair touches down a step
-        # apart): that is a small distance, not a separation; only a joinable pair restarts
-        if not self.same_kind(a, b, ("mode", "status")):
-            return math.inf
-        x = self.col["x"]
-        return float(np.abs(a.row[x] - b.row[x]).max()
-                     + abs(a.row[self.col["t"]] - b.row[self.col["t"]]))
+        return a.distance(b)
 
     def interp(self, a, b, s):
-        if not self.same_kind(a, b):
-            return None
-        if s == 0.0:
-            return a
-        if s == 1.0:
-            return b
-        from ..batch import set_state
+        return a.interp(b, s)
 
-        row = a.row.copy()
-        row[self.cont] = (1 - s) * a.row[self.cont] + s * b.row[self.cont]
-        mode = int(a.row[self.col["mode"]])
-        crow = self.consts(math.ceil(self.t_of(a) + 1.0))
-        return RowState(set_state(crow, row, row[self.col["x"]], mode))
+
+def _limit(t: float) -> float:
+    """A lane's time limit for running it to `t`: whole seconds (few distinct constant rows)."""
+    return round(float(math.ceil(t)), 6)
 
 
 def bisect_start(system: SuitcaseSystem, beta_a: float, beta_b: float, eps: float = 1e-14, *,
                  omega0: float = 0.0, psi0: float = 0.0, sections: int = 8):
-    """Bisect the initial tilt: (a, b) RowStates at time 0 closer than eps, a stable, b not."""
+    """Bisect the initial tilt: (a, b) LaneStates at time 0 closer than eps, a stable, b not."""
     class OnStart(System):
         def classify(self, betas):
             return system.classify(system.start(np.asarray(betas, dtype=np.float64), omega0,
@@ -406,13 +346,9 @@ def bisect_start(system: SuitcaseSystem, beta_a: float, beta_b: float, eps: floa
 
 
 # --------------------------------------------------------------------------- analysis
-def history_of(system: SuitcaseSystem, states: Sequence[RowState]) -> tuple[dict, list]:
-    """`simulate`-style history and event log of a sequence of row states."""
-    from ..simulation import _history
-
-    rows = np.stack([s.row for s in states])
-    crow = system.consts(math.ceil(float(rows[-1, system.col["t"]]) + 1.0))
-    return _history(crow, rows, float(system.params.v_capture))
+def history_of(system: SuitcaseSystem, states: Sequence[LaneState]) -> tuple[dict, list]:
+    """`simulate`-style history and event log of a sequence of states (`LaneState.history`)."""
+    return LaneState.stack(states).history()
 
 
 def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | None = None,
@@ -444,11 +380,11 @@ def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | N
     return best
 
 
-def section_crossings(system: "SuitcaseSystem", states: Sequence["RowState"], wheel: int = 0
+def section_crossings(system: "SuitcaseSystem", states: Sequence[LaneState], wheel: int = 0
                       ) -> np.ndarray:
     """Indices of the rows just after the contact element of `wheel` (0 = L, 1 = R) let go
     (a release: a step that meets the event ends at it, so the row is on the section)."""
-    fl = np.array([s.row[system.col["flags"]][wheel] for s in states]) > 0.5
+    fl = LaneState.stack(states).contacts[:, wheel]
     return np.flatnonzero(fl[:-1] & ~fl[1:]) + 1
 
 
@@ -462,7 +398,6 @@ def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int
     largest distance of the segment times `hi`), pooled over segments; returns (multiplier
     per period of `per_period` crossings, [(segment, k, d_k)])."""
     xs, ys, pts = [], [], []
-    xcol = system.col["x"]
     for g, seg in enumerate(track.segments):
         if not seg.states_b:
             continue
@@ -471,7 +406,7 @@ def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int
         k = min(ia.size, ib.size)
         if k < 3:
             continue
-        d = np.array([np.abs(seg.states[i].row[xcol] - seg.states_b[j].row[xcol]).max()
+        d = np.array([np.abs(seg.states[i].x[0] - seg.states_b[j].x[0]).max()
                       for i, j in zip(ia[:k], ib[:k])])
         for n, dk in enumerate(d):
             pts.append((g, n, float(dk)))
@@ -489,7 +424,7 @@ def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int
 def describe_orbit(hist: dict, events: list[dict], t0: float, period: float) -> dict[str, Any]:
     """The orbit over one period from t0: roll amplitude, heading range, the motion-state
     sequence (with durations) and the impacts, in order."""
-    from ..outcomes import STATES
+    # lazy: importing the plot package costs ~0.12 s (python -X importtime), analysis or not
     from ..plot.history import state_segments
 
     t = hist["t"]
@@ -512,7 +447,7 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
               fig=None):
     """The edge trajectory: roll and heading over time over the motion-state strip, and the
     pair's separation (log) with the restarts.  Returns the figure."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib and the plot package (~0.12 s)
 
     from ..plot.history import shade_states
 
@@ -544,27 +479,47 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
 
 
 def save_track(path, track: EdgeTrack, system: SuitcaseSystem | None = None, **meta):
-    """The tracked rows (or states), segment bounds and separations in one .npz."""
+    """The tracked states, segment bounds and separations in one .npz (for `LaneState`s their
+    rows and the first one's constants: the states of a track share their parameters)."""
     seg_start = np.cumsum([0] + [len(s.states) for s in track.segments])[:-1]
-    states = np.stack([s.row if isinstance(s, RowState) else np.asarray(s)
-                       for s in track.states])
+
+    def arrays(xs):
+        return np.stack([x.rows[0] if isinstance(x, LaneState) else np.asarray(x) for x in xs])
+
     extra = {}
+    first = track.states[0] if track.segments else None
+    if isinstance(first, LaneState):
+        extra["consts"] = first.consts[0]
     if all(seg.states_b for seg in track.segments):
-        extra["states_b"] = np.stack([x.row if isinstance(x, RowState) else np.asarray(x)
-                                      for seg in track.segments for x in seg.states_b])
-    np.savez_compressed(path, t=track.t, states=states, seg_start=seg_start, **extra,
+        extra["states_b"] = arrays([x for seg in track.segments for x in seg.states_b])
+    np.savez_compressed(path, t=track.t, states=arrays(track.states), seg_start=seg_start,
+                        **extra,
                         separation=np.concatenate([s.separation for s in track.segments]),
                         eps=np.array([s.eps for s in track.segments]),
                         bisections=track.bisections, classified=track.classified,
                         **{k: np.asarray(v) for k, v in meta.items()})
 
 
-def load_track(path, rows: bool = True) -> EdgeTrack:
+def load_track(path, rows: bool = True, system: SuitcaseSystem | None = None) -> EdgeTrack:
+    """A track `save_track` wrote; with `rows`, its states as `LaneState`s (under the stored
+    constants, or those of `system` for a file without them)."""
     z = np.load(path)
     bounds = list(z["seg_start"]) + [len(z["t"])]
+    consts = None
+    if rows:
+        if "consts" in z.files:
+            consts = z["consts"][None]
+        elif system is not None:
+            consts = system.start(0.0)[0].consts
+        else:
+            raise ValueError(f"{path}: no constant row stored (an older file): pass the "
+                             "system it was tracked with, or track again")
+
+    def wrap(arr):
+        return [LaneState(consts, r[None]) if rows else r for r in arr]
+
     segs = []
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-        wrap = (lambda arr: [RowState(r) if rows else r for r in arr])  # noqa: E731
         sb = wrap(z["states_b"][a:b]) if "states_b" in z.files else None
         segs.append(Segment(z["t"][a:b], wrap(z["states"][a:b]), z["separation"][a:b],
                             float(z["eps"][i]), sb))

@@ -12,7 +12,9 @@ batch stays full.  A prepared trajectory is one row of ~50 numbers plus its ~70 
 `batch_size` is bounded (`MAX_BATCH_SIZE`) before anything is allocated.
 
 The package: `inputs` (validation, `prepare_rows`), `programs` (the compiled programs and the
-shapes they compile for), `pool` (the tile pool: `run_rows`, `run_stream`); the public API is
+shapes they compile for), `pool` (the tile pool: `run_rows`, `run_stream`), `lane` (`LaneState`,
+the typed handle of lanes' states, and the results read from them), `history` (one lane's time
+histories and event log); the public API is
 here (`run_batch`, `run_tiles`, and every name above, importable from `suitcase_jax.batch`).
 """
 from __future__ import annotations
@@ -20,11 +22,12 @@ from __future__ import annotations
 import numpy as np
 
 from .. import schema
-from ..integrate.lanes import lane_columns
+from ..integrate.lanes import const_width, lane_columns, lane_width
 from ..model.params import Params, ParamError
 from ..runtime import require_x64
 from .inputs import (MAX_BATCH_SIZE, _inputs, batch_lanes, check_chunk_steps, check_param_shapes,
                      lane_params, param_slice, prepare_rows, resolve_devices)
+from .lane import RESULT_FIELDS, LaneState, results_from_rows
 from .pool import run_rows, run_stream
 from .programs import (BLOCK, INNER, MIN_BATCH, SLOW_BLOCK, _chunk_spec, init_function,  # noqa: F401 (_chunk_spec: tests/test_gpu_lowering.py)
                        init_program, init_specs, mesh_program, record_program, record_specs,
@@ -37,17 +40,13 @@ RESULT_KEYS = schema.RESULT_KEYS  # the result variables are declared in suitcas
 PIECE_LANES = 1 << 14
 
 __all__ = [
-    "BLOCK", "INNER", "MAX_BATCH_SIZE", "MIN_BATCH", "PIECE_LANES", "RESULT_KEYS", "SLOW_BLOCK",
-    "batch_lanes", "check_chunk_steps", "check_param_shapes", "init_function", "init_program",
-    "init_specs", "lane_columns", "lane_params", "mesh_program", "param_slice", "prepare_rows",
+    "BLOCK", "INNER", "LaneState", "MAX_BATCH_SIZE", "MIN_BATCH", "PIECE_LANES", "RESULT_FIELDS", "RESULT_KEYS",
+    "SLOW_BLOCK",
+    "batch_lanes", "check_chunk_steps", "const_width", "check_param_shapes", "init_function", "init_program",
+    "init_specs", "lane_columns", "lane_params", "lane_width", "mesh_program", "param_slice", "prepare_rows",
     "record_program", "record_specs", "resolve_devices", "results_from_rows", "run_batch",
     "run_rows", "run_stream", "run_tiles", "set_state",
 ]
-
-
-def results_from_rows(rows: np.ndarray) -> dict[str, np.ndarray]:
-    """The per-trajectory results (RESULT_KEYS) from final lane rows (n, width)."""
-    return schema.results_from_rows(rows, lane_columns())
 
 
 def run_tiles(tiles, mode="L", *, angle_given="psi0", batch_size=1024, chunk_steps=256,

@@ -103,8 +103,8 @@ def precheck(cfg: SweepConfig) -> None:
         params, ic = tile_inputs(cfg, t, validate=False)  # Params checked at load
         try:
             # the engine's compiled initial-state program, at the sweep's batch shape
-            batch.prepare_rows(params, cfg.mode, ic.beta0, ic.omega0, batch_size=cfg.batch_size,
-                               psi0=ic.psi0, chi0=ic.chi0)
+            batch.LaneState.start(params, cfg.mode, ic.beta0, ic.omega0, psi0=ic.psi0,
+                                  chi0=ic.chi0, batch_size=cfg.batch_size)
         except ParamError as exc:
             raise UserError(f"config: {' '.join(str(exc).split())}") from None
 

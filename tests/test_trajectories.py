@@ -225,3 +225,19 @@ def test_capture_decision_and_time_converge_with_the_step():
     for t, bound in ((firsts, 1e-4), (outcomes, 1e-3)):
         d1, d2 = abs(t[0] - t[1]), abs(t[1] - t[2])
         assert d2 < d1 < bound, t
+
+
+def test_lane_state_until_is_a_start_with_that_time_limit():
+    """`LaneState.until` writes t_end into the constant rows (the Params fields come first, in
+    FIELD_NAMES order): the same rows as starting with params.replace(t_end=...)."""
+    from suitcase_jax.integrate.lanes import unpack_const
+    from suitcase_jax.model.params import FIELD_NAMES
+
+    p = Params(**FIG9, t_end=2.0)
+    s = LaneState.start(p, "L", [-0.1, -0.2], 0.0, chi0=0.0)
+    want = LaneState.start(p.replace(t_end=7.0), "L", [-0.1, -0.2], 0.0, chi0=0.0)
+    np.testing.assert_array_equal(s.until(7.0).consts, want.consts)
+    np.testing.assert_array_equal(s.until(7.0).rows, want.rows)
+    pc, _ = unpack_const(jnp.asarray(s.consts[0]))
+    for i, name in enumerate(FIELD_NAMES):
+        np.testing.assert_equal(float(s.consts[0, i]), float(getattr(pc, name)), err_msg=name)

@@ -122,7 +122,7 @@ def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
             return fn(c, r, n)
         return wrapped, shardings
 
-    monkeypatch.setattr(batch, "mesh_program", spy)
+    monkeypatch.setattr(batch.programs, "mesh_program", spy)
     for n in (3, 16, 21, 40):
         consts, rows = _rows(n=n, t_end=0.5)
         batch.run_rows(consts, rows, batch_size=16, chunk_steps=64, devices=1)
@@ -169,17 +169,15 @@ def test_one_lane_program_equals_the_batch_bit_for_bit():
     """`simulate`'s one-lane program (schedule.lane_step: not vmapped, real branches) gives a
     lane the numbers the batch engine gives it, every field of the final row to the last bit,
     on starts that rock, fly, get captured and fall."""
-    from suitcase_jax.simulation import run_lane
-
     consts, rows = _rows(n=12, t_end=2.0, batch_size=8)
     final = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
     res = batch.results_from_rows(final)
     assert (res["liftoffs"] > 0).any() and (res["captures"] > 0).any()
     assert len(set(res["outcome"].tolist())) >= 2
     for i in range(len(rows)):
-        one, recs = run_lane(consts[i], rows[i], 2.0, float(sj.Params().dt), 500, True)
-        np.testing.assert_array_equal(one[0], final[i], err_msg=f"lane {i}")
-        np.testing.assert_array_equal(recs[-1], final[i], err_msg=f"lane {i}, last record")
+        one, recs = batch.LaneState(consts[i:i + 1], rows[i:i + 1]).record(500)
+        np.testing.assert_array_equal(one.rows[0], final[i], err_msg=f"lane {i}")
+        np.testing.assert_array_equal(recs.rows[-1], final[i], err_msg=f"lane {i}, last record")
 
 
 def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
@@ -231,10 +229,10 @@ def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkey
     monkeypatch.setattr(programs, "cache_dir", lambda: str(tmp_path))
     devs = tuple(jax.local_devices()[:2])
     key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
-    monkeypatch.setattr(batch, "_PROGRAMS", {})                # a fresh process: nothing loaded
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})                # a fresh process: nothing loaded
     monkeypatch.setattr(programs, "_MEMO", {})
     batch.mesh_program(*key)                                   # traced, exported and stored
-    monkeypatch.setattr(batch, "_PROGRAMS", {})
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})
     monkeypatch.setattr(programs, "_MEMO", {})
     monkeypatch.setattr(programs, "export", None)              # a warm start traces nothing
     prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)

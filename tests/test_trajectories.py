@@ -15,8 +15,7 @@ from suitcase_jax.model.geometry import EX, zyx_to_matrix
 from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
-from suitcase_jax.simulation import run_lane
-from suitcase_jax.batch import lane_columns
+from suitcase_jax.batch import LaneState, lane_columns
 from helpers import FIG9
 
 FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
@@ -78,7 +77,9 @@ def _flight_run(params, x0, t_end):
     """Run the engine from a flight-state x0 (one lane); the rows after every step."""
     consts, rows = prepare_rows(params, "B", 0.0, 0.0, 0.0, 8)
     row = set_state(consts[0], rows[0], x0, STATE_N)
-    final, recs = run_lane(consts[0], row, t_end, float(params.dt), 500, True)
+    assert float(params.t_end) == t_end
+    done, steps = LaneState(consts[:1], row[None]).record(500)
+    final, recs = done.rows, steps.rows
     col = lane_columns()
     assert float(final[0, col["t"]]) == pytest.approx(t_end)
     t = recs[:, col["t"]]
@@ -224,3 +225,19 @@ def test_capture_decision_and_time_converge_with_the_step():
     for t, bound in ((firsts, 1e-4), (outcomes, 1e-3)):
         d1, d2 = abs(t[0] - t[1]), abs(t[1] - t[2])
         assert d2 < d1 < bound, t
+
+
+def test_lane_state_until_is_a_start_with_that_time_limit():
+    """`LaneState.until` writes t_end into the constant rows (the Params fields come first, in
+    FIELD_NAMES order): the same rows as starting with params.replace(t_end=...)."""
+    from suitcase_jax.integrate.lanes import unpack_const
+    from suitcase_jax.model.params import FIELD_NAMES
+
+    p = Params(**FIG9, t_end=2.0)
+    s = LaneState.start(p, "L", [-0.1, -0.2], 0.0, chi0=0.0)
+    want = LaneState.start(p.replace(t_end=7.0), "L", [-0.1, -0.2], 0.0, chi0=0.0)
+    np.testing.assert_array_equal(s.until(7.0).consts, want.consts)
+    np.testing.assert_array_equal(s.until(7.0).rows, want.rows)
+    pc, _ = unpack_const(jnp.asarray(s.consts[0]))
+    for i, name in enumerate(FIELD_NAMES):
+        np.testing.assert_equal(float(s.consts[0, i]), float(getattr(pc, name)), err_msg=name)

@@ -373,14 +373,16 @@ def _source_words() -> set[str]:
     return words
 
 
-def _module_by_last_name() -> dict[str, str]:
+def _module_by_last_name() -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for p in ROOT.rglob("*.py"):
         mod = module_name(p)
         out.setdefault(mod.rpartition(".")[2], []).append(mod)
         if mod.startswith(PKG + "."):
             out.setdefault(mod[len(PKG) + 1:], []).append(mod)   # integrate.stepper
-    return {k: v[0] for k, v in out.items() if len(set(v)) == 1}
+    # a last name several modules share (`programs`: suitcase_jax.programs, batch.programs)
+    # resolves if it resolves in any of them
+    return {k: sorted(set(v)) for k, v in out.items()}
 
 
 def _has_attr(obj, name: str):
@@ -433,10 +435,11 @@ class _Resolver:
         candidates = []
         if head.split(".")[0] in THIRD_PARTY + (PKG,):
             candidates.append((head, rest))
-        if name.split(".")[0] in self.modules:
-            candidates.append((self.modules[name.split(".")[0]], name.split(".")[1:]))
-        if "." in name and ".".join(name.split(".")[:2]) in self.modules:
-            candidates.append((self.modules[".".join(name.split(".")[:2])], name.split(".")[2:]))
+        for mod in self.modules.get(name.split(".")[0], []):
+            candidates.append((mod, name.split(".")[1:]))
+        if "." in name:
+            for mod in self.modules.get(".".join(name.split(".")[:2]), []):
+                candidates.append((mod, name.split(".")[2:]))
         for mod in self.defined.get(head, []):
             if mod not in ("benchmarks", "tests"):
                 candidates.append((mod, [head, *rest]))

@@ -57,11 +57,13 @@ def both_routes():
                                                fast_n))
             c = step(p, der, lane.c)
             new = Lane(c, *lane_cache(p, der, c))
-            d0, d1 = lane.c.d, c.d
+            c0 = lane.c
+            d0, d1, n0, n1 = c0.d, c.d, c0.tally, c.tally
             changed = ((d0.mode != d1.mode) | jnp.any(d0.flags != d1.flags)
-                       | jnp.any(d0.impacts != d1.impacts) | (d0.liftoffs != d1.liftoffs)
-                       | (d0.captures != d1.captures) | (d0.status != d1.status))
-            applies = (d0.status == RUNNING) & (d0.mode != STATE_B)
+                       | jnp.any(n0.impacts != n1.impacts) | (n0.liftoffs != n1.liftoffs)
+                       | (n0.captures != n1.captures)
+                       | (c0.outcome.status != c.outcome.status))
+            applies = (c0.outcome.status == RUNNING) & (d0.mode != STATE_B)
             return new, (applies, changed, slow, flying, fast, pack(new))
 
         return jax.lax.scan(body, unpack_lane(row), None, length=1500)[1]
@@ -288,7 +290,7 @@ def test_step_cap_gives_unresolved_not_undecided():
     """A lane stopped by the step cap before t_end is `unresolved` (its own label), with the
     time it had reached; a lane that reaches t_end stays `undecided`.  Lane 0 starts with its
     step counter 2 short of the cap (STEP_CAP * t_end / dt), as a lane that stalled would."""
-    from suitcase_jax.integrate.stepper import STEP_CAP
+    from suitcase_jax.integrate.outcome import STEP_CAP
     from suitcase_jax.outcomes import OUTCOMES
 
     P = sj.Params(**FIG9, t_end=0.05)

@@ -254,8 +254,9 @@ def _run_three_state(old_rule=False):
                              None, length=6200)[0]
             return c
         c = jax.jit(run)(jnp.asarray(consts[0]), jnp.asarray(rows[0]))
-        return {k: float(getattr(c.d, k)) for k in ("status", "t_out", "switches",
-                                                    "energy_jumps")}
+        return {"status": float(c.outcome.status), "t_out": float(c.outcome.t_out),
+                "switches": float(c.tally.switches),
+                "energy_jumps": float(c.tally.energy_jumps)}
     final = run_rows(consts, rows, batch_size=8, chunk_steps=256)[0]
     col = lane_columns()
     return {k: float(final[col[k]]) for k in ("status", "t_out", "switches", "energy_jumps")}
@@ -263,6 +264,7 @@ def _run_three_state(old_rule=False):
 
 def test_three_state_rule_ends_the_chatter(monkeypatch):
     from suitcase_jax.integrate import events
+    from suitcase_jax.integrate.outcome import MAX_SWITCHES
 
     # with the v4 rule: the energy-raising switches go to B, the run ends stable early,
     # having lost energy at its switches
@@ -283,7 +285,7 @@ def test_three_state_rule_ends_the_chatter(monkeypatch):
     finally:
         events.transition_plan.clear_cache()
     assert sj.OUTCOMES[int(c["status"])] == "chatter"
-    assert int(c["switches"]) == events.MAX_SWITCHES + 1
+    assert int(c["switches"]) == MAX_SWITCHES + 1
     assert 0 < c["t_out"] < CHATTER_CASE["params"]["t_end"]
 
 

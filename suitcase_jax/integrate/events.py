@@ -9,7 +9,7 @@ Guard vector (an event fires when a guard goes from > 0 to <= 0 inside a step):
 4     overturn: alpha_over - |alpha| <= 0
 5     jackknife: psi_max - |chi| <= 0
 6, 7  a rest of the engaged free wheel L, R begins (the capture rule's |zdot| < v_capture):
-      |zdot| - v_capture + EPS_V <= 0 while its rest flag `Disc.resting` is off (1 while it
+      |zdot| - v_capture + EPS_V <= 0 while its rest flag `Discrete.resting` is off (1 while it
       is on and |zdot| < v_capture)
 ====  =================================================================================
 
@@ -19,8 +19,12 @@ its located start (guards 6, 7, or the element's engagement with |zdot| < v_capt
 ends at the first step end or event where |zdot| >= v_capture or the element has released
 (`stepper.dwell`): when it ended does not matter, only that it did, and the step that would
 capture checks it at the capture's instant.  So the capture decision and its time do not
-depend on the step grid (docs/model.md §5).  The stability test is decided at the end of each
-step (see `stepper`).
+depend on the step grid (docs/model.md §5).
+
+A transition is planned (`transition_plan`: which events apply, the target state, its
+coordinates), the state after it evaluated by the complete step (its one evaluation site), and
+applied (`transition_apply`: refusals, energy change, clocks, counters).  Which outcome a step
+ends with is decided once, at its end, by `outcome.decide`.
 """
 from __future__ import annotations
 
@@ -36,8 +40,8 @@ from ..model.energy import kinetic, mechanical, potential
 from ..model.geometry import heading_t, roll_angle
 from ..model.states import BRANCH, LEFT, RIGHT, b_forces, evaluate, pose
 from ..model.transitions import to_B, to_N, to_one_wheel
-from ..outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OVERTURNED, RUNNING, STATE_B,
-                        STATE_L, STATE_N, STATE_R)
+from ..outcomes import STATE_B, STATE_L, STATE_N, STATE_R
+from .carry import Discrete, Tally
 
 N_GUARDS = 8
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
@@ -45,9 +49,8 @@ EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards ne
 EPS_V = 1e-9  # m/s: a rest begins at |zdot| <= v_capture - EPS_V, ends at |zdot| >= v_capture:
               # the wheel at a located rest's start is inside it
 # three-state variant (docs/model.md §5, v4): an instant switch may not raise E = kinetic +
-# gravity by more than SWITCH_GAIN_TOL; the (MAX_SWITCHES + 1)-th instant switch ends the run as `chatter`
+# gravity by more than SWITCH_GAIN_TOL (the bound on their number: outcome.MAX_SWITCHES)
 SWITCH_GAIN_TOL = 1e-9  # J
-MAX_SWITCHES = 50
 
 # rolling wheels (L, R) of each state, in STATES order B, L, R, N
 # which wheels roll in each state (NumPy: importing starts no JAX backend; `rolling` indexes it)
@@ -57,24 +60,6 @@ ROLLING = np.array([[True, True], [True, False], [False, True], [False, False]])
 def rolling_in(mode):
     """(left rolls, right rolls) in state `mode` (a traced int)."""
     return jnp.asarray(ROLLING)[mode]
-
-
-class Disc(NamedTuple):
-    """Discrete part of the hybrid state and the per-trajectory diagnostics."""
-    mode: jnp.ndarray          # int32 state index (B, L, R, N)
-    flags: jnp.ndarray         # (2,) bool: free wheel's contact element engaged
-    clock: jnp.ndarray         # (2,) dwell clock of each wheel (capture rule)
-    since_lo: jnp.ndarray      # (2,) time since the wheel's own lift-off
-    status: jnp.ndarray        # int32 outcome code, RUNNING while undecided
-    t_out: jnp.ndarray         # time of the outcome
-    overturn_side: jnp.ndarray  # int32 side of overturning (+1 left up, -1 right up)
-    impacts: jnp.ndarray       # (2,) int32
-    liftoffs: jnp.ndarray      # int32
-    captures: jnp.ndarray      # int32
-    energy_jumps: jnp.ndarray  # J, signed sum of energy changes at captures / instant switches
-    switches: jnp.ndarray      # int32 instant switches of the three-state variant (incl. -> B)
-    resting: jnp.ndarray       # (2,) bool: the engaged free wheel's |zdot| is below v_capture
-                               # (set at engagement and by guards 6, 7, cleared by `dwell`)
 
 
 class Observed(NamedTuple):
@@ -125,7 +110,7 @@ def guards_t(p, rolling, flags, N, ob, resting):
 
 def guards(p, mode, flags, N, ob, resting):
     """Guard vector (see the module docstring); N = normal forces of the rolling wheels,
-    `resting` the rest flags (`Disc.resting`)."""
+    `resting` the rest flags (`Discrete.resting`)."""
     return jnp.stack(guards_t(p, rolling_in(mode), flags, N, ob, resting))
 
 
@@ -155,48 +140,30 @@ def _no_gain_switch(p, der, instant, target, mapped, here):
 
 
 class Plan(NamedTuple):
-    """What `transition_plan` decided, before the state after a change is evaluated."""
+    """Which events apply and the state they lead to (`transition_plan`), before the state
+    after a change is evaluated."""
     moving: jnp.ndarray           # the state changes: the maps ran, `after` is evaluated
     after_mode: jnp.ndarray       # the new state, its coordinates and contact flags
     after_x: jnp.ndarray
     after_flags: jnp.ndarray
     flags: jnp.ndarray            # contact flags after the toggles
-    impacts: jnp.ndarray
     lo: jnp.ndarray               # (2,) rolling wheels lifting off
     rd: jnp.ndarray               # (2,) free wheels captured
-    instant: jnp.ndarray
-    excluded: jnp.ndarray
-    becomes_rolling: jnp.ndarray
-
-
-def transition(p, der, d: Disc, x, here, ob, mask, ready, t_now):
-    """Apply the events in `mask` (guards that fired) and the captures in `ready`.
-
-    Returns the new discrete state and coordinates: `transition_plan`, the state after a
-    change evaluated (only where the state changes: a real branch where the step is not
-    vmapped, a select under `vmap`, the same numbers), then `transition_apply`.  The complete
-    step (`stepper.step`) calls the two parts itself, around its one evaluation site.
-    """
-    plan = transition_plan(p, der, d, x, here, ob, mask, ready)
-    after = jax.lax.cond(plan.moving,
-                         lambda: evaluate(plan.after_mode, p, der, plan.after_x,
-                                          plan.after_flags),
-                         lambda: jax.tree_util.tree_map(jnp.zeros_like, here))
-    return transition_apply(p, der, d, x, here, ob, mask, t_now, plan, after)
+    instant: jnp.ndarray          # an instant L <-> R switch (three-state variant)
+    excluded: jnp.ndarray         # the three-state variant would have to enter flight
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
-def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
-    """The events of `mask` and the captures of `ready` up to the new state's evaluation:
-    the target state and, where it differs from the current one, the mapped coordinates."""
+def transition_plan(p, der, d: Discrete, x, here, ob, mask, ready) -> Plan:
+    """Which of the events of `mask` (the guards applied) and the captures of `ready` apply,
+    the target state and, where it differs from the current one, the mapped coordinates
+    (docs/model.md §5).  At an event `ready` is all False (captures happen at step ends), at
+    a step's end `mask` is."""
     mode = d.mode
     rolling = rolling_in(mode)
     flight = jnp.asarray(p.flight, dtype=bool)
-    # 1. contact element of free wheels switches on/off; an engagement faster than v_capture
-    #    is an impact
+    # 1. contact element of free wheels switches on/off
     toggle = mask[0:2] & ~rolling
-    engage = toggle & ~d.flags
-    impacts = d.impacts + (engage & (jnp.abs(ob.zdot) > p.v_capture)).astype(jnp.int32)
     flags = d.flags ^ toggle
     # 2. lift-off of rolling wheels
     lo = mask[2:4] & rolling
@@ -219,8 +186,6 @@ def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
         STATE_B)
     cap_any = rd[0] | rd[1]
     target = jnp.where(lo_any, lo_target, jnp.where(cap_any, cap_target, mode))
-    # wheels that become rolling: captured ones, or the other wheel of an instant switch
-    becomes_rolling = jnp.where(instant, ~rolling & rolling_in(target), rd & rolling_in(target))
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
     #    B -> N (both wheels lifting at once) maps the pose like any entry into N.  Only a
     #    lane whose state changes needs the maps, the state after and the energies: a real
@@ -234,19 +199,33 @@ def transition_plan(p, der, d: Disc, x, here, ob, mask, ready) -> Plan:
 
     moving = target != mode
     tgt, x_new = jax.lax.cond(moving, moved, lambda _: (target, x), None)
-    return Plan(moving, tgt, x_new, flags & ~rolling_in(tgt), flags, impacts, lo, rd,
-                instant, excluded, becomes_rolling)
+    return Plan(moving=moving, after_mode=tgt, after_x=x_new, after_flags=flags & ~rolling_in(tgt),
+                flags=flags, lo=lo, rd=rd, instant=instant, excluded=excluded)
+
+
+class Applied(NamedTuple):
+    """The consequences of a transition (`transition_apply`)."""
+    d: Discrete
+    x: jnp.ndarray
+    tally: Tally               # its counters updated (impacts, lift-offs, captures, energy
+                               # jumps, instant switches)
+    excluded: jnp.ndarray      # the outcome rule `flight_excluded` holds (outcome.decide)
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
-def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, after):
-    """`transition` from its plan and `after`, the evaluation of the state after a change
-    (read only where `plan.moving`): the new discrete state and coordinates."""
+def transition_apply(p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan: Plan,
+                     after) -> Applied:
+    """The consequences of the transition `plan`, with `after` the evaluation of the state
+    after a change (read only where `plan.moving`): a capture or instant switch needs a
+    positive normal force at the wheels that become rolling (else it is refused, or the
+    variant excluded), the energy it changes, the clocks, rest flags and counters."""
     mode = d.mode
     rolling = rolling_in(mode)
-    lo, rd, instant, flags, impacts = plan.lo, plan.rd, plan.instant, plan.flags, plan.impacts
+    lo, rd, instant, flags = plan.lo, plan.rd, plan.instant, plan.flags
     lo_any, cap_any = lo[0] | lo[1], rd[0] | rd[1]
-    excluded, becomes_rolling = plan.excluded, plan.becomes_rolling
+    engaged = flags & ~d.flags
+    # an engagement faster than v_capture is an impact
+    impacts = tally.impacts + (engaged & (jnp.abs(ob.zdot) > p.v_capture)).astype(jnp.int32)
 
     def gained(_):
         ob_after = observe(p, der, after.Q, after.omega)
@@ -258,36 +237,28 @@ def transition_apply(p, der, d: Disc, x, here, ob, mask, t_now, plan: Plan, afte
                                  lambda _: (jnp.zeros_like(here.N), jnp.zeros_like(x[0])), None)
     target = plan.after_mode
     x_new = plan.after_x
-    becomes_rolling = jnp.where(instant, ~rolling & rolling_in(target), becomes_rolling)
-    flags_new = flags & ~rolling_in(target)
+    # wheels that become rolling: captured ones, or the other wheel of an instant switch
+    becomes_rolling = jnp.where(instant, ~rolling & rolling_in(target), rd & rolling_in(target))
+    flags_new = plan.after_flags
     # a capture (or instant switch) needs a positive normal force at the captured wheel(s)
     ok = jnp.all(jnp.where(becomes_rolling, N_after > 0, True))
     projecting = (cap_any & ~lo_any) | instant
     refused = projecting & ~ok
-    excluded = excluded | (instant & ~ok)
+    excluded = plan.excluded | (instant & ~ok)
     keep = refused & ~instant | excluded   # refused capture: nothing changes but the clocks
     target = jnp.where(keep, mode, target)
     x_new = jnp.where(keep, x, x_new)
     flags_new = jnp.where(keep, flags, flags_new)
     accepted = projecting & ~keep
-    energy_jumps = d.energy_jumps + jnp.where(accepted, gain, 0.0)
     clock = jnp.where(rd | lo | becomes_rolling, 0.0, d.clock)
     # rest flags: from |zdot| where an element engages now; a rest begins at guards 6, 7
-    resting = jnp.where(flags & ~d.flags, jnp.abs(ob.zdot) < p.v_capture,
-                        d.resting | mask[6:8])
+    resting = jnp.where(engaged, jnp.abs(ob.zdot) < p.v_capture, d.resting | mask[6:8])
     since_lo = jnp.where(lo, 0.0, d.since_lo)
-    switches = d.switches + (instant & ~excluded).astype(jnp.int32)
-    # 5. outcomes
-    over, jack = mask[4], mask[5]
-    chatter = switches > MAX_SWITCHES
-    status = jnp.select([d.status != RUNNING, over, jack, excluded, chatter],
-                        [d.status, OVERTURNED, JACKKNIFED, FLIGHT_EXCLUDED, CHATTER], RUNNING)
-    decided_now = (d.status == RUNNING) & (status != RUNNING)
-    overturn_side = jnp.where(decided_now & over, jnp.where(ob.alpha > 0, 1, -1),
-                              d.overturn_side)
-    t_out = jnp.where(decided_now, t_now, d.t_out)
-    new = Disc(target.astype(jnp.int32), flags_new, clock, since_lo, status.astype(jnp.int32),
-               t_out, overturn_side.astype(jnp.int32), impacts,
-               d.liftoffs + jnp.sum(lo).astype(jnp.int32),
-               d.captures + accepted.astype(jnp.int32), energy_jumps, switches, resting)
-    return new, x_new
+    new = Discrete(mode=target.astype(jnp.int32), flags=flags_new, clock=clock,
+                   since_lo=since_lo, resting=resting)
+    tally = tally._replace(
+        impacts=impacts, liftoffs=tally.liftoffs + jnp.sum(lo).astype(jnp.int32),
+        captures=tally.captures + accepted.astype(jnp.int32),
+        energy_jumps=tally.energy_jumps + jnp.where(accepted, gain, 0.0),
+        switches=tally.switches + (instant & ~excluded).astype(jnp.int32))
+    return Applied(d=new, x=x_new, tally=tally, excluded=excluded)

@@ -6,7 +6,8 @@ lane, although in a Fig. 9 map an event happens in under 1 % of the steps.  `fas
 same step for a lane that meets nothing: a trial RK4 step with its own state's RHS only (no
 switch), the guards at its end and the dwell clocks.  It returns the committed lane, or
 `slow = True` when anything happens in the step (a guard fired or was already violated, a
-capture is due, the lane reaches t_end or the step cap, a non-finite value): then the caller
+capture is due, the lane reaches t_end or the step cap (`outcome.time_limits`), a non-finite
+value): then the caller
 discards the trial and runs `step` on the lane instead, so the result is always exactly what
 `step` gives.
 
@@ -27,9 +28,9 @@ from ..model.states import rhs_N_t, rhs_one_wheel_t
 from ..outcomes import STATE_L, STATE_R
 from .events import guards_t, observe_t
 from .lanes import Lane
+from .outcome import time_limits
 from .rk4 import STAGE_C, STAGE_W
-from .stepper import STEP_CAP, Carry, dwell
-
+from .stepper import dwell
 
 
 def _rk4_cached(rhs, x, k1, h):
@@ -99,14 +100,19 @@ def fast_step(p, der, lane: Lane, flight: bool, share=None):
                                                   ob1.zdot[i], d.resting[i], d.clock[i],
                                                   d.since_lo[i], elapsed) for i in range(2)))
     n_steps = c.n_steps + 1
-    late = (t2 >= p.t_end - 1e-9 * dt) | (n_steps >= STEP_CAP * p.t_end / dt)
+    reached, capped = time_limits(p, t2, n_steps)   # the complete step decides the outcome
+    late = reached | capped
     slow = (_any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])
             | _any([g <= 0 for g in g1]) | _any(due) | late
             | _any([~jnp.isfinite(a) for a in x1]))
     st = jnp.stack
-    tis = st([c.time_in_state[i] + jnp.where(mode == i, h, 0.0) for i in range(4)])
-    new = Carry(t2, st(x1), d._replace(clock=st(clock), since_lo=st(since_lo),
-                                       resting=st(resting)),
-                jnp.maximum(c.max_roll, jnp.abs(ob1.alpha)),
-                jnp.maximum(c.max_heading, jnp.abs(ob1.chi)), tis, n_steps)
+    tally = c.tally
+    tis = st([tally.time_in_state[i] + jnp.where(mode == i, h, 0.0) for i in range(4)])
+    new = c._replace(t=t2, x=st(x1),
+                     d=d._replace(clock=st(clock), since_lo=st(since_lo), resting=st(resting)),
+                     tally=tally._replace(max_roll=jnp.maximum(tally.max_roll, jnp.abs(ob1.alpha)),
+                                          max_heading=jnp.maximum(tally.max_heading,
+                                                                  jnp.abs(ob1.chi)),
+                                          time_in_state=tis),
+                     n_steps=n_steps)
     return Lane(new, st([jnp.asarray(a, dtype=jnp.float64) for a in e1.dx]), st(g1)), slow

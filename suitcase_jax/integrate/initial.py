@@ -14,8 +14,8 @@ from ..model.params import ParamError
 from ..model.states import LEFT, RIGHT, pose
 from ..model.transitions import one_wheel_heading, one_wheel_start, one_wheel_start_heading
 from ..outcomes import RUNNING, STATE_B, STATE_L
-from .events import Disc, observe
-from .stepper import Carry
+from .carry import Carry, Discrete, Outcome, Tally
+from .events import observe
 
 NEVER = 1.0e9  # "time since lift-off" of a wheel that never lifted
 ANGLES = ("psi0", "chi0")  # the paper's L/R coordinate psi0, or the heading chi0
@@ -85,31 +85,35 @@ def initial_carry(p, der, mode, beta0, omega0, angle0, angle_given="psi0") -> Ca
     return state_carry(x, m, flags)
 
 
-def fresh_disc(mode, flags=None) -> Disc:
-    """The discrete state of a trajectory that starts now in motion state `mode`: running, no
-    events yet, every dwell clock at 0, no recent lift-off and no wheel resting (an engaged
-    wheel that is slower than v_capture is flagged by its rest guard at the first step, an
-    event at t = 0); `flags` (2,) bool: the free wheels' contact elements engaged (default
-    none)."""
-    f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731 (strong dtypes: the
-    i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731  chunk's output matches)
+def fresh_discrete(mode, flags=None) -> Discrete:
+    """The discrete state of a trajectory that starts now in motion state `mode`: every dwell
+    clock at 0, no recent lift-off and no wheel resting (an engaged wheel that is slower than
+    v_capture is flagged by its rest guard at the first step, an event at t = 0); `flags` (2,)
+    bool: the free wheels' contact elements engaged (default none)."""
     flags = jnp.zeros(2, dtype=bool) if flags is None else jnp.asarray(flags, dtype=bool)
-    return Disc(i32(mode), flags, jnp.zeros(2), jnp.full(2, NEVER, dtype=jnp.float64),
-                i32(RUNNING), f64(jnp.nan), i32(0), jnp.zeros(2, jnp.int32), i32(0), i32(0),
-                f64(0.0), i32(0), jnp.zeros(2, dtype=bool))
+    return Discrete(mode=jnp.asarray(mode, dtype=jnp.int32), flags=flags, clock=jnp.zeros(2),
+                    since_lo=jnp.full(2, NEVER, dtype=jnp.float64),
+                    resting=jnp.zeros(2, dtype=bool))
 
 
 def state_carry(x, mode, flags=None) -> Carry:
     """The carry at t = 0 of a trajectory starting in motion state `mode` (B, L, R or N) at the
-    padded coordinates `x` (6,) of that state (model/states.py), contact flags `flags`.
+    padded coordinates `x` (6,) of that state (model/states.py), contact flags `flags`:
+    running, no events yet (`fresh_discrete`).
 
     The supported way to start anywhere, flight or a wheel on its spring included, which no
     (beta0, Omega0, psi0) reaches; `initial_carry` ends here too.  Nothing is checked: the
     coordinates are taken as they are.
     """
+    # strong dtypes: the chunk's output matches
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731
-    return Carry(f64(0.0), f64(x), fresh_disc(mode, flags), f64(0.0), f64(0.0), jnp.zeros(4),
-                 jnp.asarray(0, dtype=jnp.int32))
+    i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731
+    outcome = Outcome(status=i32(RUNNING), t_out=f64(jnp.nan), overturn_side=i32(0))
+    tally = Tally(impacts=jnp.zeros(2, jnp.int32), liftoffs=i32(0), captures=i32(0),
+                  energy_jumps=f64(0.0), switches=i32(0), max_roll=f64(0.0),
+                  max_heading=f64(0.0), time_in_state=jnp.zeros(4))
+    return Carry(t=f64(0.0), x=f64(x), d=fresh_discrete(mode, flags), outcome=outcome,
+                 tally=tally, n_steps=i32(0))
 
 
 def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:

@@ -6,7 +6,7 @@ With the per-lane carry packed into a single row of a (lanes, width) array, each
 one gather or one scatter instead of one per field.  Integer and boolean fields travel as
 float64 (small integers and 0/1 are exact) and are cast back by the unravel functions.
 
-- `Lane`: the integrator's `Carry` plus the state's derivative `f0` and guard vector `g0` at the
+- `Lane`: the integrator's `Carry` (carry.py) plus the state's derivative `f0` and guard vector `g0` at the
   current point (the next step's first RK4 stage and start guards, so the step-end RHS is
   evaluated once per step, not three times).
 - constants: `(Params, Derived)` of the lane.
@@ -24,7 +24,9 @@ from jax.flatten_util import ravel_pytree
 from ..model.derived import derive
 from ..model.params import Params
 from . import xla_cpu
-from .stepper import Carry
+from .carry import Carry
+from .events import N_GUARDS
+from .initial import state_carry
 
 
 class Lane(NamedTuple):
@@ -53,9 +55,6 @@ def lane_shapes() -> Lane:
     which every start returns) and of the cache `lane_cache` returns, f0 (6,) and g0
     (N_GUARDS,) float64 (tests/test_engine.py checks them against a traced start).  No RHS is
     traced: the traced start took ~1.6 s of every process."""
-    from .events import N_GUARDS
-    from .initial import state_carry
-
     c = jax.eval_shape(lambda: state_carry(jnp.zeros(6), 1))
     return Lane(c, jax.ShapeDtypeStruct((6,), jnp.float64),
                 jax.ShapeDtypeStruct((N_GUARDS,), jnp.float64))
@@ -76,31 +75,32 @@ def _const_unravel():
     return _raveller(jax.eval_shape(example))
 
 
+def _named_leaves(tree):
+    """(name, leaf) of every leaf of a tree of NamedTuples, by its own field name (a nested
+    record's fields flattened in place), in `ravel_pytree`'s order."""
+    for name, value in zip(tree._fields, tree):
+        if isinstance(value, tuple) and hasattr(value, "_fields"):
+            yield from _named_leaves(value)
+        else:
+            yield name, value
+
+
 @functools.lru_cache(maxsize=None)
 def lane_columns() -> dict[str, int | slice]:
     """Column (scalar field) or slice (vector field) of every named field of a lane row.
 
-    Names are the fields of `Carry`, of its discrete part `Disc` (e.g. "status", "mode") and
-    the cache ("f0", "g0"); numpy code reads results straight from the rows with them.
+    Names are the fields of `Carry` and of its records `Discrete`, `Outcome`, `Tally`
+    (e.g. "status", "mode", "impacts"), and the cache ("f0", "g0"); numpy code reads results
+    straight from the rows with them.  The names are unique; nothing may depend on the order
+    of the columns.
     """
-    shapes = lane_shapes()
     out: dict[str, int | slice] = {}
     start = 0
-
-    def add(name, s):
-        nonlocal start
+    for name, s in _named_leaves(lane_shapes()):
+        assert name not in out, f"lane field name {name!r} twice"
         size = int(np.prod(s.shape, dtype=int))
         out[name] = start if s.shape == () else slice(start, start + size)
         start += size
-
-    for name, s in zip(Carry._fields, shapes.c):
-        if name == "d":
-            for dname, ds in zip(s._fields, s):
-                add(dname, ds)
-        else:
-            add(name, s)
-    add("f0", shapes.f0)
-    add("g0", shapes.g0)
     assert start == lane_width(), "lane layout and ravel_pytree disagree"
     return out
 

@@ -161,7 +161,7 @@ def _slow_rows(consts, rows):
     `lax.switch` and `lax.cond` then run one branch, not all of them (a finished lane is
     returned unchanged)."""
     if rows.shape[0] == 1:
-        running = unpack_lane(rows[0]).c.d.status == RUNNING
+        running = unpack_lane(rows[0]).c.outcome.status == RUNNING
         return _complete_alone(consts[0], rows[0], running, rows[0])[None]
     return jax.vmap(_slow_row)(consts, rows)
 
@@ -169,7 +169,7 @@ def _slow_rows(consts, rows):
 def lane_fields(rows):
     """(mode, status) of every lane (the rest of the unpacked rows is dead code to XLA)."""
     lanes = jax.vmap(unpack_lane)(rows)
-    return lanes.c.d.mode, lanes.c.d.status
+    return lanes.c.d.mode, lanes.c.outcome.status
 
 
 def batch_step(consts, rows, block: int, slow_block: int, inner: int = 1):
@@ -245,7 +245,7 @@ def lane_step(crow, row):
     """
     p, der = _alone(crow)
     lane = unpack_lane(row)
-    mode, status = lane.c.d.mode, lane.c.d.status
+    mode, status = lane.c.d.mode, lane.c.outcome.status
     running, one_wheel, flying = _classes(mode, status)
     branch = jnp.where(~running, 3, jnp.where(one_wheel, 0, jnp.where(flying, 1, 2)))
 

@@ -1,30 +1,39 @@
 """The hybrid step: RK4 with the state's RHS chosen by lax.switch, events located inside it.
 
 One step from t to t + dt, the same code for every lane (its `lax.cond`s — the locator only
-where a guard fired, the stability test only in B, the maps of `transition` only where the
-state changes — are real branches for one lane and selects under `vmap`, same numbers):
+where a guard fired, the stability test only in B, the maps of a transition only where the
+state changes — are real branches for one lane and selects under `vmap`, same numbers).  Its
+stages (`STAGES`), in the order they happen:
 
-1. a trial RK4 step to the step's end with the discrete state frozen (the RHS is then smooth);
-2. guards at both ends; those that went from > 0 to <= 0 fired.  The earliest crossing is
-   located by a fixed number of Illinois (regula falsi) iterations (`_locate`);
-3. the state at the event from the step's cubic Hermite dense output, and the transition
-   there (contact on/off, lift-off, outcome).  A step that meets an event ends there: the
-   next step starts from it, so no event is applied late and the step grid is not assumed
-   anywhere.
-4. at the step's end: the capture rule's dwell clocks and captures, the stability test in B,
-   undecided/nonfinite.  A step also ends where a capture falls due (`capture_due`); the rest
-   that the clocks measure starts at a located event (guards 6, 7), so capture does not
-   depend on the step grid.  A decided lane is frozen (its carry passes through unchanged).
+1. ``stage 1``-``stage 4`` (`rk4_stage`): a trial RK4 step to the step's end with the discrete
+   state frozen (the RHS is then smooth);
+2. ``trial end`` (`trial_end`): guards at both ends; those that went from > 0 to <= 0 fired.
+   The earliest crossing is located by a fixed number of Illinois (regula falsi) iterations
+   (`_locate`), the state there taken from the step's cubic Hermite dense output.  A step that
+   meets an event ends there: the next step starts from it, so no event is applied late and
+   the step grid is not assumed anywhere;
+3. ``event`` (`at_event`): which guards apply there, and the transition planned
+   (`events.transition_plan`: contact on/off, lift-off, the target state and its coordinates);
+4. ``after event`` (`after_event`): with the state after the change evaluated, the transition
+   applied (`events.transition_apply`); the diagnostics of the sub-step;
+5. ``step end`` (`at_step_end`): the capture rule's dwell clocks and the captures that fall
+   due, planned as a transition (a step also ends where a capture falls due, `capture_due`;
+   the rest that the clocks measure starts at a located event, guards 6, 7, so capture does
+   not depend on the step grid);
+6. ``after step end`` (`after_step_end`): the capture applied, then the outcome rules
+   (`outcome.rules`, `outcome.decide`: the event's overturn, jackknife or exclusion, chatter,
+   nonfinite, the stability test in B, t_end, the step cap).  A decided lane is frozen (its
+   carry passes through unchanged);
+7. ``result`` (`result`): the guards at the new point (with its derivative: the lane's cache).
 
-The RHS is evaluated at ten points in order (the four RK4 stages, the trial step's end, the
-event, the state after the event's change, the step's end, the state after a capture, and the
-new point: the lane's cache), each from the results before it.  `step` runs them as the
-iterations of one loop with one evaluation site (`_POINTS`): each iteration evaluates the
-RHS at the point the previous one asked for (or reuses the last evaluation where the point is
-the same, or no evaluation is needed), then hands it to that point's part of the step.  The
-compiled step then holds one copy of the three states' RHS instead of seven (XLA inlines
-every call: compile and load time follow the number of RHS call sites; docs/performance.md
-item 24).  Same operations in the same order as straight-line code: the same numbers.
+Each stage is handed the RHS evaluated at the point the stage before it asked for (or the last
+evaluation where the point is the same, or no evaluation is needed).  `complete_step` runs the
+ten stages as the iterations of one loop with one evaluation site; the stages that share a
+transition call (at the event and at the step's end, after each) share one loop part (`_PART`),
+which calls `transition_plan` or `transition_apply` once.  The compiled step then holds one copy
+of the three states' RHS instead of seven (XLA inlines every call: compile and load time follow
+the number of RHS call sites; docs/performance.md item 24).  Same operations in the same order
+as straight-line code: the same numbers.
 """
 from __future__ import annotations
 
@@ -35,25 +44,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..model.states import StateEval, b_forces, evaluate, pose
-from ..outcomes import NONFINITE, RUNNING, STABLE, STATE_B, UNDECIDED, UNRESOLVED
-from .events import (N_GUARDS, Disc, Observed, Plan, guards, observe, rolling_in, transition_apply,
-                     transition_plan)
+from ..model.states import StateEval, evaluate, pose
+from ..outcomes import RUNNING
+from .carry import Carry, Discrete, Tally
+from .events import (N_GUARDS, Applied, Observed, Plan, guards, observe, rolling_in,
+                     transition_apply, transition_plan)
+from .outcome import decide, rules
 from .rk4 import STAGE_C, STAGE_W, hermite
 
 LOCATE_ITERATIONS = 10
-STEP_CAP = 3        # a lane is unresolved after STEP_CAP * t_end / dt steps short of t_end
-STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
-
-
-class Carry(NamedTuple):
-    t: jnp.ndarray
-    x: jnp.ndarray
-    d: Disc
-    max_roll: jnp.ndarray
-    max_heading: jnp.ndarray
-    time_in_state: jnp.ndarray   # (4,)
-    n_steps: jnp.ndarray         # steps taken (a safety cap ends a lane that stalls)
 
 
 def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
@@ -101,34 +100,44 @@ def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
     return b
 
 
-def _stable_in_B(p, der, chi):
-    """Both normal forces positive at chi and at STABLE_POINTS headings between chi and 0."""
-    s = jnp.linspace(0.0, 1.0, STABLE_POINTS + 1)
-    N = jax.vmap(lambda f: b_forces(p, der, f * chi)[0][:2])(s)
-    return jnp.all(N > 0)
-
-
-class _Sub(NamedTuple):
-    """The lane after the step's event (or at its end, if none), before the step-end rules."""
-    t: jnp.ndarray
-    x: jnp.ndarray
-    d: Disc
-    max_roll: jnp.ndarray
-    max_heading: jnp.ndarray
-    time_in_state: jnp.ndarray
-
-
 class _Point(NamedTuple):
     """Where the next evaluation is: state, coordinates, contact flags; `reuse`: the last
-    evaluation is already that point's (or the next part does not read it)."""
+    evaluation is already that point's (or the next stage does not read it)."""
     mode: jnp.ndarray
     x: jnp.ndarray
     flags: jnp.ndarray
     reuse: jnp.ndarray
 
 
+class _From(NamedTuple):
+    """Where a transition starts (at the event, or at the step's end)."""
+    d: Discrete          # the discrete state
+    tally: Tally
+    x: jnp.ndarray       # the coordinates
+    here: StateEval      # the evaluation there
+    ob: Observed
+    mask: jnp.ndarray    # (N_GUARDS,) the guards applied (none at the step's end)
+
+
+class _Found(NamedTuple):
+    """The outcome rules the event met (`outcome.rules` reads them at the step's end)."""
+    overturned: jnp.ndarray
+    jackknifed: jnp.ndarray
+    flight_excluded: jnp.ndarray
+    roll: jnp.ndarray    # the roll angle at the event (the overturn side)
+
+
+class _Sub(NamedTuple):
+    """The lane after the step's event (or at its end, if none), before the step-end rules."""
+    t: jnp.ndarray
+    x: jnp.ndarray
+    d: Discrete
+    tally: Tally
+    found: _Found
+
+
 class _Work(NamedTuple):
-    """The complete step between its evaluation points (`step`)."""
+    """The complete step between its stages (`complete_step`)."""
     c: Carry             # the lane at the step's start
     h: jnp.ndarray       # length of the trial step
     at: _Point           # the next evaluation point
@@ -138,19 +147,16 @@ class _Work(NamedTuple):
     tau: jnp.ndarray     # where the sub-step ends: at the event, else h
     fired: jnp.ndarray   # (N_GUARDS,) guards that crossed inside the trial step
     late: jnp.ndarray    # (N_GUARDS,) guards already violated at its start
-    d: Disc              # the discrete state a transition starts from
-    x_tr: jnp.ndarray    # the coordinates there
-    here: StateEval      # the evaluation there
-    ob: Observed
-    mask: jnp.ndarray    # (N_GUARDS,) the events applied
+    at_tr: _From         # where the transition starts
     plan: Plan
     s: _Sub              # the lane after the event
     out: Carry           # the step's result
     g: jnp.ndarray       # (N_GUARDS,) guards at the result
 
 
-def _stage(p, der, i, w: _Work) -> _Work:
-    """Points 0-3: RK4 stage i (rk4.rk4's operations); after the last, the trial step's end."""
+# ----------------------------------------------------------------- the stages, in their order
+def rk4_stage(p, der, i, w: _Work) -> _Work:
+    """Stages 1-4: RK4 stage i (rk4.rk4's operations); after the last, the trial step's end."""
     k = w.last.dx
     acc = w.acc + jnp.asarray(STAGE_W)[i] * k
     x = w.c.x
@@ -160,8 +166,8 @@ def _stage(p, der, i, w: _Work) -> _Work:
     return w._replace(acc=acc, e0=e0, at=w.at._replace(x=point))
 
 
-def _trial_end(p, der, i, w: _Work) -> _Work:
-    """Point 4, the trial step's end: the guards at both ends and the earliest crossing."""
+def trial_end(p, der, w: _Work) -> _Work:
+    """The trial step's end: the guards at both ends and the earliest crossing."""
     d, x, h, e0, e1, x1 = w.c.d, w.c.x, w.h, w.e0, w.last, w.at.x
     g0 = guards(p, d.mode, d.flags, e0.N, observe(p, der, e0.Q, e0.omega), d.resting)
     g1 = guards(p, d.mode, d.flags, e1.N, observe(p, der, e1.Q, e1.omega), d.resting)
@@ -181,119 +187,154 @@ def _trial_end(p, der, i, w: _Work) -> _Work:
                       at=w.at._replace(x=x_ev, reuse=~(any_fired | jnp.any(late))))
 
 
+def at_event(p, der, w: _Work):
+    """The event (or the trial's end, if none): the guards that apply there (those violated
+    at the step's start, else the earliest that fired and any other crossed there); no
+    capture (captures happen at step ends).  (Where the transition starts, ready)."""
+    c, here = w.c, w.last
+    ob = observe(p, der, here.Q, here.omega)
+    g_ev = guards(p, c.d.mode, c.d.flags, here.N, ob, c.d.resting)
+    first = jnp.argmin(jnp.where(w.fired, g_ev, jnp.inf))
+    mask = w.late | (w.fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
+    return (_From(d=c.d, tally=c.tally, x=w.at.x, here=here, ob=ob, mask=mask),
+            jnp.zeros(2, dtype=bool))
+
+
+def after_event(p, der, w: _Work, a: Applied) -> _Work:
+    """After the event's change: the lane at the event (the sub-step's end), its diagnostics,
+    and the outcome rules it met; the step's end is evaluated next."""
+    c, ob, mask = w.c, w.at_tr.ob, w.at_tr.mask
+    tally = a.tally._replace(max_roll=jnp.maximum(c.tally.max_roll, jnp.abs(ob.alpha)),
+                             max_heading=jnp.maximum(c.tally.max_heading, jnp.abs(ob.chi)),
+                             time_in_state=c.tally.time_in_state.at[c.d.mode].add(w.tau))
+    found = _Found(overturned=mask[4], jackknifed=mask[5], flight_excluded=a.excluded,
+                   roll=ob.alpha)
+    s = _Sub(t=c.t + w.tau, x=a.x, d=a.d, tally=tally, found=found)
+    return w._replace(s=s, at=_Point(a.d.mode, a.x, a.d.flags, jnp.asarray(False)))
+
+
+def at_step_end(p, der, w: _Work):
+    """The step's end: the dwell clocks over the sub-step and the captures that fall due
+    (no guard applies here).  (Where the transition starts, ready)."""
+    s, here = w.s, w.last
+    d = s.d
+    ob = observe(p, der, here.Q, here.omega)
+    c0 = w.c.d   # the rest of the sub-step: the wheel's at its start (an event ends it)
+    clock, since_lo, due, resting = dwell(p, ~rolling_in(d.mode), d.flags, ob.F_raw, ob.zdot,
+                                          d.resting, d.clock, d.since_lo, s.t - w.c.t,
+                                          ~rolling_in(c0.mode) & c0.flags & c0.resting)
+    d = d._replace(clock=clock, since_lo=since_lo, resting=resting)
+    return (_From(d=d, tally=s.tally, x=s.x, here=here, ob=ob,
+                  mask=jnp.zeros(N_GUARDS, dtype=bool)),
+            due & resting)
+
+
+def after_step_end(p, der, w: _Work, a: Applied) -> _Work:
+    """After the step end's change: the outcome decided (`outcome.decide`, every rule at
+    once) and the step's result; a lane decided before the step passes through unchanged."""
+    c, s = w.c, w.s
+    n_steps = c.n_steps + 1
+    found = s.found
+    r = rules(p, der, c.outcome, overturned=found.overturned, jackknifed=found.jackknifed,
+              flight_excluded=found.flight_excluded | a.excluded, switches=a.tally.switches,
+              mode=a.d.mode, x=a.x, chi=w.at_tr.ob.chi, t=s.t, n_steps=n_steps)
+    new = Carry(t=s.t, x=a.x, d=a.d, outcome=decide(c.outcome, r, s.t, found.roll),
+                tally=a.tally, n_steps=n_steps)
+    running = c.outcome.status == RUNNING
+    out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
+    return w._replace(out=out, at=_Point(out.d.mode, out.x, out.d.flags, jnp.asarray(False)))
+
+
+def result(p, der, w: _Work) -> _Work:
+    """The step's result: its guards (with its derivative: the lane's cache)."""
+    here, d = w.last, w.out.d
+    return w._replace(g=guards(p, d.mode, d.flags, here.N, observe(p, der, here.Q, here.omega),
+                               d.resting))
+
+
+# the complete step's stages in the order they happen (see the module docstring)
+STAGES = (("stage 1", rk4_stage), ("stage 2", rk4_stage), ("stage 3", rk4_stage),
+          ("stage 4", rk4_stage), ("trial end", trial_end), ("event", at_event),
+          ("after event", after_event), ("step end", at_step_end),
+          ("after step end", after_step_end), ("result", result))
+_STAGE = {name: i for i, (name, _) in enumerate(STAGES)}
+
+
+# ------------------------------------------------------- the loop's parts (one call site each)
 def _plan(p, der, i, w: _Work) -> _Work:
-    """Points 5 (the event) and 7 (the step's end): the transition up to the new state."""
-    def at_event(w):
-        here = w.last
-        ob = observe(p, der, here.Q, here.omega)
-        g_ev = guards(p, w.c.d.mode, w.c.d.flags, here.N, ob, w.c.d.resting)
-        first = jnp.argmin(jnp.where(w.fired, g_ev, jnp.inf))
-        mask = w.late | (w.fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
-        return w.c.d, w.at.x, here, ob, mask, jnp.zeros(2, dtype=bool)
-
-    def at_end(w):
-        s, here = w.s, w.last
-        d = s.d
-        ob = observe(p, der, here.Q, here.omega)
-        c0 = w.c.d   # the rest of the sub-step: the wheel's at its start (an event ends it)
-        clock, since_lo, due, resting = dwell(p, ~rolling_in(d.mode), d.flags, ob.F_raw, ob.zdot,
-                                              d.resting, d.clock, d.since_lo, s.t - w.c.t,
-                                              ~rolling_in(c0.mode) & c0.flags & c0.resting)
-        d = d._replace(clock=clock, since_lo=since_lo, resting=resting)
-        return d, s.x, here, ob, jnp.zeros(N_GUARDS, dtype=bool), due & resting
-
-    d, x, here, ob, mask, ready = jax.lax.cond(i == 5, at_event, at_end, w)
-    plan = transition_plan(p, der, d, x, here, ob, mask, ready)
-    return w._replace(d=d, x_tr=x, here=here, ob=ob, mask=mask, plan=plan,
+    """`at_event` or `at_step_end`, then the transition planned (one `transition_plan`)."""
+    at_tr, ready = jax.lax.cond(i == _STAGE["event"], functools.partial(at_event, p, der),
+                                functools.partial(at_step_end, p, der), w)
+    plan = transition_plan(p, der, at_tr.d, at_tr.x, at_tr.here, at_tr.ob, at_tr.mask, ready)
+    return w._replace(at_tr=at_tr, plan=plan,
                       at=_Point(plan.after_mode, plan.after_x, plan.after_flags, ~plan.moving))
 
 
 def _apply(p, der, i, w: _Work) -> _Work:
-    """Points 6 and 8, the state after a change (or none): the transition applied; after the
-    event, the step's end is next; after the step's end, the step-end rules and the result."""
-    c, d = w.c, w.d
-    t_now = c.t + w.tau
-    d_new, x_new = transition_apply(p, der, d, w.x_tr, w.here, w.ob, w.mask, t_now, w.plan,
-                                    w.last)
-
-    def after_event(w):
-        ob = w.ob
-        s = _Sub(t_now, x_new, d_new, jnp.maximum(c.max_roll, jnp.abs(ob.alpha)),
-                 jnp.maximum(c.max_heading, jnp.abs(ob.chi)),
-                 c.time_in_state.at[c.d.mode].add(w.tau))
-        return w._replace(s=s, at=_Point(d_new.mode, x_new, d_new.flags, jnp.asarray(False)))
-
-    def after_end(w):
-        s, d2, x3 = w.s, d_new, x_new
-        dt = jnp.asarray(p.dt, dtype=jnp.float64)
-        running = c.d.status == RUNNING
-        t2 = s.t
-        # stability (docs/model.md §6) and the remaining outcomes
-        in_B = (d2.mode == STATE_B) & (d2.status == RUNNING)
-        chi = w.ob.chi
-        stable = in_B & (jax.lax.cond(in_B, lambda: _stable_in_B(p, der, chi),
-                                      lambda: jnp.asarray(False))
-                         | (jnp.abs(chi) <= p.psi_stable))
-        nonfinite = ~jnp.all(jnp.isfinite(x3))
-        n_steps = c.n_steps + 1
-        reached = t2 >= p.t_end - 1e-9 * dt
-        capped = n_steps >= STEP_CAP * p.t_end / dt   # stopped before t_end: no physical label
-        status = jnp.select([d2.status != RUNNING, nonfinite, stable, reached, capped],
-                            [d2.status, NONFINITE, STABLE, UNDECIDED, UNRESOLVED], RUNNING)
-        t_out = jnp.where((d2.status == RUNNING) & (status != RUNNING),
-                          jnp.where(status == UNDECIDED, jnp.nan, t2), d2.t_out)
-        d2 = d2._replace(status=status.astype(jnp.int32), t_out=t_out)
-        new = Carry(t2, x3, d2, s.max_roll, s.max_heading, s.time_in_state, n_steps)
-        out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
-        return w._replace(out=out,
-                          at=_Point(out.d.mode, out.x, out.d.flags, jnp.asarray(False)))
-
-    return jax.lax.cond(i == 6, after_event, after_end, w)
+    """The transition applied (one `transition_apply`, the last evaluation the state after a
+    change), then `after_event` or `after_step_end`."""
+    f = w.at_tr
+    a = transition_apply(p, der, f.d, f.tally, f.x, f.here, f.ob, f.mask, w.plan, w.last)
+    return jax.lax.cond(i == _STAGE["after event"], functools.partial(after_event, p, der),
+                        functools.partial(after_step_end, p, der), w, a)
 
 
-def _cache(p, der, i, w: _Work) -> _Work:
-    """Point 9, the step's result: its guards (with its derivative: the lane's cache)."""
-    here = w.last
-    return w._replace(g=guards(p, w.out.d.mode, w.out.d.flags, here.N,
-                               observe(p, der, here.Q, here.omega), w.out.d.resting))
-
-
-# the part of the step that each of the ten evaluation points hands its evaluation to
-_PARTS = (_stage, _trial_end, _plan, _apply, _cache)
-_POINTS = np.array([0, 0, 0, 0, 1, 2, 3, 2, 3, 4])   # (NumPy: importing starts no backend)
+# each stage's part of the loop (stages that share a transition call share a part)
+_PART = {rk4_stage: rk4_stage, trial_end: lambda p, der, i, w: trial_end(p, der, w),
+         at_event: _plan, at_step_end: _plan, after_event: _apply, after_step_end: _apply,
+         result: lambda p, der, i, w: result(p, der, w)}
+_PARTS = tuple(dict.fromkeys(_PART[f] for _, f in STAGES))
+# the loop part of each stage (NumPy: importing starts no backend)
+_POINTS = np.array([_PARTS.index(_PART[f]) for _, f in STAGES])
 
 
 def _zeros(tree):
     return jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), tree)
 
 
-def complete_step(p, der, c: Carry):
-    """One step of size dt (see the module docstring): (the new carry, its derivative f0 and
-    guards g0: the lane's cache, as `lane_cache` computes them)."""
+def start_work(p, der, c: Carry) -> _Work:
+    """The complete step's loop carry at the step's start: the trial step's length (to t + dt,
+    t_end or a capture's instant, whichever is first) and the first RK4 point; every other
+    field zero until its stage sets it."""
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
     t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
     t_stop = jnp.minimum(t_stop, capture_due(p, c))   # ... and a step on a capture's instant
     h = jnp.maximum(t_stop - c.t, 0.0)
-    # the loop's carry: every field of _Work, zero until its part of the step sets it
     here = _zeros(jax.eval_shape(lambda: evaluate(c.d.mode, p, der, c.x, c.d.flags)))
     ob = _zeros(jax.eval_shape(lambda: observe(p, der, here.Q, here.omega)))
     mask = jnp.zeros(N_GUARDS, dtype=bool)
+    at_tr = _From(d=c.d, tally=c.tally, x=c.x, here=here, ob=ob, mask=mask)
     plan = _zeros(jax.eval_shape(lambda: transition_plan(p, der, c.d, c.x, here, ob, mask,
                                                          mask[:2])))
-    sub = _Sub(c.t, c.x, c.d, c.max_roll, c.max_heading, c.time_in_state)
-    first = _Point(c.d.mode, c.x + STAGE_C[0] * h * jnp.zeros_like(c.x), c.d.flags,
-                   jnp.asarray(False))
-    w = _Work(c, h, first, here, jnp.zeros_like(c.x), here, jnp.zeros_like(h), mask, mask,
-              c.d, c.x, here, ob, mask, plan, sub, c, jnp.zeros(N_GUARDS, dtype=c.x.dtype))
+    no = jnp.asarray(False)
+    sub = _Sub(t=c.t, x=c.x, d=c.d, tally=c.tally,
+               found=_Found(overturned=no, jackknifed=no, flight_excluded=no,
+                            roll=jnp.zeros_like(c.t)))
+    first = _Point(c.d.mode, c.x + STAGE_C[0] * h * jnp.zeros_like(c.x), c.d.flags, no)
+    return _Work(c=c, h=h, at=first, last=here, acc=jnp.zeros_like(c.x), e0=here,
+                 tau=jnp.zeros_like(h), fired=mask, late=mask, at_tr=at_tr, plan=plan, s=sub,
+                 out=c, g=jnp.zeros(N_GUARDS, dtype=c.x.dtype))
 
-    def point(i, w):
+
+def run_stages(p, der, w: _Work, first: int = 0) -> _Work:
+    """The stages of `STAGES` from `first` (static) to the last, as one loop whose iterations
+    share one evaluation site: each evaluates the RHS at the point the stage before asked for
+    (unless it may reuse the last evaluation) and hands it to its stage's part."""
+    parts = [functools.partial(f, p, der) for f in _PARTS]
+
+    def stage(i, w):
         at = w.at
         last = jax.lax.cond(at.reuse, lambda: w.last,
                             lambda: evaluate(at.mode, p, der, at.x, at.flags))
-        return jax.lax.switch(jnp.asarray(_POINTS)[i], [functools.partial(f, p, der) for f in _PARTS], i,
-                              w._replace(last=last))
+        return jax.lax.switch(jnp.asarray(_POINTS)[i], parts, i, w._replace(last=last))
 
-    w = jax.lax.fori_loop(0, _POINTS.shape[0], point, w)
+    return jax.lax.fori_loop(first, len(STAGES), stage, w)
+
+
+def complete_step(p, der, c: Carry):
+    """One step of size dt (see the module docstring): (the new carry, its derivative f0 and
+    guards g0: the lane's cache, as `lane_cache` computes them)."""
+    w = run_stages(p, der, start_work(p, der, c))
     return w.out, w.last.dx, w.g
 
 

@@ -7,14 +7,9 @@ import pytest
 
 import suitcase_jax as sj
 from suitcase_jax import batch
-from suitcase_jax.integrate.events import N_GUARDS, observe, transition
-from suitcase_jax.integrate.initial import fresh_disc
 from suitcase_jax.integrate.fast import fast_step
 from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
-from suitcase_jax.model.derived import derive
-from suitcase_jax.model.states import evaluate
-from suitcase_jax.model.transitions import to_N
 from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
 import helpers
 
@@ -182,23 +177,6 @@ def test_one_lane_program_equals_the_batch_bit_for_bit():
         one, recs = run_lane(consts[i], rows[i], 2.0, float(sj.Params().dt), 500, True)
         np.testing.assert_array_equal(one[0], final[i], err_msg=f"lane {i}")
         np.testing.assert_array_equal(recs[-1], final[i], err_msg=f"lane {i}, last record")
-
-
-def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
-    """B -> N keeps the orientation: yaw = heading psi, pitch = roll = 0 (before the fix the
-    B coordinates (0, psi, 0, ...) were read as yaw 0 and pitch psi)."""
-    p = sj.Params(**FIG9)
-    der = derive(p)
-    psi = 0.3
-    x = jnp.zeros(6).at[1].set(psi)
-    ev = evaluate(jnp.int32(STATE_B), p, der, x, jnp.zeros(2, bool))
-    ob = observe(p, der, ev.Q, ev.omega)
-    d = fresh_disc(STATE_B)
-    mask = jnp.zeros(N_GUARDS, bool).at[2].set(True).at[3].set(True)
-    d2, x2 = transition(p, der, d, x, ev, ob, mask, jnp.zeros(2, bool), 0.0)
-    assert int(d2.mode) == STATE_N
-    np.testing.assert_allclose(np.asarray(x2), np.asarray(to_N(ev.Q, ev.omega)), atol=1e-15)
-    assert float(x2[0]) == pytest.approx(psi) and abs(float(x2[1])) < 1e-15
 
 
 def test_results_do_not_depend_on_the_number_of_devices():

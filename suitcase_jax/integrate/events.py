@@ -38,7 +38,7 @@ from ..model import vec as V
 from ..model.contact import wheel_kinematics_t
 from ..model.energy import kinetic, mechanical, potential
 from ..model.geometry import heading_t, roll_angle
-from ..model.states import BRANCH, LEFT, RIGHT, b_forces, evaluate, pose
+from ..model.states import BRANCH, LEFT, RIGHT, b_forces, pose
 from ..model.transitions import to_B, to_N, to_one_wheel
 from ..outcomes import STATE_B, STATE_L, STATE_N, STATE_R
 from .carry import Discrete, Tally

@@ -72,7 +72,7 @@ def _events(c, *guards_applied, p=P):
 
 def _obs(z=(0.0, 0.0), zdot=(0.0, 0.0), F=(0.0, 0.0), chi=0.0, alpha=0.0):
     a = lambda v: jnp.asarray(v, float)  # noqa: E731
-    return Observed(a(z), a(zdot), a(F), a(chi), a(alpha))
+    return Observed(z=a(z), zdot=a(zdot), F_raw=a(F), chi=a(chi), alpha=a(alpha))
 
 
 # --------------------------------------------------------------------------- guards

@@ -75,8 +75,8 @@ def observe_t(p, der, Q, omega) -> Observed:
     """`observe` of a tuple pose; the wheel fields are (L, R) tuples."""
     wl = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_L))
     wr = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_R))
-    return Observed((wl.z, wr.z), (wl.zdot, wr.zdot), (wl.F_raw, wr.F_raw), heading_t(Q),
-                    roll_angle(wl.z, wr.z, p.b))
+    return Observed(z=(wl.z, wr.z), zdot=(wl.zdot, wr.zdot), F_raw=(wl.F_raw, wr.F_raw),
+                    chi=heading_t(Q), alpha=roll_angle(wl.z, wr.z, p.b))
 
 
 def observe(p, der, Q, omega) -> Observed:

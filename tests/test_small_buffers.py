@@ -3,7 +3,7 @@
 XLA:CPU runs a computation's kernels one after another in the calling thread only when none of
 its buffers is larger than 512 bytes (its ThunkExecutor's `execute_sequential_buffer_threshold`);
 otherwise each kernel goes through a dataflow executor, ~0.5 us more per kernel, and the
-engine's steps are hundreds of small kernels (docs/performance.md, item 20).  These tests read
+engine's steps are hundreds of small kernels (docs/performance-log.md, item 20).  These tests read
 the compiled programs: they fail if a change brings a large buffer back into a step loop.
 
 With the engine's XLA flags on jaxlib 0.10 these loops are now compiled whole (item 21, tests/

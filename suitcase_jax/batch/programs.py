@@ -95,7 +95,7 @@ def mesh_program(n_lanes: int, width: int, const_width: int, block: int, slow_bl
     (len(devices) * n_lanes, .), device k holding lanes [k n_lanes, (k + 1) n_lanes), and each
     device runs `schedule.run_steps` on its own lanes, to its own end (no communication: a
     `shard_map`).  One program for every device: one compilation and one load (a program per
-    device took a load per device, ~1 s each, docs/performance.md item 25).
+    device took a load per device, ~1 s each, docs/performance-log.md item 25).
     """
     key = (n_lanes, width, const_width, block, slow_block, inner, tuple(devices))
     if key not in _PROGRAMS:

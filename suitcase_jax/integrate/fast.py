@@ -42,7 +42,7 @@ def _rk4_cached(rhs, x, k1, h):
     nothing to acc): XLA:CPU materialises the loop carry, so each stage's derivative is
     computed once, where straight-line code let it fuse every later stage's arithmetic into
     each component of x1 again, and the compiled step holds one copy of the state's RHS
-    (compile and load time follow the number of RHS call sites; docs/performance.md item 24).
+    (compile and load time follow the number of RHS call sites; docs/performance-log.md item 24).
     """
     # the tableau of rk4.py: stages 2-4, then the end point (offset and weight unused there)
     c = jnp.asarray(np.append(STAGE_C[1:], 0.0))

@@ -102,7 +102,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     The derived constants' vectors and matrices are split into scalars too (`_split`): with
     a block of at most 64 lanes every buffer of the step loop is then at most
     xla_cpu.SMALL_BYTES, and XLA:CPU runs its kernels one after another instead of through its
-    dataflow executor (docs/performance.md, item 20; the same numbers).  With the package's
+    dataflow executor (docs/performance-log.md, item 20; the same numbers).  With the package's
     XLA defaults the block loops are compiled whole anyway (item 21); the split still runs
     faster there.
     """
@@ -147,7 +147,7 @@ def _complete_alone(crow, row, do, otherwise):
     pieces (`lanes.const_pieces`), so none of its buffers is larger than xla_cpu.SMALL_BYTES:
     XLA:CPU then runs its ~600 small kernels one after another instead of through its
     dataflow executor (1.4-1.6x faster per complete step, the same numbers;
-    docs/performance.md, item 20).
+    docs/performance-log.md, item 20).
     """
     def run(pieces, row, otherwise):
         return _complete(*unpack_const_pieces(pieces), row)

@@ -32,7 +32,7 @@ ten stages as the iterations of one loop with one evaluation site; the stages th
 transition call (at the event and at the step's end, after each) share one loop part (`_PART`),
 which calls `transition_plan` or `transition_apply` once.  The compiled step then holds one copy
 of the three states' RHS instead of seven (XLA inlines every call: compile and load time follow
-the number of RHS call sites; docs/performance.md item 24).  Same operations in the same order
+the number of RHS call sites; docs/performance-log.md item 24).  Same operations in the same order
 as straight-line code: the same numbers.
 """
 from __future__ import annotations

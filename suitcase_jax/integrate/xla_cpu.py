@@ -78,7 +78,7 @@ FLAGS: tuple[Flag, ...] = (
                   "jaxlib 0.12.1 without it: t_outcome of a 40-lane batch differs between 1 "
                   "and 2 devices in 27 lanes by up to 4.3e-5 s, `simulate` from the batch by "
                   "up to 8.3e-8 in a state after 2 s; with it, 64 x 64 map warm CPU time "
-                  "2.12-2.13 s against 1.79-1.84 s (docs/performance.md, 'JAX 0.12')",
+                  "2.12-2.13 s against 1.79-1.84 s (docs/performance-log.md, item 30)",
          pinned_by="tests/test_engine.py (bit identity across devices and with simulate)"),
     Flag("--xla_backend_extra_options=" + ",".join(BACKEND_OPTIONS), "0.10.0", "0.11.0",
          why="every loop of a step compiled as one function (no per-kernel cost inside it); "
@@ -208,7 +208,7 @@ class Store:
 
 
 # where storing the shared values was measured to pay (64 x 64 Fig. 9 map, t_end 10, CPU
-# seconds of a warm run on the loaded 2-core box; docs/performance.md "JAX 0.12"):
+# seconds of a warm run on the loaded 2-core box; docs/performance-log.md item 30):
 # jaxlib 0.10.2 2.32-2.37 with, 5.91-5.99 without; jaxlib 0.12.1 1.84-1.86 with, 4.47-4.60
 # without.  Pinned by tests/test_xla_cpu.py.
 STORE_SHARED = ("0.10.0", "0.13.0")

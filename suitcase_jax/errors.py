@@ -23,7 +23,7 @@ class ParamError(InputError):
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """Parse ``NAME=VALUE`` (value as a TOML literal: 1.5, true, "x", [1, 2]; bare words as text)."""
+    """Parse ``NAME=VALUE`` (the value a TOML literal: 1.5, true, "x", [1, 2]; bare words text)."""
     if "=" not in text:
         raise UserError(f"expected NAME=VALUE, got {text!r}")
     name, raw = text.split("=", 1)

@@ -38,7 +38,7 @@ from .runtime import UNKNOWN, settings
 SUBDIR = "suitcase_jax_exports"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def source_digest() -> str:
     """sha256 of every .py file of the package (paths and contents)."""
     root = Path(__file__).resolve().parent
@@ -152,7 +152,8 @@ def program(name: str, fn, specs):
     if blob is not None:
         try:
             exported = jax.export.deserialize(bytearray(blob))
-        except Exception:   # damaged entry (or another version's format): export again
+        except Exception:   # noqa: BLE001 - a damaged entry (or another version's format):
+                            # export again
             exported = None
     leaves, in_tree = jax.tree_util.tree_flatten(specs)
     if exported is None:

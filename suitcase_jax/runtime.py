@@ -43,7 +43,7 @@ def backend_started() -> bool:
         return bool(xla_bridge.backends_are_initialized())
     except (ImportError, AttributeError):   # pragma: no cover - another JAX layout
         import jax
-        return bool(getattr(getattr(jax, "_src").xla_bridge, "_backends", {}))
+        return bool(getattr(jax._src.xla_bridge, "_backends", {}))
 
 
 def cpu_cores() -> int:

@@ -10,7 +10,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="suit
 
 # the test process owns its JAX, as the CLI does: the engine's settings before any computation
 # (importing suitcase_jax changes nothing: tests/test_runtime.py checks that in fresh processes)
-import suitcase_jax  # noqa: E402
+import suitcase_jax
 
 suitcase_jax.configure(xla="none" if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS") == "0"
                        else "engine")

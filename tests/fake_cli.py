@@ -15,12 +15,12 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from helpers import as_run_tiles  # noqa: E402
-from test_sweep_resume import fake_run_batch  # noqa: E402
+from helpers import as_run_tiles
+from test_sweep_resume import fake_run_batch
 
-from suitcase_jax import batch  # noqa: E402
-from suitcase_jax.cli import main  # noqa: E402
-from suitcase_jax.sweep import runner  # noqa: E402
+from suitcase_jax import batch
+from suitcase_jax.cli import main
+from suitcase_jax.sweep import runner
 
 DELAY = float(os.environ.get("FAKE_TILE_DELAY", "0"))
 MARK = os.environ.get("FAKE_MARK")

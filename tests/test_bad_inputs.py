@@ -14,6 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import fake_results
 
 import suitcase_jax as sj
 from suitcase_jax import batch, simulation
@@ -21,7 +22,6 @@ from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
 from suitcase_jax.sweep import resolve_config, run_sweep
-from helpers import fake_results
 
 GOOD = """
 [sweep]
@@ -154,7 +154,8 @@ CLI_CASES = [
     ("run-unknown-section", lambda: ["run", cfg_file(BASE_AXES + "[axs.v]\nvalues=[1]\n")],
      ["'axs'"]),
     ("run-num-float", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
-                                               "num=1e10\n")], ["axes.v.num", "10000000000.0", "integer"]),
+                                               "num=1e10\n")],
+     ["axes.v.num", "10000000000.0", "integer"]),
     ("run-num-huge", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
                                               "num=10000000000\n")],
      ["10000000000", "limit", "10000000"]),

@@ -21,13 +21,13 @@ import h5py
 import numpy as np
 import psutil
 import pytest
+from helpers import FIG9_PARAMS
+from test_sweep_resume import file_content
 
 from suitcase_jax.cli import main
 from suitcase_jax.io import hdf5
-from suitcase_jax.sweep import load_config, run_sweep
 from suitcase_jax.sweep import distributed as dist
-from helpers import FIG9_PARAMS
-from test_sweep_resume import file_content
+from suitcase_jax.sweep import load_config, run_sweep
 
 CFG = f"""
 [sweep]

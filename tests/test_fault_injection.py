@@ -21,6 +21,7 @@ from pathlib import Path
 
 import h5py
 import pytest
+from helpers import as_run_tiles
 from test_sweep_resume import CFG, fake_run_batch, file_content
 
 from suitcase_jax import batch
@@ -28,7 +29,6 @@ from suitcase_jax.cli import main
 from suitcase_jax.io import hdf5
 from suitcase_jax.io.lock import lock_path
 from suitcase_jax.sweep import runner
-from helpers import as_run_tiles
 
 TWO_TILES = CFG.replace("tile_size = 4", "tile_size = 8")        # 15 points: 2 tiles
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers import FIG9_PARAMS
+
 from suitcase_jax.basins import fractions as F
 from suitcase_jax.errors import UserError
 from suitcase_jax.outcomes import OVERTURNED, STABLE

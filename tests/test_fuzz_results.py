@@ -18,6 +18,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from helpers import as_run_tiles
 from test_sweep_resume import CFG, fake_run_batch
 
 from suitcase_jax import batch
@@ -25,7 +26,6 @@ from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
 from suitcase_jax.sweep import runner
-from helpers import as_run_tiles
 
 
 @pytest.fixture(scope="module")

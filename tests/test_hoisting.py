@@ -13,12 +13,11 @@ import re
 import subprocess
 import sys
 
+import jaxlib
 import numpy as np
 import pytest
 
 import suitcase_jax as sj
-import jaxlib
-
 from suitcase_jax import batch, runtime
 from suitcase_jax.integrate import xla_cpu
 from suitcase_jax.integrate.lanes import const_width, lane_width

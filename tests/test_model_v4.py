@@ -6,6 +6,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import FIG9
 
 import suitcase_jax as sj
 from suitcase_jax.errors import UserError
@@ -14,9 +15,12 @@ from suitcase_jax.model.geometry import heading, roll_angle
 from suitcase_jax.model.params import ParamError
 from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
 from suitcase_jax.model.statics import beta_lift, beta_overturn, beta_tip
-from suitcase_jax.model.transitions import (one_wheel_heading, one_wheel_psi_from_heading,
-                                            one_wheel_start, one_wheel_start_heading)
-from helpers import FIG9
+from suitcase_jax.model.transitions import (
+    one_wheel_heading,
+    one_wheel_psi_from_heading,
+    one_wheel_start,
+    one_wheel_start_heading,
+)
 
 FIG4 = dict(l=1.0, h=0.6, b=0.3, m=10.0, e=0.5)
 
@@ -114,9 +118,10 @@ values = [0.5, 1.0]
 
 
 def test_sweep_angle_given_recorded():
+    import tomllib
+
     from suitcase_jax.sweep.config import resolve_config
     from suitcase_jax.sweep.grid import tile_inputs
-    import tomllib
 
     cfg = resolve_config(tomllib.loads(SWEEP.format(angle="", axes="").replace(
         "[axes.v]", "[axes.psi0]\nvalues = [0.0, 0.1]\n[axes.v]")))
@@ -138,8 +143,9 @@ def test_sweep_angle_given_recorded():
     ("psi0 = 0.0", "[axes.chi0]\nvalues = [0.0, 0.1]"),
 ])
 def test_sweep_both_angles_refused(angle, axes):
-    from suitcase_jax.sweep.config import resolve_config
     import tomllib
+
+    from suitcase_jax.sweep.config import resolve_config
 
     with pytest.raises(UserError, match=r"psi0.*chi0.*both|chi0.*psi0.*both"):
         resolve_config(tomllib.loads(SWEEP.format(angle=angle, axes=axes)))
@@ -204,10 +210,11 @@ def test_overturn_limit_and_lift_in_beta():
 
 
 def test_info_reports_beta_tip(tmp_path):
+    import tomllib
+
     from suitcase_jax.io.hdf5 import describe
     from suitcase_jax.sweep.config import resolve_config
     from suitcase_jax.sweep.runner import run_sweep
-    import tomllib
 
     raw = tomllib.loads(SWEEP.format(angle="", axes=""))
     raw["params"].update(FIG9)

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import FIG9, fake_results
 
 import suitcase_jax as sj
 from suitcase_jax import schema, simulation
 from suitcase_jax.cli import main
 from suitcase_jax.errors import UserError
 from suitcase_jax.plot import motion as M
-from helpers import FIG9, fake_results
 
 # the paper's Fig. 9 suitcase at v = 2.46 m/s, beta0 = -0.177: rocks, flies, overturns in 0.52 s
 OVERTURN = dict(params=sj.Params(v=2.46, t_end=2.0, **FIG9), mode="L", beta0=-0.177, psi0=0.0)

@@ -5,7 +5,7 @@ import jax
 import numpy as np
 import pytest
 
-from suitcase_jax import Params, ParamError
+from suitcase_jax import ParamError, Params
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.params import FIELD_NAMES
 
@@ -120,7 +120,8 @@ def test_unchecked_builds_the_same_params_without_validation():
     good = dict(v=np.array([0.5, 1.0]), e=0.2, c=None)
     a, b = Params(**good), Params.unchecked(**good)
     for f in dataclasses.fields(Params):
-        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)))
+        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)),
+                                      np.asarray(getattr(b, f.name)))
     assert Params.unchecked(v=-1.0).v == -1.0        # no check: for values checked before
     with pytest.raises(ParamError, match="vee"):
         Params.unchecked(vee=1.0)

@@ -3,13 +3,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from matplotlib.colors import to_rgba
 
 from suitcase_jax.errors import UserError
 from suitcase_jax.outcomes import OUTCOMES
-from suitcase_jax.plot import (FILL_COLOR, default_axes, open_results,
-                               outcome_color, plot_basin, select_2d)
+from suitcase_jax.plot import (
+    FILL_COLOR,
+    default_axes,
+    open_results,
+    outcome_color,
+    plot_basin,
+    select_2d,
+)
 from suitcase_jax.plot.synthetic import synthetic_results
 
 V = np.linspace(0.5, 2.25, 8)

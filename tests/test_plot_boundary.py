@@ -3,12 +3,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from matplotlib.colors import to_rgba
 
 from suitcase_jax.errors import UserError
-from suitcase_jax.plot import (boundary_crossings, plot_basin, plot_boundaries, plot_boundary,
-                               stable_indicator)
+from suitcase_jax.plot import (
+    boundary_crossings,
+    plot_basin,
+    plot_boundaries,
+    plot_boundary,
+    stable_indicator,
+)
 from suitcase_jax.plot.synthetic import synthetic_results
 
 V = np.linspace(0.2, 3.0, 29)        # dv = 0.1
@@ -102,7 +106,8 @@ def test_uncomputed_cells_are_skipped():
 
 
 def test_which_outcomes_count_as_stable():
-    ds = _map(lambda v, beta0: np.where(np.abs(beta0) < 0.1, 0, np.where(np.abs(beta0) < 0.2, 3, 1)))
+    ds = _map(lambda v, beta0: np.where(np.abs(beta0) < 0.1, 0,
+                                        np.where(np.abs(beta0) < 0.2, 3, 1)))
     assert abs(boundary_crossings(ds, abs_y=True).crossings[0][0] - 0.0975) < 1e-9
     b = boundary_crossings(ds, abs_y=True, stable=("stable", "undecided"))
     assert abs(b.crossings[0][0] - 0.1975) < 1e-9

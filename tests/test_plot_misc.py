@@ -3,21 +3,29 @@ from __future__ import annotations
 
 import argparse
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-
-import matplotlib.pyplot as plt
 from matplotlib.colors import to_rgba
 
-from suitcase_jax.errors import UserError
-from suitcase_jax.outcomes import STATES
-from suitcase_jax.plot import (add_d0_axis, history_axes, outcome_color, plot_comparison,
-                               plot_history, plot_measurements, plot_stable_fraction,
-                               read_measurements, stable_fraction, state_color, state_segments)
 from suitcase_jax.cli import main as cli_main
 from suitcase_jax.cli import plot as cli
+from suitcase_jax.errors import UserError
+from suitcase_jax.outcomes import STATES
+from suitcase_jax.plot import (
+    add_d0_axis,
+    history_axes,
+    outcome_color,
+    plot_comparison,
+    plot_history,
+    plot_measurements,
+    plot_stable_fraction,
+    read_measurements,
+    stable_fraction,
+    state_color,
+    state_segments,
+)
 from suitcase_jax.plot.synthetic import synthetic_results
-
 
 # --- history -------------------------------------------------------------------------------
 
@@ -143,7 +151,8 @@ def test_comparison_figure_has_map_boundary_dots_and_d0_axis():
     assert ax.images and sec is not None
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels[0].startswith("simulation") and labels[1].startswith("measurement")
-    assert to_rgba(ax.collections[-1].get_facecolor()[0])[:3] == pytest.approx(to_rgba("#e31a1c")[:3])
+    assert (to_rgba(ax.collections[-1].get_facecolor()[0])[:3]
+            == pytest.approx(to_rgba("#e31a1c")[:3]))
 
 
 # --- stable fraction -----------------------------------------------------------------------
@@ -165,7 +174,8 @@ def test_stable_fraction_equals_counted_fraction():
     assert fx.values[0] == pytest.approx(np.sum(c == 0) / np.sum((c >= 0) & (c != 5)))
     fb = stable_fraction(ds, "v", by="f")
     assert fb.dims == ("v", "f")
-    assert fb.values[2, 1] == pytest.approx(np.sum(codes[2, :, 1] == 0) / np.sum(codes[2, :, 1] >= 0))
+    assert fb.values[2, 1] == pytest.approx(np.sum(codes[2, :, 1] == 0)
+                                            / np.sum(codes[2, :, 1] >= 0))
     fs = stable_fraction(ds, "f", v=1.0)
     assert fs.values[0] == pytest.approx(np.sum(codes[1, :, 0] == 0) / np.sum(codes[1, :, 0] >= 0))
     ax = plot_stable_fraction(ds, "v", by="f")

@@ -128,8 +128,7 @@ def test_mfp_on_a_synthetic_ellipse():
 
 # --------------------------------------------------------------------------- critical speed
 def test_critical_speed_on_a_synthetic_monotone_engine():
-    from suitcase_jax.basins.design import (ABOVE, BELOW, BRACKETED, basin_fraction,
-                                            critical_speed)
+    from suitcase_jax.basins.design import ABOVE, BELOW, BRACKETED, basin_fraction, critical_speed
 
     def vstar(e, f):
         return 3.0 - 4.0 * e - 8.0 * f

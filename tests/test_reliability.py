@@ -19,6 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import as_run_tiles
 from test_sweep_resume import CFG, N_TILES, fake_run_batch, file_content
 
 from suitcase_jax import batch
@@ -27,7 +28,6 @@ from suitcase_jax.errors import UserError
 from suitcase_jax.io import hdf5
 from suitcase_jax.io.lock import lock_path, output_lock
 from suitcase_jax.sweep import load_config, run_sweep, runner
-from helpers import as_run_tiles
 
 HERE = Path(__file__).resolve().parent
 FAKE_CLI = HERE / "fake_cli.py"

@@ -8,8 +8,8 @@ the compiled programs: they fail if a change brings a large buffer back into a s
 
 With the engine's XLA flags on jaxlib 0.10 these loops are now compiled whole (item 21, tests/
 test_hoisting.py) and the executor does not run inside them; the small buffers still count
-where the flag does not apply (another jaxlib, or `configure(xla="none")`), and they run faster hoisted
-too (item 21's list: 0.85x without the split constants).
+where the flag does not apply (another jaxlib, or `configure(xla="none")`), and they run faster
+hoisted too (item 21's list: 0.85x without the split constants).
 """
 import re
 
@@ -20,7 +20,12 @@ import numpy as np
 import suitcase_jax as sj
 from suitcase_jax import batch
 from suitcase_jax.integrate import schedule
-from suitcase_jax.integrate.lanes import const_pieces, const_width, unpack_const, unpack_const_pieces
+from suitcase_jax.integrate.lanes import (
+    const_pieces,
+    const_width,
+    unpack_const,
+    unpack_const_pieces,
+)
 from suitcase_jax.integrate.xla_cpu import SMALL_BYTES
 
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, dt=1e-3)
@@ -97,7 +102,8 @@ def test_the_fast_steps_of_a_block_run_on_small_buffers():
     of its RK4 stages take and make only arrays of at most SMALL_BYTES."""
     consts, rows = _rows(batch.BLOCK)
     for flight in (False, True):
-        text = jax.jit(lambda c, r: schedule._fast_rows(c, r, flight, batch.INNER)).lower(
+        # (the closure is traced at once, in this iteration: B023's late binding cannot bite)
+        text = jax.jit(lambda c, r: schedule._fast_rows(c, r, flight, batch.INNER)).lower(  # noqa: B023
             consts, rows).compile().as_text()
         comps = _computations(text)
         bodies = [b for name in comps for b in _called(comps, name, "body")]

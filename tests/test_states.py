@@ -14,13 +14,28 @@ import numpy as np
 import pytest
 
 from suitcase_jax import Params
+from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.geometry import EX, EY, EZ, heading, zyx_to_matrix
-from suitcase_jax.model.states import (LEFT, RIGHT, b_exact, b_forces, one_wheel_omega,
-                                       one_wheel_pose, rhs_B, rhs_L, rhs_N, rhs_R)
-from suitcase_jax.model.transitions import (one_wheel_start, one_wheel_start_heading, to_B, to_N,
-                                            to_one_wheel)
-from suitcase_jax.integrate.rk4 import rk4
+from suitcase_jax.model.states import (
+    LEFT,
+    RIGHT,
+    b_exact,
+    b_forces,
+    one_wheel_omega,
+    one_wheel_pose,
+    rhs_B,
+    rhs_L,
+    rhs_N,
+    rhs_R,
+)
+from suitcase_jax.model.transitions import (
+    one_wheel_start,
+    one_wheel_start_heading,
+    to_B,
+    to_N,
+    to_one_wheel,
+)
 
 P = Params()                                     # the Fig. 3 suitcase
 P9 = Params(e=0.135, f=0.06, m=7.2)              # the Fig. 9 suitcase
@@ -51,7 +66,8 @@ def kkt(p, der, Q, omega, wheels, M_ext):
 
 @pytest.mark.parametrize("params", [P, P9])
 @pytest.mark.parametrize("side", [LEFT, RIGHT])
-@pytest.mark.parametrize("beta,psi,Omega", [(-0.2, 0.1, 0.0), (0.15, -0.3, 1.7), (-0.05, 0.4, -2.5)])
+@pytest.mark.parametrize("beta,psi,Omega",
+                         [(-0.2, 0.1, 0.0), (0.15, -0.3, 1.7), (-0.05, 0.4, -2.5)])
 def test_one_wheel_state_against_kkt(params, side, beta, psi, Omega):
     der = derive(params)
     beta = beta if side == LEFT else -beta
@@ -62,8 +78,9 @@ def test_one_wheel_state_against_kkt(params, side, beta, psi, Omega):
     # the package's omega_dot: finite differences of omega(beta, psi, Omega) along the flow
     h = 1e-6
     b_dot, p_dot, O_dot = ev.dx[0], ev.dx[1], ev.dx[3]
-    w = lambda t: one_wheel_omega(params, der, side, beta + t * b_dot, psi + t * p_dot,
-                                  Omega + t * O_dot)[0]
+    def w(t):
+        return one_wheel_omega(params, der, side, beta + t * b_dot, psi + t * p_dot,
+                               Omega + t * O_dot)[0]
     omd_pkg = (w(h) - w(-h)) / (2 * h)
     np.testing.assert_allclose(omd_pkg, omd, rtol=1e-6, atol=1e-6)
     assert float(ev.N[side]) == pytest.approx(float(lam[0]), rel=1e-9, abs=1e-9)
@@ -109,7 +126,8 @@ def test_flight_state_against_euler_lagrange():
     ev = rhs_N(p, der, x, NOFLAGS)
     np.testing.assert_allclose(ev.dx[:3], qd, rtol=1e-10)
     h = 1e-6
-    rates = lambda t: rhs_N(p, der, x + t * ev.dx, NOFLAGS).dx[:3]
+    def rates(t):
+        return rhs_N(p, der, x + t * ev.dx, NOFLAGS).dx[:3]
     qdd_pkg = (rates(h) - rates(-h)) / (2 * h)
     np.testing.assert_allclose(qdd_pkg, qdd, rtol=1e-6, atol=1e-6)
 
@@ -132,7 +150,8 @@ def test_one_wheel_beta_against_routh_voss():
     q, qd = jnp.array([beta, psi]), jnp.array([Omega, ev.dx[1]])
     # psi_ddot = d/dt G(beta, psi) by finite differences of the package's rate law
     h = 1e-6
-    G = lambda t: rhs_L(p, der, x + t * ev.dx, NOFLAGS).dx[1]
+    def G(t):
+        return rhs_L(p, der, x + t * ev.dx, NOFLAGS).dx[1]
     psidd = (G(h) - G(-h)) / (2 * h)
     Mq = jax.hessian(lagrangian, argnums=1)(q, qd)
     mixed = jax.jacfwd(jax.grad(lagrangian, argnums=1), argnums=0)(q, qd)
@@ -223,7 +242,7 @@ def test_state_B_exact_solution_and_rk4_order():
     errs = []
     for dt in (0.02, 0.01, 0.005):
         x = jnp.zeros(6).at[1].set(psi0)
-        step = jax.jit(lambda x: rk4(P, der, 0, NOFLAGS, x, dt)[0])
+        step = jax.jit(lambda x: rk4(P, der, 0, NOFLAGS, x, dt)[0])  # noqa: B023 - used here
         for _ in range(int(round(T / dt))):
             x = step(x)
         errs.append(abs(float(x[1]) - float(b_exact(P, der, psi0, T))))

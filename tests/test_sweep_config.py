@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import write_config as write
 
 import suitcase_jax
 from suitcase_jax import Params
@@ -16,7 +17,6 @@ from suitcase_jax.model.params import FIELDS
 from suitcase_jax.sweep import config as C
 from suitcase_jax.sweep.config import load_config, resolve_config
 from suitcase_jax.sweep.grid import point_values, tile_inputs, tile_range
-from helpers import write_config as write
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -12,19 +12,18 @@ import os
 from pathlib import Path
 
 import h5py
+import jaxlib
 import numpy as np
 import pytest
-
-import jaxlib
-import suitcase_jax
-
-from suitcase_jax import OUTCOMES, Params, batch, runtime, schema
-from suitcase_jax.integrate import xla_cpu
-from suitcase_jax.cli import main
-from suitcase_jax.model.params import FIELDS
-from suitcase_jax.sweep import load_config, run_sweep
 from helpers import as_run_tiles, fake_results
 from helpers import write_config as write
+
+import suitcase_jax
+from suitcase_jax import OUTCOMES, Params, batch, runtime, schema
+from suitcase_jax.cli import main
+from suitcase_jax.integrate import xla_cpu
+from suitcase_jax.model.params import FIELDS
+from suitcase_jax.sweep import load_config, run_sweep
 
 xr = pytest.importorskip("xarray")
 pytest.importorskip("h5netcdf")

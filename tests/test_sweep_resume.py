@@ -13,12 +13,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import as_run_tiles, fake_results
 
 from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.outcomes import OUTCOMES, STATES
 from suitcase_jax.sweep import load_config, run_sweep
-from helpers import as_run_tiles, fake_results
 
 CFG = """
 [sweep]

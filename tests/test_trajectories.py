@@ -5,19 +5,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import FIG9
 
 import suitcase_jax as sj
-from suitcase_jax import Params, ParamError
-from suitcase_jax.batch import prepare_rows, run_batch, set_state
+from suitcase_jax import ParamError, Params
+from suitcase_jax.batch import lane_columns, prepare_rows, run_batch, set_state
+from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.energy import mechanical
 from suitcase_jax.model.geometry import EX, zyx_to_matrix
 from suitcase_jax.model.states import LEFT, RIGHT, one_wheel_pose
-from suitcase_jax.integrate.rk4 import rk4
 from suitcase_jax.outcomes import STATE_L, STATE_N, STATE_R
 from suitcase_jax.simulation import run_lane
-from suitcase_jax.batch import lane_columns
-from helpers import FIG9
 
 FIG3 = dict(mode="L", beta0=-0.2, omega0=0.0, psi0=0.1)
 P = Params()
@@ -107,10 +106,12 @@ def test_energy_conserved_in_flight_without_contact_to_rk4_order():
     params = P.replace(e=0.135, f=0.06, m=7.2)
     der = derive(params)
     x0 = jnp.array([0.1, -0.2, 0.15, 0.5, -1.0, 2.0])
-    E = lambda x: float(mechanical(params, der, zyx_to_matrix(x[:3]), x[3:], jnp.zeros(2)))
+    def E(x):
+        return float(mechanical(params, der, zyx_to_matrix(x[:3]), x[3:], jnp.zeros(2)))
+
     drifts = []
     for dt in (4e-3, 2e-3):
-        step = jax.jit(lambda x: rk4(params, der, STATE_N, NOFLAGS, x, dt)[0])
+        step = jax.jit(lambda x: rk4(params, der, STATE_N, NOFLAGS, x, dt)[0])  # noqa: B023 - used here
         x = x0
         for _ in range(int(round(0.4 / dt))):
             x = step(x)

@@ -134,6 +134,7 @@ def cmd_boundary(args: argparse.Namespace) -> int:
               f"refinement calls, fine steps {q.step_x:.3g} x {q.step_y:.3g})")
     else:
         rb = res.boundary
+        assert rb is not None       # a run without a quadtree has a refined boundary
         print(f"done: {res.path} ({rb.n} crossings in {len(set(rb.column.tolist()))} columns, "
               f"at most {int(rb.branch.max()) + 1 if rb.n else 0} per column; "
               f"columns_with_loops: {res.columns_with_loops}; {res.n_rounds} rounds to tol "

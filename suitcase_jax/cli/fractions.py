@@ -41,8 +41,14 @@ def register(subparsers) -> None:
 def cmd_fractions(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..basins.fractions import (format_table, load_fractions_config, plot_fractions,
-                                    run_fractions, to_dataset, write_fractions)
+    from ..basins.fractions import (
+        format_table,
+        load_fractions_config,
+        plot_fractions,
+        run_fractions,
+        to_dataset,
+        write_fractions,
+    )
     from ..batch import resolve_devices
     from ..errors import InputError, UserError
 

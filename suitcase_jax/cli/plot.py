@@ -30,7 +30,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                         "be one-signed unless --half is given")
     p.add_argument("--half", choices=["neg", "pos"], default=None,
                    help="with a two-signed y axis: draw |y| of this half only (implies --abs-y)")
-    p.add_argument("--var", default="outcome", help="categorical variable to draw (default outcome)")
+    p.add_argument("--var", default="outcome",
+                   help="categorical variable to draw (default outcome)")
     p.add_argument("--no-boundary", action="store_true", help="do not draw the boundary line")
     p.add_argument("--title", default=None, help="figure title (default: the fixed axes)")
     p.add_argument("--dpi", type=int, default=150, help="resolution of the image (default 150)")

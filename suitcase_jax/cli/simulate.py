@@ -129,7 +129,8 @@ def _run(args, params, mode: str, ic: dict, origin: dict | None = None) -> int:
     drawn = (args.plot, args.animate, args.snapshots, args.paths)
     res = simulate(params, mode=mode, record=bool(any(drawn) or args.events), **ic)
     angle = res.initial["angle_given"]
-    print(f"state {mode.upper()}, beta0={ic.get('beta0', 0.0):g}, omega0={ic.get('omega0', 0.0):g}, "
+    print(f"state {mode.upper()}, beta0={ic.get('beta0', 0.0):g}, "
+          f"omega0={ic.get('omega0', 0.0):g}, "
           f"{angle}={res.initial[angle]:g}, v={float(params.v):g} m/s, dt={float(params.dt):g} s")
     print(res)
     if args.events and res.events is not None:

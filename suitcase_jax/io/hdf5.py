@@ -34,15 +34,16 @@ import datetime as _dt
 import hashlib
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import h5py
 import numpy as np
 
 from .. import schema
-from ..programs import source_digest   # (the same digest as the program keys)
 from ..outcomes import OUTCOMES
+from ..programs import source_digest  # (the same digest as the program keys)
 
 # format 2: Fletcher-32 checksums, build_identity, integrity_sha256.  Format 1 files (without
 # them) are still read (info, plot, --coarse), with the checks they allow; never resumed.
@@ -217,7 +218,7 @@ def identity_attrs(attrs, cfg, title: str, file_format: str) -> None:
     for k, v in prov.items():
         attrs[k] = v
     attrs["build_identity"] = canonical_json(build_identity(prov))
-    attrs["date_created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    attrs["date_created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
 MIN_CHUNK = 4096          # points per chunk of a result variable, at least (tiles may be tiny)

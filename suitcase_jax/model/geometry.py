@@ -7,7 +7,6 @@ few loops over the lanes.
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -156,7 +155,7 @@ def heading(Q):
 
 
 def towing_point(p, t):
-    """r_A(t) = (v t, 0, h): the ball joint A, towed at constant speed along X (docs/model.md §1)."""
+    """r_A(t) = (v t, 0, h): the ball joint A, towed at a constant speed along X (model.md §1)."""
     t = jnp.asarray(t, dtype=jnp.float64)
     return jnp.stack([p.v * t, jnp.zeros_like(t), p.h + jnp.zeros_like(t)])
 

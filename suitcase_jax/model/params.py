@@ -140,7 +140,7 @@ class Params:
             validate(self)
 
     @classmethod
-    def unchecked(cls, **fields: Any) -> "Params":
+    def unchecked(cls, **fields: Any) -> Params:
         """A `Params` built without validation, for values validated already (the grid points
         of a resolved sweep config, each checked once when the config was resolved).  Unknown
         names are still refused; None for an optional field still means NaN."""
@@ -153,7 +153,7 @@ class Params:
             object.__setattr__(obj, n, math.nan if v is None and n in OPTIONAL_NAN else v)
         return obj
 
-    def replace(self, **changes: Any) -> "Params":
+    def replace(self, **changes: Any) -> Params:
         unknown = sorted(set(changes) - set(FIELD_NAMES))
         if unknown:
             raise ParamError(f"unknown parameter {unknown[0]!r}; known: {', '.join(FIELD_NAMES)}")

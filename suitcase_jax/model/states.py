@@ -30,8 +30,17 @@ import numpy as np
 
 from . import vec as V
 from .contact import free_wheel_moment_t
-from .geometry import (rot_sc, rot_t, rotz_cs, rotz_t, solve3_columns, zyx_cs, zyx_rates_cs,
-                       zyx_t, zyx_trig)
+from .geometry import (
+    rot_sc,
+    rot_t,
+    rotz_cs,
+    rotz_t,
+    solve3_columns,
+    zyx_cs,
+    zyx_rates_cs,
+    zyx_t,
+    zyx_trig,
+)
 
 LEFT, RIGHT = 0, 1
 

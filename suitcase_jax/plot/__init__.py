@@ -9,23 +9,28 @@ See docs/plotting.md.
 from __future__ import annotations
 
 from .basin import plot_basin, plot_map
-from .boundary import (Boundary, boundary_crossings, plot_boundaries, plot_boundary,
-                       stable_indicator)
-from .colors import (FILL_COLOR, OUTCOME_COLORS, STATE_COLORS, outcome_color, state_color)
+from .boundary import Boundary, boundary_crossings, plot_boundaries, plot_boundary, stable_indicator
+from .colors import FILL_COLOR, OUTCOME_COLORS, STATE_COLORS, outcome_color, state_color
 from .data import default_axes, open_results, select_2d
-from .fraction import plot_stable_fraction, stable_fraction
 from .explore import Explored, clicks_supported, explore, explore_on_click
 from .fractal import plot_uncertainty
+from .fraction import plot_stable_fraction, stable_fraction
 from .history import history_axes, plot_history, state_segments
-from .measurements import (Measurements, add_d0_axis, plot_comparison, plot_measurements,
-                           read_measurements)
+from .measurements import (
+    Measurements,
+    add_d0_axis,
+    plot_comparison,
+    plot_measurements,
+    read_measurements,
+)
 from .motion import MotionAnimation, animate, plot_paths, plot_snapshots
 
 __all__ = [
     "plot_basin", "plot_map", "Boundary", "boundary_crossings", "plot_boundaries",
     "plot_boundary", "stable_indicator", "FILL_COLOR", "OUTCOME_COLORS", "STATE_COLORS",
     "outcome_color", "state_color", "default_axes", "open_results", "select_2d",
-    "plot_stable_fraction", "stable_fraction", "plot_uncertainty", "history_axes", "plot_history", "state_segments",
+    "plot_stable_fraction", "stable_fraction", "plot_uncertainty", "history_axes", "plot_history",
+    "state_segments",
     "Measurements", "add_d0_axis", "plot_comparison", "plot_measurements", "read_measurements",
     "MotionAnimation", "animate", "plot_paths", "plot_snapshots", "Explored", "explore",
     "explore_on_click", "clicks_supported",

@@ -1,13 +1,20 @@
 """Categorical basin maps: the outcome of every cell of a 2-D slice, one fixed colour each."""
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from ..schema import label_of
-from .colors import (BOUNDARY_COLOR, FILL_COLOR, FILL_NAME, OUTCOME_COLORS, UNKNOWN_COLOR,
-                     codes_to_rgba)
+from .colors import (
+    BOUNDARY_COLOR,
+    FILL_COLOR,
+    FILL_NAME,
+    OUTCOME_COLORS,
+    UNKNOWN_COLOR,
+    codes_to_rgba,
+)
 from .data import axis_label, names_of, outcome_codes, prepare_2d
 
 
@@ -126,14 +133,14 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
     return ax
 
 
-STATIC_STYLE = {"beta_tip": dict(color="0.15", ls="--", lw=1.2, label="static tipping angle β_tip"),
-                "beta_overturn": dict(color="0.15", ls=":", lw=1.4,
-                                      label="overturn limit (|α| = α_over)")}
+STATIC_STYLE: dict[str, dict[str, Any]] = {
+    "beta_tip": dict(color="0.15", ls="--", lw=1.2, label="static tipping angle β_tip"),
+    "beta_overturn": dict(color="0.15", ls=":", lw=1.4, label="overturn limit (|α| = α_over)")}
 
 
-def slice_geometry(ds, da) -> dict[str, float] | None:
+def slice_geometry(ds, da) -> dict[str, Any] | None:
     """l, h, b, e, f, alpha_over of a 2-D slice (its scalar coordinates, else the recorded
-    config); None when a value is unknown or varies over the slice's axes."""
+    config) and the sweep's mode; None when a value is unknown or varies over the slice's axes."""
     import json
 
     try:

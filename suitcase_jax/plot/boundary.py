@@ -9,7 +9,8 @@ which closes loops by itself.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -180,7 +181,8 @@ def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | 
 
     colors = list(colors or BOUNDARY_CYCLE)
     if isinstance(data, Mapping) and not hasattr(data, "data_vars"):
-        items = [(str(k), as_dataset(v), {}) for k, v in data.items()]
+        items: list[tuple[str, Any, dict[str, Any]]] = [
+            (str(k), as_dataset(v), {}) for k, v in data.items()]
     else:
         ds = as_dataset(data)
         if by is None:

@@ -7,7 +7,7 @@ the same colours.
 """
 from __future__ import annotations
 
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 from matplotlib.colors import to_rgba
@@ -92,7 +92,8 @@ def code_names(flag_values: Iterable[int] | None = None,
     """
     if flag_values is None or flag_meanings is None:
         return dict(enumerate(OUTCOMES))
-    meanings = flag_meanings.split() if isinstance(flag_meanings, str) else [str(m) for m in flag_meanings]
+    meanings = (flag_meanings.split() if isinstance(flag_meanings, str)
+                else [str(m) for m in flag_meanings])
     values = [int(v) for v in np.atleast_1d(np.asarray(flag_values))]
     if len(values) != len(meanings):
         raise ValueError(f"flag_values {values} and flag_meanings {meanings} differ in length")

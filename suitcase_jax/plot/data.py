@@ -9,7 +9,8 @@ files hold the netCDF int8 fill value -127 there; a NaN, should a reader have de
 from __future__ import annotations
 
 import os
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -94,7 +95,8 @@ def default_axes(ds, x: str | None = None, y: str | None = None,
     if x is None:
         x = "v" if "v" in dims and y != "v" else next((d for d in sized if d != y), None)
     if y is None:
-        y = "beta0" if "beta0" in dims and x != "beta0" else next((d for d in sized if d != x), None)
+        y = ("beta0" if "beta0" in dims and x != "beta0"
+             else next((d for d in sized if d != x), None))
     if x is None or y is None:
         raise UserError(f"the results have fewer than two axes ({', '.join(dims) or 'none'}); "
                         "a map needs two")
@@ -202,7 +204,8 @@ def stable_codes(names: Mapping[int, str], stable=("stable",)) -> list[int]:
     return [c for c, n in names.items() if n in tuple(stable)]
 
 
-def fold_abs(values: np.ndarray, name: str, mode: bool | str = True) -> tuple[np.ndarray, np.ndarray]:
+def fold_abs(values: np.ndarray, name: str,
+             mode: bool | str = True) -> tuple[np.ndarray, np.ndarray]:
     """Indices and |values| for drawing an axis as a magnitude, sorted ascending.
 
     ``mode``: True (the axis must be one-signed; zero allowed), ``"neg"`` or ``"pos"`` (keep
@@ -218,7 +221,8 @@ def fold_abs(values: np.ndarray, name: str, mode: bool | str = True) -> tuple[np
     elif mode in ("neg", "pos"):
         keep = np.flatnonzero(values <= 0) if mode == "neg" else np.flatnonzero(values >= 0)
         if keep.size == 0:
-            raise UserError(f"axis {name!r} has no {'negative' if mode == 'neg' else 'positive'} values")
+            half = "negative" if mode == "neg" else "positive"
+            raise UserError(f"axis {name!r} has no {half} values")
     else:
         raise UserError(f"abs mode {mode!r} is not one of True, 'neg', 'pos'")
     order = keep[np.argsort(np.abs(values[keep]), kind="stable")]

@@ -40,11 +40,11 @@ def open_cell(results_file: str | os.PathLike, **coords: Any):
     """(Cell, the file's outcome name at it) for the grid point of ``results_file`` nearest to
     ``coords``; `UserError` for a missing file, an unknown axis, a value outside an axis (the
     message names the axis's range) or an axis with several values left out."""
+    from pathlib import Path
+
     from ..io.hdf5 import open_results, read_config
     from ..sweep.cell import cell_of
     from .colors import code_names
-
-    from pathlib import Path
 
     with open_results(Path(results_file), "results file") as f:
         cell = cell_of(read_config(f), **coords)

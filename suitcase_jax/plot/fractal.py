@@ -7,7 +7,7 @@ slope-1 line of a smooth boundary through the first fitted point, for comparison
 """
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

@@ -2,7 +2,8 @@
 axes (e.g. the share of initial tilts that end in straight rolling, per speed v)."""
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -4,12 +4,14 @@ Row 1: tilt β, tilt rate Ω and heading χ (three panels); row 2: wheel heights
 (two panels, negative = spring compression); row 3: the motion state over time, shaded by the
 fixed state colour.  β and Ω are drawn through every state: the coordinates in L and R, 0 in B,
 and dashed in flight (N), where they are the tilt of the nearest one-wheel pose computed from
-the pose (see `tilt_through_states`).  ``history`` is the dict of `suitcase_jax.simulate(...).history` (keys ``t,
-state, beta, omega, psi, chi, z_L, z_R, N_L, N_R, alpha``) or the result object itself.
+the pose (see `tilt_through_states`).  ``history`` is the dict of
+`suitcase_jax.simulate(...).history` (keys ``t, state, beta, omega, psi, chi, z_L, z_R, N_L, N_R,
+alpha``) or the result object itself.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +32,8 @@ def _history_dict(history) -> Mapping[str, Any]:
     if hasattr(history, "history"):
         history = history.history
     if not isinstance(history, Mapping):
-        raise TypeError(f"expected a history dict or an object with .history, got {type(history)!r}")
+        raise TypeError("expected a history dict or an object with .history, "
+                        f"got {type(history)!r}")
     missing = [k for k in ("t", "state") if k not in history]
     if missing:
         raise KeyError(f"history lacks {', '.join(missing)}")

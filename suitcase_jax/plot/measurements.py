@@ -21,7 +21,8 @@ import dataclasses
 import io
 import os
 import re
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,7 @@ class Measurements:
         if self.K is None:
             raise UserError("measurements give d0 only: state the proportionality K "
                             "(d0 = K·|beta0|) to place them on a beta0 axis")
+        assert self.d0 is not None      # read_measurements gives beta0, d0 or both
         return np.abs(self.d0) / self.K
 
     def d0_values(self) -> np.ndarray:
@@ -57,6 +59,7 @@ class Measurements:
             return np.asarray(self.d0, float)
         if self.K is None:
             raise UserError("measurements give beta0 only: state K to convert them to d0")
+        assert self.beta0 is not None   # read_measurements gives beta0, d0 or both
         return self.K * np.abs(self.beta0)
 
 
@@ -103,7 +106,8 @@ def read_measurements(path_or_text, *, K: float | None = None,
         except ValueError as exc:
             raise UserError(f"measurement file {where!r}, column {name!r}: {exc}") from None
     if "v" not in columns:
-        raise UserError(f"measurement file {where!r} has no column 'v' (columns: {', '.join(names)})")
+        raise UserError(f"measurement file {where!r} has no column 'v' "
+                        f"(columns: {', '.join(names)})")
     beta = next((columns[k] for k in ("beta0", "|beta0|", "beta0_abs") if k in columns), None)
     d0 = columns.get("d0")
     if beta is None and d0 is None:
@@ -113,7 +117,8 @@ def read_measurements(path_or_text, *, K: float | None = None,
         try:
             K = float(meta["K"].split()[0])
         except ValueError:
-            raise UserError(f"measurement file {where!r}: K = {meta['K']!r} is not a number") from None
+            raise UserError(f"measurement file {where!r}: K = {meta['K']!r} "
+                            "is not a number") from None
     if K is not None and not (np.isfinite(K) and K > 0):
         raise UserError(f"proportionality K = {K!r} must be a positive number")
     units_d0 = d0_units or units.get("d0") or meta.get("d0_units") or "mm"

@@ -359,7 +359,7 @@ class MotionAnimation:
         fig.text(0.98, 0.965, f"{rate}, {self.fps:g} fps, camera {self.camera}", fontsize=6,
                  va="top", ha="right", color="0.4")
         self.clock = _PathText(fig, 0.02, 0.915, size=9.0)
-        self._animation = None
+        self._animation: Any = None          # a FuncAnimation once made
         self.draw_frame(0)
 
     @property
@@ -443,8 +443,10 @@ class MotionAnimation:
         else:
             from matplotlib.animation import FFMpegWriter
 
-            writer = FFMpegWriter(fps=self.fps, metadata={"title": meta.get("Title", ""),
-                                                          "comment": meta.get("Description", "")})
+            # (matplotlib's annotations say int; ffmpeg takes a fractional rate as given)
+            writer = FFMpegWriter(fps=self.fps,  # type: ignore[arg-type]
+                                  metadata={"title": meta.get("Title", ""),
+                                            "comment": meta.get("Description", "")})
         self.fig.set_dpi(dpi)
         with writer.saving(self.fig, str(p), dpi):
             for _, rgba in self.frames_rgba(dpi):
@@ -490,8 +492,9 @@ def _grab_rgba(writer, rgba: bytes) -> None:
         im = Image.frombuffer("RGBA", writer.frame_size, rgba, "raw", "RGBA", 0, 1)
         # a palette per frame by the fast octree (Pillow's default median cut takes 6x as long
         # and was most of the rendering time); flat colours need no dithering
-        writer._frames.append(im.convert("RGB").quantize(method=Image.Quantize.FASTOCTREE,
-                                                         dither=Image.Dither.NONE))
+        frames = writer._frames  # type: ignore[attr-defined]  # PillowWriter's own frame list
+        frames.append(im.convert("RGB").quantize(method=Image.Quantize.FASTOCTREE,
+                                                 dither=Image.Dither.NONE))
     else:                       # FFMpegWriter: frame_format rgba on its stdin
         writer._proc.stdin.write(rgba)
 
@@ -548,7 +551,8 @@ def _gif_writer_class():
             self.comment = comment
 
         def finish(self):
-            self._frames[0].save(self.outfile, save_all=True, append_images=self._frames[1:],
+            frames = self._frames  # type: ignore[attr-defined]  # PillowWriter's frame list
+            frames[0].save(self.outfile, save_all=True, append_images=frames[1:],
                                  format="GIF", duration=round(1000 / self.fps), loop=0,
                                  comment=self.comment.encode("utf-8"))
 

@@ -4,7 +4,7 @@ They are not physics: the outcome follows a rule given by the caller.
 """
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 

@@ -351,8 +351,9 @@ def test_brackets_of_a_3d_map_along_the_middle_axis():
     a, y, c = np.array([1.0, 2.0]), np.linspace(0.0, 1.0, 6), np.array([10.0, 20.0, 30.0])
     A, Y, C = np.meshgrid(a, y, c, indexing="ij")
     edge = 0.1 * A + 0.01 * C                                      # one crossing per column
-    rule = lambda pts: np.where(pts[:, 1] < 0.1 * pts[:, 0] + 0.01 * pts[:, 2],  # noqa: E731
-                                STABLE, OVERTURNED)
+    def rule(pts):
+        return np.where(pts[:, 1] < 0.1 * pts[:, 0] + 0.01 * pts[:, 2], STABLE, OVERTURNED)
+
     codes = rule(np.stack([A.ravel(), Y.ravel(), C.ravel()], 1)).reshape(A.shape)
     rb = rf.refine_map(rule, [a, y, c], codes, along=1, tol=1e-6)
     assert rb.n == 6 and np.all(rb.branch == 0)

@@ -103,8 +103,8 @@ def test_the_fast_steps_of_a_block_run_on_small_buffers():
     consts, rows = _rows(batch.BLOCK)
     for flight in (False, True):
         # (the closure is traced at once, in this iteration: B023's late binding cannot bite)
-        text = jax.jit(lambda c, r: schedule._fast_rows(c, r, flight, batch.INNER)).lower(  # noqa: B023
-            consts, rows).compile().as_text()
+        fast = jax.jit(lambda c, r: schedule._fast_rows(c, r, flight, batch.INNER))  # noqa: B023
+        text = fast.lower(consts, rows).compile().as_text()
         comps = _computations(text)
         bodies = [b for name in comps for b in _called(comps, name, "body")]
         assert len(bodies) >= 2                         # the steps and the RK4 stages

@@ -32,6 +32,7 @@ nav:
   - Fractions and edge tracking: basins_edge.md
   - Engine: engine.md
   - Performance: performance.md
+  - Performance log: performance-log.md
   - API reference:
       - api/index.md
       - Package and runtime: api/package.md

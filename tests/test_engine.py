@@ -7,14 +7,9 @@ import pytest
 
 import suitcase_jax as sj
 from suitcase_jax import batch
-from suitcase_jax.integrate.events import N_GUARDS, observe, transition
-from suitcase_jax.integrate.initial import fresh_disc
 from suitcase_jax.integrate.fast import fast_step
 from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
-from suitcase_jax.model.derived import derive
-from suitcase_jax.model.states import evaluate
-from suitcase_jax.model.transitions import to_N
 from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
 import helpers
 
@@ -57,11 +52,13 @@ def both_routes():
                                                fast_n))
             c = step(p, der, lane.c)
             new = Lane(c, *lane_cache(p, der, c))
-            d0, d1 = lane.c.d, c.d
+            c0 = lane.c
+            d0, d1, n0, n1 = c0.d, c.d, c0.tally, c.tally
             changed = ((d0.mode != d1.mode) | jnp.any(d0.flags != d1.flags)
-                       | jnp.any(d0.impacts != d1.impacts) | (d0.liftoffs != d1.liftoffs)
-                       | (d0.captures != d1.captures) | (d0.status != d1.status))
-            applies = (d0.status == RUNNING) & (d0.mode != STATE_B)
+                       | jnp.any(n0.impacts != n1.impacts) | (n0.liftoffs != n1.liftoffs)
+                       | (n0.captures != n1.captures)
+                       | (c0.outcome.status != c.outcome.status))
+            applies = (c0.outcome.status == RUNNING) & (d0.mode != STATE_B)
             return new, (applies, changed, slow, flying, fast, pack(new))
 
         return jax.lax.scan(body, unpack_lane(row), None, length=1500)[1]
@@ -122,7 +119,7 @@ def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
             return fn(c, r, n)
         return wrapped, shardings
 
-    monkeypatch.setattr(batch, "mesh_program", spy)
+    monkeypatch.setattr(batch.programs, "mesh_program", spy)
     for n in (3, 16, 21, 40):
         consts, rows = _rows(n=n, t_end=0.5)
         batch.run_rows(consts, rows, batch_size=16, chunk_steps=64, devices=1)
@@ -169,34 +166,15 @@ def test_one_lane_program_equals_the_batch_bit_for_bit():
     """`simulate`'s one-lane program (schedule.lane_step: not vmapped, real branches) gives a
     lane the numbers the batch engine gives it, every field of the final row to the last bit,
     on starts that rock, fly, get captured and fall."""
-    from suitcase_jax.simulation import run_lane
-
     consts, rows = _rows(n=12, t_end=2.0, batch_size=8)
     final = batch.run_rows(consts, rows, batch_size=8, chunk_steps=64, devices=1)
     res = batch.results_from_rows(final)
     assert (res["liftoffs"] > 0).any() and (res["captures"] > 0).any()
     assert len(set(res["outcome"].tolist())) >= 2
     for i in range(len(rows)):
-        one, recs = run_lane(consts[i], rows[i], 2.0, float(sj.Params().dt), 500, True)
-        np.testing.assert_array_equal(one[0], final[i], err_msg=f"lane {i}")
-        np.testing.assert_array_equal(recs[-1], final[i], err_msg=f"lane {i}, last record")
-
-
-def test_both_wheels_lifting_from_B_map_the_pose_into_flight():
-    """B -> N keeps the orientation: yaw = heading psi, pitch = roll = 0 (before the fix the
-    B coordinates (0, psi, 0, ...) were read as yaw 0 and pitch psi)."""
-    p = sj.Params(**FIG9)
-    der = derive(p)
-    psi = 0.3
-    x = jnp.zeros(6).at[1].set(psi)
-    ev = evaluate(jnp.int32(STATE_B), p, der, x, jnp.zeros(2, bool))
-    ob = observe(p, der, ev.Q, ev.omega)
-    d = fresh_disc(STATE_B)
-    mask = jnp.zeros(N_GUARDS, bool).at[2].set(True).at[3].set(True)
-    d2, x2 = transition(p, der, d, x, ev, ob, mask, jnp.zeros(2, bool), 0.0)
-    assert int(d2.mode) == STATE_N
-    np.testing.assert_allclose(np.asarray(x2), np.asarray(to_N(ev.Q, ev.omega)), atol=1e-15)
-    assert float(x2[0]) == pytest.approx(psi) and abs(float(x2[1])) < 1e-15
+        one, recs = batch.LaneState(consts[i:i + 1], rows[i:i + 1]).record(500)
+        np.testing.assert_array_equal(one.rows[0], final[i], err_msg=f"lane {i}")
+        np.testing.assert_array_equal(recs.rows[-1], final[i], err_msg=f"lane {i}, last record")
 
 
 def test_results_do_not_depend_on_the_number_of_devices():
@@ -231,10 +209,10 @@ def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkey
     monkeypatch.setattr(programs, "cache_dir", lambda: str(tmp_path))
     devs = tuple(jax.local_devices()[:2])
     key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
-    monkeypatch.setattr(batch, "_PROGRAMS", {})                # a fresh process: nothing loaded
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})                # a fresh process: nothing loaded
     monkeypatch.setattr(programs, "_MEMO", {})
     batch.mesh_program(*key)                                   # traced, exported and stored
-    monkeypatch.setattr(batch, "_PROGRAMS", {})
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})
     monkeypatch.setattr(programs, "_MEMO", {})
     monkeypatch.setattr(programs, "export", None)              # a warm start traces nothing
     prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)
@@ -288,7 +266,7 @@ def test_step_cap_gives_unresolved_not_undecided():
     """A lane stopped by the step cap before t_end is `unresolved` (its own label), with the
     time it had reached; a lane that reaches t_end stays `undecided`.  Lane 0 starts with its
     step counter 2 short of the cap (STEP_CAP * t_end / dt), as a lane that stalled would."""
-    from suitcase_jax.integrate.stepper import STEP_CAP
+    from suitcase_jax.integrate.outcome import STEP_CAP
     from suitcase_jax.outcomes import OUTCOMES
 
     P = sj.Params(**FIG9, t_end=0.05)

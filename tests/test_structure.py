@@ -146,6 +146,52 @@ def test_the_parser_sees_lazy_and_relative_imports():
     assert "suitcase_jax.sweep.config" in g["suitcase_jax.cli.run"]  # imported inside a function
 
 
+# The lane row's layout is the engine package's (batch/, integrate/): elsewhere a lane's state
+# is a `batch.LaneState` (its results, history, time, state, distance, interpolation).
+ENGINE = ("suitcase_jax.batch", "suitcase_jax.integrate")
+LANE_LAYOUT = "suitcase_jax.integrate.lanes"
+RAW_ROW_NAMES = {"lane_columns", "lane_width", "const_width", "prepare_rows", "run_rows",
+                 "results_from_rows", "set_state", "record_program", "RESULT_FIELDS"}
+
+
+def lane_layout_uses(path: Path) -> list[str]:
+    """What ``path`` uses of the lane layout: imports of integrate.lanes, and the raw-row names
+    of the batch package imported or read as ``batch.<name>``."""
+    mod = module_name(path)
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    out: list[str] = []
+    if LANE_LAYOUT in imports_of(path):
+        out.append(f"imports {LANE_LAYOUT}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and \
+                node.module.split(".")[-1] == "batch":
+            out += [f"imports batch.{a.name}" for a in node.names if a.name in RAW_ROW_NAMES]
+        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+              and node.value.id == "batch" and node.attr in RAW_ROW_NAMES):
+            out.append(f"reads batch.{node.attr}")
+    return [f"{mod}: {u}" for u in out]
+
+
+def test_only_the_engine_package_knows_the_lane_layout():
+    bad = [u for p in sorted(ROOT.rglob("*.py")) if not module_name(p).startswith(ENGINE)
+           for u in lane_layout_uses(p)]
+    assert not bad, "the lane layout used outside the engine package:\n  " + "\n  ".join(bad)
+
+
+def test_the_lane_layout_check_can_fail(tmp_path, monkeypatch):
+    """The check sees each kind of use (a planted module of the basins layer)."""
+    planted = ROOT / "basins" / "_planted_lane_use.py"
+    src = ("from ..integrate.lanes import lane_columns\n"
+           "from ..batch import prepare_rows, LaneState\n"
+           "from .. import batch\n"
+           "x = batch.run_rows\n")
+    monkeypatch.setattr(Path, "read_text", lambda self, **k: src if self == planted
+                        else Path.read_bytes(self).decode(k.get("encoding", "utf-8")))
+    uses = lane_layout_uses(planted)
+    assert uses == ["suitcase_jax.basins._planted_lane_use: " + u for u in
+                    (f"imports {LANE_LAYOUT}", "imports batch.prepare_rows",
+                     "reads batch.run_rows")], uses
+
 if __name__ == "__main__":
     g = graph()
     up, c = upward_arrows(g), circles(g)
@@ -250,3 +296,326 @@ def test_the_seam_checks_can_fail(tmp_path):
     planted = 'os.environ["XLA_FLAGS"] = "--xla_cpu_max_isa=AVX"'
     assert re.search(r"--xla_|xla_cpu_\w+=", planted)
     assert re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", planted)
+
+
+# ------------------------------------------------------------------ the engine pages' code names
+# docs/engine.md and docs/performance.md describe the engine in the present tense, so every code
+# name they cite must exist (issue 28: the old performance.md named `device_programs`,
+# `TAIL_BLOCKS`, `_export_cache.py` long after they were gone; its history is now
+# docs/performance-log.md, which this check does not read).  What counts as a code name:
+#
+# - inline code (`...`, outside fenced blocks) without whitespace that starts with a letter, `_`,
+#   `.`, `~`, `$` or `-` and either contains `.`, `/`, `_` or `(`, starts with a capital letter,
+#   or starts with `--` (single letters and plain lowercase words, e.g. `slow`, are prose);
+#   `X(...)` and `X[...]` count as `X`, `name=value` as `name`;
+# - `path: name, name` (docs/model.md's form) and `path::test_name`: the file and each name;
+# - a span with whitespace is prose or a command line: only its path-like words are checked;
+# - in fenced blocks, `python benchmarks/X.py --flag ...` and `suitcase-jax CMD --flag ...`
+#   lines: the script or sweep files exist, and each --flag is in X's (the CLI's) source;
+# - Markdown links to repository files (and their #anchors, GitHub's heading slugs).
+#
+# How a name resolves: a path (with `/` or a file extension) is a file or folder of the
+# repository, of suitcase_jax/ or of tests/ (names outside it: `~/`, `/tmp`, `../`, `$VAR` are not
+# checked); a dotted name is an attribute, found by importing: its first part a package module
+# (by its last name: `stepper`, `xla_cpu`, `batch`), a name defined in one (`Carry.t`), an alias
+# (`sj`, `jnp`, `np`, `lax`) or a library (THIRD_PARTY); a single name is defined (def, class,
+# assignment, field) in suitcase_jax/, benchmarks/ or tests/, or, for the names the code reads
+# as strings (environment variables, JAX options, result fields), occurs as a word in a
+# string literal of that source, or is a name of jax, jax.lax or jax.numpy (`fori_loop`);
+# `--xla_...` flags are in the compiler seam, other flags in a benchmark's or the CLI's source.
+# PROSE_IN_BACKTICKS lists the few backticked words that are not code.
+ENGINE_PAGES = ("docs/engine.md", "docs/performance.md")
+PROSE_IN_BACKTICKS = frozenset({
+    "suitcase-jax",          # the console script (pyproject.toml [project.scripts])
+})
+ALIASES = {"sj": "suitcase_jax", "jnp": "jax.numpy", "np": "numpy", "lax": "jax.lax"}
+THIRD_PARTY = ("jax", "jaxlib", "numpy", "os", "dask", "xarray", "h5py", "scipy", "threading")
+_EXTENSIONS = (".py", ".md", ".toml", ".npz", ".h5", ".ipynb", ".json", ".cfg", ".txt", ".png")
+
+
+def _defined_names() -> dict[str, list[str]]:
+    """name -> the package modules (dotted) that define it, and the names of benchmarks/ and
+    tests/ (under the pseudo-modules 'benchmarks' and 'tests')."""
+    repo = ROOT.parent
+    out: dict[str, list[str]] = {}
+    files = [(module_name(p), p) for p in sorted(ROOT.rglob("*.py"))]
+    files += [(d, p) for d in ("benchmarks", "tests") for p in sorted((repo / d).glob("*.py"))]
+    for mod, path in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names = [node.name]
+            elif isinstance(node, ast.Assign):
+                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                names = [node.target.id]
+            for n in names:
+                out.setdefault(n, []).append(mod)
+    return out
+
+
+def _source_words() -> set[str]:
+    """The words of the string literals (not docstrings, not comments) in suitcase_jax/,
+    benchmarks/ and tests/: the names the code reads as strings."""
+    import re
+
+    repo = ROOT.parent
+    words: set[str] = set()
+    for d in (ROOT, repo / "benchmarks", repo / "tests"):
+        for p in d.rglob("*.py"):
+            if p.resolve() == Path(__file__).resolve():
+                continue                          # this file's planted names do not count
+            tree = ast.parse(p.read_text(encoding="utf-8"))
+            docs = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr)}
+            for n in ast.walk(tree):
+                if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs:
+                    words.update(re.findall(r"[A-Za-z_]\w*", n.value))
+    return words
+
+
+def _module_by_last_name() -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for p in ROOT.rglob("*.py"):
+        mod = module_name(p)
+        out.setdefault(mod.rpartition(".")[2], []).append(mod)
+        if mod.startswith(PKG + "."):
+            out.setdefault(mod[len(PKG) + 1:], []).append(mod)   # integrate.stepper
+    # a last name several modules share (`programs`: suitcase_jax.programs, batch.programs)
+    # resolves if it resolves in any of them
+    return {k: sorted(set(v)) for k, v in out.items()}
+
+
+def _has_attr(obj, name: str):
+    """(found, value) of obj.name, dataclass fields without defaults included."""
+    if hasattr(obj, name):
+        return True, getattr(obj, name)
+    fields = getattr(obj, "__dataclass_fields__", {})
+    return (name in fields), None
+
+
+def _attr_chain(obj, parts) -> bool:
+    for part in parts:
+        found, obj = _has_attr(obj, part)
+        if not found:
+            return False
+        if obj is None:
+            return part == parts[-1]
+    return True
+
+
+def _import(name: str):
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        return None
+
+
+class _Resolver:
+    def __init__(self):
+        self.repo = ROOT.parent
+        self.defined = _defined_names()
+        self.words = _source_words()
+        self.modules = _module_by_last_name()
+        self.seam = SEAM.read_text(encoding="utf-8")
+
+    def path(self, p: str) -> bool:
+        p = p.rstrip("/")
+        if p.startswith(("~", "/", "../", "$", "http")):
+            return True                        # outside the repository: not checked
+        if "/" not in p and p.endswith(".py"):     # a file by its name: `lanes.py`, `conftest.py`
+            return any(any(d.rglob(p))
+                       for d in (ROOT, self.repo / "tests", self.repo / "benchmarks"))
+        return any((base / p).exists() for base in (self.repo, ROOT, self.repo / "tests"))
+
+    def dotted(self, name: str) -> bool:
+        head, *rest = name.split(".")
+        head = ALIASES.get(head, head)
+        candidates = []
+        if head.split(".")[0] in THIRD_PARTY + (PKG,):
+            candidates.append((head, rest))
+        for mod in self.modules.get(name.split(".")[0], []):
+            candidates.append((mod, name.split(".")[1:]))
+        if "." in name:
+            for mod in self.modules.get(".".join(name.split(".")[:2]), []):
+                candidates.append((mod, name.split(".")[2:]))
+        for mod in self.defined.get(head, []):
+            if mod not in ("benchmarks", "tests"):
+                candidates.append((mod, [head, *rest]))
+        for mod, parts in candidates:
+            # the longest importable module prefix, then attributes
+            parts = list(parts)
+            while True:
+                m = _import(mod)
+                if m is not None and _attr_chain(m, parts):
+                    return True
+                if not parts or m is None:
+                    break
+                mod, parts = f"{mod}.{parts[0]}", parts[1:]
+        return False
+
+    def single(self, name: str) -> bool:
+        # a capitalised name must be defined; a name the code reads as a string (an environment
+        # variable, a JAX option, a result field) may occur as a word
+        if name in self.defined or ((name.isupper() or name[0].islower())
+                                    and "_" in name and name in self.words):
+            return True
+        return any(self.dotted(f"{lib}.{name}") for lib in ("jax", "lax", "jnp"))  # `fori_loop`
+
+    def flag(self, flag: str, sources=()) -> bool:
+        name = flag.split("=")[0]
+        if name.startswith("--xla_"):
+            return name in self.seam
+        texts = sources or [p for d in ("benchmarks", "suitcase_jax/cli")
+                            for p in (self.repo / d).rglob("*.py")]
+        return any(f'"{name}"' in p.read_text(encoding="utf-8") for p in texts)
+
+    def code(self, span: str) -> str | None:
+        """None if `span` resolves (or is not a code name), else what is missing."""
+        import re
+
+        span = span.strip()
+        if span in PROSE_IN_BACKTICKS:
+            return None
+        m = re.fullmatch(r"([\w./-]+\.\w+)\s*(::|:)\s*(.+)", span)
+        if m and "/" in m.group(1):
+            path = m.group(1)
+            if not self.path(path):
+                return f"no file {path}"
+            src = self._file(path)
+            tree = ast.parse(src) if path.endswith(".py") else None
+            for n in (x.strip().strip("`").rstrip("()") for x in m.group(3).split(",")):
+                if not n:
+                    continue
+                ok = (tree is not None and any(
+                    getattr(node, "name", None) == n.split(".")[0]
+                    or (isinstance(node, ast.Assign) and any(
+                        isinstance(t, ast.Name) and t.id == n for t in node.targets))
+                    for node in ast.walk(tree))) or bool(re.search(rf"\b{re.escape(n)}\b", src))
+                if not ok:
+                    return f"{path} defines no {n}"
+            return None
+        if re.search(r"\s", span):
+            for word in re.findall(r"(?<![\w.~/$-])((?:[\w.-]+/)+[\w.-]*\w)", span):
+                if word.endswith(_EXTENSIONS) and not self.path(word):
+                    return f"no file {word}"
+            return None
+        if not re.match(r"[A-Za-z_.~$-]", span):
+            return None                                          # a number, an operator ...
+        if span.startswith("--"):
+            return None if self.flag(span) else f"no flag {span.split('=')[0]}"
+        name = re.split(r"[(\[]", span, maxsplit=1)[0]
+        if "/" in name or name.endswith(_EXTENSIONS):
+            return None if self.path(name) else f"no file {name}"
+        name = name.split("=")[0]
+        if not name or name.startswith((".", "-", "~", "$")):
+            return None
+        is_code = ("." in name or "_" in name or "(" in span or name[0].isupper())
+        if not is_code or len(name) < 2 or not re.fullmatch(r"[A-Za-z_][\w.]*", name):
+            return None
+        if "." in name:
+            return None if self.dotted(name) else f"no attribute {name}"
+        return None if self.single(name) else f"no name {name}"
+
+    def _file(self, path: str) -> str:
+        for base in (self.repo, ROOT, self.repo / "tests"):
+            if (base / path).is_file():
+                return (base / path).read_text(encoding="utf-8")
+        return ""
+
+    def command(self, line: str) -> str | None:
+        """A fenced block's line: `python benchmarks/X.py --flag` or `suitcase-jax CMD --flag`."""
+        import re
+
+        for path in re.findall(r"(?<![\w./-])((?:benchmarks|sweeps|tests|docs)/[\w./-]+)", line):
+            if not self.path(path):
+                return f"no file {path}"
+        script = re.search(r"python\s+(benchmarks/[\w.-]+\.py)", line)
+        sources = ([self.repo / script.group(1)] if script else
+                   list((ROOT / "cli").rglob("*.py")) if re.search(r"suitcase-jax\s", line)
+                   else None)
+        if sources:
+            for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line):
+                if not self.flag(flag, sources):
+                    return f"no flag {flag} in {'/'.join(sources[0].parts[-2:])}"
+        return None
+
+    def link(self, page: Path, target: str) -> str | None:
+        import re
+
+        if re.match(r"\w+:", target):
+            return None                                          # http:, mailto: ...
+        path, _, anchor = target.partition("#")
+        f = (page.parent / path).resolve() if path else page
+        if not f.exists():
+            return f"link to {path}, which is not in the repository"
+        if anchor and f.suffix == ".md":
+            slugs = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+                     for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"),
+                                         re.MULTILINE)}
+            if anchor not in slugs:
+                return f"link to {target}: no such heading"
+        return None
+
+
+def unresolved_code_names(page: Path, text: str | None = None) -> list[str]:
+    """Every code name of a page (the convention above) that does not resolve, with its line."""
+    import re
+
+    text = page.read_text(encoding="utf-8") if text is None else text
+    res = _Resolver()
+    problems, fenced = [], False
+    lines = text.split("\n")
+    for no, line in enumerate(lines, 1):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+            continue
+        if fenced:
+            whole = line
+            k = no
+            while whole.rstrip().endswith("\\") and k < len(lines):   # continued commands
+                whole = whole.rstrip()[:-1] + " " + lines[k]
+                k += 1
+            why = res.command(whole)
+            if why:
+                problems.append(f"{page.name}:{no}: {why}")
+            continue
+        for span in re.findall(r"(?<!`)`([^`]+)`(?!`)", line):
+            why = res.code(span)
+            if why:
+                problems.append(f"{page.name}:{no}: `{span}`: {why}")
+        for target in re.findall(r"\]\(([^)\s]+)\)", line):
+            why = res.link(page, target)
+            if why:
+                problems.append(f"{page.name}:{no}: {why}")
+    return problems
+
+
+def test_the_engine_pages_cite_only_code_that_exists():
+    """Every code name in docs/engine.md and docs/performance.md resolves (the convention
+    above); and the resolver fails on names that do not exist (a planted page)."""
+    repo = ROOT.parent
+    for page in ENGINE_PAGES:
+        problems = unresolved_code_names(repo / page)
+        assert not problems, "\n".join(problems)
+
+
+def test_the_code_name_resolver_can_fail():
+    """Each kind of code name that does not resolve is reported (a planted page), and names
+    that exist are not."""
+    repo = ROOT.parent
+    planted = ("`stepper.no_such_stage` `integrate/nothing.py` `NoSuchRecord` `TAIL_BLOCKS`\n"
+               "`tests/test_runtime.py::test_nope` `--xla_cpu_no_such_flag`\n"
+               "[gone](no_such_page.md) [here](engine.md#no-such-heading)\n"
+               "```\npython benchmarks/map_speed.py --no-such-option\n```\n"
+               "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n"
+               "`XLA_FLAGS` `jax_enable_x64` `tests/test_runtime.py::test_user_choices_win`\n")
+    found = unresolved_code_names(repo / "docs" / "engine.md", planted)
+    expected = ["no_such_stage", "integrate/nothing.py", "NoSuchRecord", "TAIL_BLOCKS",
+                "test_nope", "--xla_cpu_no_such_flag", "no_such_page.md", "no-such-heading",
+                "--no-such-option"]
+    assert len(found) == len(expected), "\n".join(found)
+    for name, line in zip(expected, found):
+        assert name in line, (name, line)
+    assert not any(":7:" in f or ":8:" in f for f in found), found   # the names that exist

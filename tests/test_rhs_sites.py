@@ -78,7 +78,8 @@ def test_the_fast_step_calls_its_rhs_from_one_site():
     for mode, flight, name in ((STATE_L, False, "rhs_one_wheel_t"), (STATE_N, True, "rhs_N_t")):
         p, der, c = _lane(mode)
         lane = Lane(c, *lane_cache(p, der, c))
-        jaxpr = jax.make_jaxpr(lambda lane: fast_step(p, der, lane, flight))(lane).jaxpr
+        # (traced at once, in this iteration: B023's late binding cannot bite)
+        jaxpr = jax.make_jaxpr(lambda lane: fast_step(p, der, lane, flight))(lane).jaxpr  # noqa: B023
         sites = call_sites(jaxpr)
         assert sites[name] == 1, sites
         assert sites["evaluate"] == 0, sites     # the no-event step needs no switch

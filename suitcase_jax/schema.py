@@ -278,6 +278,7 @@ DOCS_TABLE = ("docs/sweeps.md", "<!-- schema:results -->", "<!-- /schema:results
 
 
 def _flags_note(v: Variable) -> str:
+    assert v.flags is not None, f"{v.name} has no flag values"
     vals, meanings = v.flags
     return f"`flag_values` {', '.join(map(str, vals))}, `flag_meanings` \"{meanings}\""
 

@@ -134,7 +134,9 @@ def _const_pieces(limit: int | None):
     and the tree structure of (Params, Derived)."""
     example = jax.eval_shape(lambda: _const_unravel()[1](jnp.zeros(const_width())))
     itemsize = jnp.dtype(jnp.float64).itemsize       # rows are float64 (`pack`)
-    pieces, start, stop, group = [], 0, 0, []
+    pieces: list = []
+    group: list = []
+    start = stop = 0
     for leaf in jax.tree_util.tree_leaves(example):
         if group and limit is not None and (stop + leaf.size - start) * itemsize > limit:
             pieces.append(((start, stop), _raveller(group)[1]))

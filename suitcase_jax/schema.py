@@ -175,12 +175,15 @@ class InitialCondition:
 
 
 INITIAL: tuple[InitialCondition, ...] = (
-    InitialCondition("beta0", "rad", "initial tilt angle beta0", None, "β₀", "initial tilt"),
-    InitialCondition("omega0", "rad/s", "initial tilt rate Omega0", 0.0, "Ω₀",
-                     "initial tilt rate"),
-    InitialCondition("psi0", "rad", "initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
-                     0.0, "ψ₀", "initial L/R coordinate"),
-    InitialCondition("chi0", "rad", "initial heading chi0", None, "χ₀", "initial heading"),
+    InitialCondition(name="beta0", units="rad", long_name="initial tilt angle beta0",
+                     default=None, symbol="β₀", short_name="initial tilt"),
+    InitialCondition(name="omega0", units="rad/s", long_name="initial tilt rate Omega0",
+                     default=0.0, symbol="Ω₀", short_name="initial tilt rate"),
+    InitialCondition(name="psi0", units="rad",
+                     long_name="initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
+                     default=0.0, symbol="ψ₀", short_name="initial L/R coordinate"),
+    InitialCondition(name="chi0", units="rad", long_name="initial heading chi0", default=None,
+                     symbol="χ₀", short_name="initial heading"),
 )
 INITIAL_CONDITIONS: dict[str, InitialCondition] = {c.name: c for c in INITIAL}
 INITIAL_NAMES: tuple[str, ...] = tuple(INITIAL_CONDITIONS)

@@ -619,3 +619,80 @@ def test_the_code_name_resolver_can_fail():
     for name, line in zip(expected, found):
         assert name in line, (name, line)
     assert not any(":7:" in f or ":8:" in f for f in found), found   # the names that exist
+
+
+# ------------------------------------------------------------------ records built by keyword
+KEYWORD_FIELDS = 4   # a record with more fields than this is built by keyword (issue 28)
+
+
+def _records(trees) -> dict[str, int]:
+    """Name -> number of fields of every NamedTuple / dataclass the sources define."""
+    out: dict[str, int] = {}
+    for tree in trees:
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.ClassDef):
+                continue
+            bases = [ast.unparse(b) for b in node.bases]
+            decos = [ast.unparse(d) for d in node.decorator_list]
+            if any("NamedTuple" in b for b in bases) or any("dataclass" in d for d in decos):
+                out[node.name] = sum(isinstance(s, ast.AnnAssign) for s in node.body)
+    return out
+
+
+def _package_bindings(tree) -> tuple[set[str], set[str]]:
+    """(names bound to the package's own classes, names bound to its modules) in one module:
+    its class definitions, `from .x import Name`, `from . import mod`, `import suitcase_jax.x
+    as y` (a third-party class of the same name, e.g. xarray's Variable, is not a record)."""
+    names, modules = set(), set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.ImportFrom) and (node.level > 0 or
+                                                   (node.module or "").startswith(PKG)):
+            for a in node.names:
+                (names if a.name[:1].isupper() else modules).add(a.asname or a.name)
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith(PKG):
+                    modules.add(a.asname or a.name.split(".")[0])
+    return names, modules
+
+
+def positional_records(sources: dict[str, str]) -> list[str]:
+    """'path:line Name(n positional)' for every construction of one of the package's records
+    of more than KEYWORD_FIELDS fields with positional arguments (`Name(...)`, `mod.Name(...)`)."""
+    trees = {path: ast.parse(src) for path, src in sources.items()}
+    records = {k: n for k, n in _records(trees.values()).items() if n > KEYWORD_FIELDS}
+    bad = []
+    for path, tree in trees.items():
+        names, modules = _package_bindings(tree)
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Call) or not node.args:
+                continue
+            f = node.func
+            if isinstance(f, ast.Name) and f.id in names:
+                name = f.id
+            elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) \
+                    and f.value.id in modules:
+                name = f.attr
+            else:
+                continue
+            if name in records:
+                bad.append(f"{path}:{node.lineno} {name}({len(node.args)} positional)")
+    return sorted(bad)
+
+
+def test_records_of_more_than_four_fields_are_built_by_keyword():
+    sources = {str(p.relative_to(ROOT.parent)): p.read_text(encoding="utf-8")
+               for p in sorted(ROOT.rglob("*.py"))}
+    bad = positional_records(sources)
+    assert not bad, "build these records by keyword:\n" + "\n".join(bad)
+
+
+def test_the_keyword_check_can_fail():
+    src = ("from typing import NamedTuple\n"
+           "class R(NamedTuple):\n    a: int\n    b: int\n    c: int\n    d: int\n    e: int\n"
+           "class S(NamedTuple):\n    a: int\n"
+           "r = R(1, 2, 3, d=4, e=5)\nok = R(a=1, b=2, c=3, d=4, e=5)\ns = S(1)\n"
+           "import xarray as xr\nv = xr.R(1, 2)\n")
+    assert positional_records({"planted.py": src}) == ["planted.py:10 R(3 positional)"]

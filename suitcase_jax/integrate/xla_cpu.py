@@ -63,14 +63,14 @@ BACKEND_OPTIONS = (f"xla_cpu_small_while_loop_byte_threshold={HOIST_BYTES}",
                    "xla_cpu_disable_loop_unrolling")
 
 FLAGS: tuple[Flag, ...] = (
-    Flag("--xla_cpu_use_fusion_emitters=false", "0.10.0", "0.11.0",
+    Flag(flag="--xla_cpu_use_fusion_emitters=false", since="0.10.0", until="0.11.0",
          why="XLA:CPU's newer fusion emitters (default since jaxlib 0.5) recompute a large "
              "fusion's shared terms once per use: the flight RHS ran 15x slower with them",
          measured="jaxlib 0.10.2, 64x64 Fig. 9 map warm: 1.17-1.31 s with the engine's flags, "
                   "2.92-3.21 s without (issue 24); the flag does not exist in jaxlib 0.12 "
                   "(XLA aborts: 'Unknown flag in XLA_FLAGS')",
          pinned_by="tests/test_runtime.py::test_table_flags_are_known_to_the_running_xla"),
-    Flag("--xla_cpu_max_isa=AVX", "0.10.0", "0.13.0", arch="x86_64",
+    Flag(flag="--xla_cpu_max_isa=AVX", since="0.10.0", until="0.13.0", arch="x86_64",
          why="no FMA contraction: a lane's last bits do not depend on how the program around "
              "it was fused, so `simulate` equals a sweep lane, and a run on N devices a run "
              "on one, bit for bit (a correctness flag: it costs speed)",
@@ -80,7 +80,8 @@ FLAGS: tuple[Flag, ...] = (
                   "up to 8.3e-8 in a state after 2 s; with it, 64 x 64 map warm CPU time "
                   "2.12-2.13 s against 1.79-1.84 s (docs/performance-log.md, item 30)",
          pinned_by="tests/test_engine.py (bit identity across devices and with simulate)"),
-    Flag("--xla_backend_extra_options=" + ",".join(BACKEND_OPTIONS), "0.10.0", "0.11.0",
+    Flag(flag="--xla_backend_extra_options=" + ",".join(BACKEND_OPTIONS), since="0.10.0",
+         until="0.11.0",
          why="every loop of a step compiled as one function (no per-kernel cost inside it); "
              "LLVM's loop unrolling off (shorter compilation)",
          measured="jaxlib 0.10.2: 64x64 map 2.2x faster on 2 devices, simulate 2.3-2.9x "

@@ -30,7 +30,7 @@ def wheel_kinematics_t(p, der, Q, omega, rho_ref) -> WheelKinematics:
     z = p.h + rho[2]
     zdot = vel[2]
     slip = V.dot(vel, V.col(Q, 1))
-    return WheelKinematics(rho, z, zdot, slip, -p.k * z - der.c * zdot)
+    return WheelKinematics(rho=rho, z=z, zdot=zdot, slip=slip, F_raw=-p.k * z - der.c * zdot)
 
 
 def wheel_kinematics(p, der, Q, omega, rho_ref) -> WheelKinematics:

@@ -57,7 +57,8 @@ def derive(p: Any) -> Derived:
     c_given = jnp.asarray(p.c, dtype=jnp.float64)
     c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
     gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
-    return Derived(d, rho_L, rho_R, rho_C, a_L, a_R, J, I_A, jnp.linalg.inv(I_A), m_eff, c, gvec)
+    return Derived(d=d, rho_L=rho_L, rho_R=rho_R, rho_C=rho_C, a_L=a_L, a_R=a_R, J=J, I_A=I_A,
+                   I_A_inv=jnp.linalg.inv(I_A), m_eff=m_eff, c=c, gvec=gvec)
 
 
 # --------------------------------------------------------------------------- step resolution

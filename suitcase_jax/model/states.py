@@ -58,12 +58,12 @@ EZ = (0.0, 0.0, 1.0)
 
 def as_arrays(ev: StateEval) -> StateEval:
     """A StateEval of tuples (the `*_t` right-hand sides) as arrays."""
-    return StateEval(jnp.stack([jnp.asarray(a, dtype=jnp.float64) for a in ev.dx]),
-                     jnp.stack(ev.N), ev.Lam, V.marr(ev.Q), V.arr(ev.omega))
+    return StateEval(dx=jnp.stack([jnp.asarray(a, dtype=jnp.float64) for a in ev.dx]),
+                     N=jnp.stack(ev.N), Lam=ev.Lam, Q=V.marr(ev.Q), omega=V.arr(ev.omega))
 
 
 def _state_eval(dx, N, Lam, Q, omega) -> StateEval:
-    return StateEval(dx, N, Lam, Q, omega)
+    return StateEval(dx=dx, N=N, Lam=Lam, Q=Q, omega=omega)
 
 
 def _moment_terms(p, der, Q, omega, share=None):

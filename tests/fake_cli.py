@@ -20,6 +20,7 @@ from test_sweep_resume import fake_run_batch
 
 from suitcase_jax import batch
 from suitcase_jax.cli import main
+from suitcase_jax.sweep import config as sweep_config
 from suitcase_jax.sweep import runner
 
 DELAY = float(os.environ.get("FAKE_TILE_DELAY", "0"))
@@ -39,7 +40,7 @@ def slow(*a, **k):
     return fake_run_batch(*a, **k)
 
 
-def no_precheck(cfg):       # the fake engine accepts every start; no compiled program needed
+def no_start_check(*a):     # the fake engine accepts every start; no compiled program needed
     return None
 
 
@@ -55,7 +56,7 @@ def limit_file_size() -> None:
 if __name__ == "__main__":
     batch.run_batch = slow
     batch.run_tiles = as_run_tiles(slow)
-    runner.precheck = no_precheck
+    sweep_config.check_starts = no_start_check
     if os.environ.get("FAKE_FSIZE"):
         run_sweep = runner.run_sweep
 

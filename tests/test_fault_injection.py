@@ -28,7 +28,7 @@ from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.io import hdf5
 from suitcase_jax.io.lock import lock_path
-from suitcase_jax.sweep import runner
+from suitcase_jax.sweep import config as sweep_config
 
 TWO_TILES = CFG.replace("tile_size = 4", "tile_size = 8")        # 15 points: 2 tiles
 
@@ -85,7 +85,7 @@ class Injector:
 @pytest.mark.slow
 def test_kill_at_every_write_boundary(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(batch, "run_tiles", as_run_tiles(fake_run_batch))
-    monkeypatch.setattr(runner, "precheck", lambda cfg: None)
+    monkeypatch.setattr(sweep_config, "check_starts", lambda *a: None)
     ref_dir = tmp_path / "ref"
     ref_dir.mkdir()
     (ref_dir / "cfg.toml").write_text(textwrap.dedent(TWO_TILES))

@@ -25,7 +25,7 @@ from suitcase_jax import batch
 from suitcase_jax.cli import main
 from suitcase_jax.errors import InputError
 from suitcase_jax.io import hdf5
-from suitcase_jax.sweep import runner
+from suitcase_jax.sweep import config as sweep_config
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ def files(tmp_path_factory):
     cwd = os.getcwd()
     try:
         mp.setattr(batch, "run_tiles", as_run_tiles(engine))
-        mp.setattr(runner, "precheck", lambda cfg: None)
+        mp.setattr(sweep_config, "check_starts", lambda *a: None)
         os.chdir(d)
         assert main(["run", "cfg.toml", "--quiet"]) == 0
         complete = (d / "res.h5").read_bytes()

@@ -183,7 +183,7 @@ def island_rule(v, beta0):
 @pytest.fixture
 def fake_engine(monkeypatch):
     from suitcase_jax.basins import boundary as bd
-    from suitcase_jax.sweep import runner
+    from suitcase_jax.sweep import config as sweep_config
 
     state = {"calls": 0, "interrupt_at": None, "rows": 0, "points": []}
 
@@ -198,7 +198,7 @@ def fake_engine(monkeypatch):
         return classify
 
     monkeypatch.setattr(bd, "make_classifier", make)
-    monkeypatch.setattr(runner, "precheck", lambda cfg: None)
+    monkeypatch.setattr(sweep_config, "check_starts", lambda *a: None)
     return state
 
 

@@ -181,7 +181,7 @@ def fake_engine(monkeypatch):
     """The boundary command on a synthetic engine over (v, beta0); counts calls, and raises
     KeyboardInterrupt at call number `state["interrupt_at"]` (if set)."""
     from suitcase_jax.basins import boundary as bd
-    from suitcase_jax.sweep import runner
+    from suitcase_jax.sweep import config as sweep_config
 
     state = {"calls": 0, "interrupt_at": None, "rows": 0}
 
@@ -197,7 +197,7 @@ def fake_engine(monkeypatch):
         return classify
 
     monkeypatch.setattr(bd, "make_classifier", make)
-    monkeypatch.setattr(runner, "precheck", lambda cfg: None)
+    monkeypatch.setattr(sweep_config, "check_starts", lambda *a: None)
     return state
 
 

@@ -27,7 +27,8 @@ from suitcase_jax.cli import main
 from suitcase_jax.errors import UserError
 from suitcase_jax.io import hdf5
 from suitcase_jax.io.lock import lock_path, output_lock
-from suitcase_jax.sweep import load_config, run_sweep, runner
+from suitcase_jax.sweep import config as sweep_config
+from suitcase_jax.sweep import load_config, run_sweep
 
 HERE = Path(__file__).resolve().parent
 FAKE_CLI = HERE / "fake_cli.py"
@@ -52,7 +53,7 @@ def engine(monkeypatch):
     eng = Engine()
     monkeypatch.setattr(batch, "run_batch", eng)
     monkeypatch.setattr(batch, "run_tiles", as_run_tiles(eng))
-    monkeypatch.setattr(runner, "precheck", lambda cfg: None)
+    monkeypatch.setattr(sweep_config, "check_starts", lambda *a: None)
     return eng
 
 
@@ -77,7 +78,7 @@ def reference(tmp_path_factory) -> Path:
     mp = pytest.MonkeyPatch()
     try:
         mp.setattr(batch, "run_tiles", as_run_tiles(fake_run_batch))
-        mp.setattr(runner, "precheck", lambda cfg: None)
+        mp.setattr(sweep_config, "check_starts", lambda *a: None)
         d = setup_dir(tmp_path_factory.mktemp("rel") / "ref")
         assert run_in(d) == 0
     finally:

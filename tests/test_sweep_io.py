@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 import h5py
+import jax
 import jaxlib
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ import suitcase_jax
 from suitcase_jax import OUTCOMES, Params, batch, runtime, schema
 from suitcase_jax.cli import main
 from suitcase_jax.integrate import xla_cpu
-from suitcase_jax.model.params import FIELDS
+from suitcase_jax.model.params import FIELDS, ParamError
 from suitcase_jax.sweep import load_config, run_sweep
 
 xr = pytest.importorskip("xarray")
@@ -151,6 +152,100 @@ def test_each_grid_point_is_validated_once(tmp_path, fake_engine, monkeypatch):
     # during the run (default Params() aside) only the derived table of c is checked: the
     # e axis's 4 values at once
     assert [np.size(p.e) for p in grid()] == [4] and cfg.derived_on_axes() == {"c": ["e"]}
+
+
+ONCE = """
+[sweep]
+name = "once"
+mode = "L"
+tile_size = 8
+[initial]
+omega0 = 0.0
+[integration]
+t_end = 0.05
+batch_size = 8
+[axes.v]
+values = [0.5, 1.0, 2.0]
+[axes.beta0]
+start = -0.3
+stop = -0.05
+num = 8
+"""
+
+
+def test_each_tile_is_validated_once_and_built_once(tmp_path, monkeypatch):
+    """Load and run of a 3-tile sweep on the real engine: every tile's `Params` is checked
+    once (at load, with its starts), built once more for the run, its grid points made once
+    for each of those two passes, and its initial-state program run once (in the run; the
+    starts are checked at load by the smaller start-check program)."""
+    from suitcase_jax.batch import programs
+    from suitcase_jax.model import params as params_mod
+    from suitcase_jax.sweep import grid
+
+    tile = 8
+    checked, built, points, inits, starts = [], [], [], [], []
+    real_validate = params_mod.validate
+    monkeypatch.setattr(params_mod, "validate",
+                        lambda p: (checked.append(np.size(p.v)), real_validate(p))[1])
+    real_unchecked = params_mod.Params.unchecked.__func__
+    monkeypatch.setattr(params_mod.Params, "unchecked", classmethod(
+        lambda cls, **f: (built.append(np.size(f.get("v", 0.0))), real_unchecked(cls, **f))[1]))
+    real_points = grid.point_values
+    monkeypatch.setattr(grid, "point_values",
+                        lambda cfg, a, b: (points.append((a, b)), real_points(cfg, a, b))[1])
+    real_init = programs.init_program
+
+    def init_program(*a):
+        fn = real_init(*a)
+        return lambda *x: (inits.append(1), fn(*x))[1]
+
+    monkeypatch.setattr(programs, "init_program", init_program)
+    real_check = programs.start_check_program
+
+    def start_check_program(*a):
+        fn = real_check(*a)
+        return lambda *x: (starts.append(1), fn(*x))[1]
+
+    monkeypatch.setattr(programs, "start_check_program", start_check_program)
+    cfg = load_config(write(tmp_path, ONCE), out=tmp_path / "once.h5")
+    res = run_sweep(cfg, progress=False)
+    assert res.status == "complete" and cfg.n_tiles == 3
+    per_tile = {"validated": checked.count(tile), "built unchecked": built.count(tile),
+                "grid passes": len(points), "init programs": len(inits),
+                "start checks": len(starts)}
+    assert per_tile == {"validated": 3, "built unchecked": 3, "grid passes": 6,
+                        "init programs": 3, "start checks": 3}, per_tile
+
+
+@pytest.mark.parametrize("mode,angle", [("L", "psi0"), ("R", "chi0")])
+def test_start_check_program_reads_the_init_programs_heights(mode, angle):
+    """`batch.check_starts` (the sweep config's start check) computes the free wheel's height
+    with a program of its own: it is the initial-state program's, bit for bit, over starts of
+    both signs, and both refuse the same first start with the same message."""
+    from suitcase_jax.batch import inputs, programs
+
+    n = 300                                   # more than one group of CHECK_LANES, and not whole
+    rng = np.random.default_rng(7)
+    params = Params(v=rng.uniform(0.3, 3.0, n), e=rng.uniform(0.1, 0.3, n))
+    b, o, s = rng.uniform(-0.4, 0.4, n), rng.uniform(-1, 1, n), rng.uniform(-0.5, 0.5, n)
+    code = {"L": 1, "R": 2}[mode]
+    lanes = inputs.lane_params(params, n)
+    sel = np.minimum(np.arange(programs.CHECK_LANES), n - 1)
+    cut = lambda a: np.asarray(a)[sel]  # noqa: E731
+    p = jax.tree_util.tree_map(cut, lanes)
+    z_check = np.asarray(programs.start_check_program(code, angle)(p, cut(b), cut(o), cut(s)))
+    z_init = np.asarray(programs.init_program(code, angle, programs.CHECK_LANES)(
+        p, cut(b), cut(o), cut(s))[2])
+    np.testing.assert_array_equal(z_check, z_init)
+    assert (z_check < -np.asarray(p.z_capture)).any() and (z_check > 0).any()  # both kinds
+    with pytest.raises(ParamError) as by_check:
+        batch.check_starts(params, mode, b, o, **{angle: s})
+    with pytest.raises(ParamError) as by_init:
+        batch.prepare_rows(params, mode, b, o, batch_size=8, **{angle: s})
+    assert str(by_check.value) == str(by_init.value) and "trajectory" in str(by_check.value)
+    ok = b < 0 if mode == "L" else b > 0      # the free wheel lifted: every start accepted
+    batch.check_starts(jax.tree_util.tree_map(lambda a: np.asarray(a)[ok], lanes), mode,
+                       b[ok], o[ok], **{angle: s[ok]})
 
 
 def test_xarray_view(tmp_path, fake_engine):

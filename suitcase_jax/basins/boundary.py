@@ -236,12 +236,10 @@ def check_across(cfg: SweepConfig, along: str, across: str | None) -> int:
 
 def _coarse_map(cfg, coarse, classifier, devices, log):
     """(coarse outcome codes, the classifier, trajectories computed): read from `coarse`, or
-    computed (its starts checked first, before any work or file)."""
+    computed (its starts were checked with the config, `sweep.config.check_starts`, before
+    any work or file)."""
     if coarse is not None:
         return read_coarse(coarse, cfg), classifier, 0
-    from ..sweep.runner import precheck
-
-    precheck(cfg)
     clf = classifier or make_classifier(cfg, devices)
     log(f"coarse map: {cfg.n_points} trajectories ({' x '.join(map(str, cfg.shape))})")
     return np.asarray(clf(coarse_rows(cfg))).reshape(cfg.shape), clf, cfg.n_points

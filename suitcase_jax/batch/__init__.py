@@ -11,7 +11,7 @@ batch stays full.  A prepared trajectory is one row of ~50 numbers plus its ~70 
 (~100 bytes a trajectory) its memory does not grow with n (benchmarks/batch_memory.py), and
 `batch_size` is bounded (`MAX_BATCH_SIZE`) before anything is allocated.
 
-The package: `inputs` (validation, `prepare_rows`), `programs` (the compiled programs and the
+The package: `inputs` (validation, `check_starts`, `prepare_rows`), `programs` (the compiled programs and the
 shapes they compile for), `pool` (the tile pool: `run_rows`, `run_stream`), `lane` (`LaneState`,
 the typed handle of lanes' states, and the results read from them), `history` (one lane's time
 histories and event log); the public API is
@@ -26,7 +26,7 @@ from ..integrate.lanes import const_width, lane_columns, lane_width
 from ..model.params import Params, ParamError
 from ..runtime import require_x64
 from .inputs import (MAX_BATCH_SIZE, _inputs, batch_lanes, check_chunk_steps, check_param_shapes,
-                     lane_params, param_slice, prepare_rows, resolve_devices)
+                     check_starts, lane_params, param_slice, prepare_rows, resolve_devices)
 from .lane import RESULT_FIELDS, LaneState, results_from_rows
 from .pool import run_rows, run_stream
 from .programs import (BLOCK, INNER, MIN_BATCH, SLOW_BLOCK, _chunk_spec, init_function,  # noqa: F401 (_chunk_spec: tests/test_gpu_lowering.py)
@@ -42,7 +42,7 @@ PIECE_LANES = 1 << 14
 __all__ = [
     "BLOCK", "INNER", "LaneState", "MAX_BATCH_SIZE", "MIN_BATCH", "PIECE_LANES", "RESULT_FIELDS", "RESULT_KEYS",
     "SLOW_BLOCK",
-    "batch_lanes", "check_chunk_steps", "const_width", "check_param_shapes", "init_function", "init_program",
+    "batch_lanes", "check_chunk_steps", "const_width", "check_param_shapes", "check_starts", "init_function", "init_program",
     "init_specs", "lane_columns", "lane_params", "lane_width", "mesh_program", "param_slice", "prepare_rows",
     "record_program", "record_specs", "resolve_devices", "results_from_rows", "run_batch",
     "run_rows", "run_stream", "run_tiles", "set_state",

@@ -135,6 +135,41 @@ def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
     return code, given, b, o, s
 
 
+def _refuse_sunk(code: int, b, z, zc, lo: int, first: int, total: int | None, n: int) -> None:
+    """ParamError naming the first start (of the group at `lo`) whose free wheel is more
+    than z_capture below the ground (z < -z_capture)."""
+    bad = z < -zc
+    if bad.any():
+        i = int(np.nonzero(bad)[0][0])
+        raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], first + lo + i,
+                                     n if total is None else total))
+
+
+def check_starts(params: Params, mode: str, beta0, omega0, psi0=None, *, chi0=None,
+                 first: int = 0, total: int | None = None) -> None:
+    """The start checks of `prepare_rows` without building any row: raises `ParamError` naming
+    the first start that state `mode` refuses (a free wheel below the ground, docs/model.md
+    §7).  Runs the small start-check program (`programs.start_check_program`, one shape:
+    CHECK_LANES lanes), not the initial-state program, so that a caller that checks every start
+    before any work (the sweep config) and prepares the rows later (`prepare_rows(...,
+    check=False)`) runs the initial-state program once.  The heights are those the
+    initial-state program computes (tests/test_sweep_io.py)."""
+    require_x64("check_starts")
+    code, given, b, o, s = _inputs(params, mode, beta0, omega0, psi0, chi0)
+    n = b.size
+    if code == 0:           # B: both wheels on the ground, nothing to check
+        return
+    lanes = jax.tree_util.tree_map(np.asarray, lane_params(params, n))
+    B = programs.CHECK_LANES
+    fn = programs.start_check_program(code, given)
+    for lo in range(0, n, B):
+        sel = np.minimum(np.arange(lo, lo + B), n - 1)   # the last group repeats its last lane
+        p = jax.tree_util.tree_map(lambda a: a[sel], lanes)
+        k = min(B, n - lo)
+        z = np.asarray(fn(p, b[sel], o[sel], s[sel]))[:k]
+        _refuse_sunk(code, b, z, np.asarray(p.z_capture)[:k], lo, first, total, n)
+
+
 def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size=1024, *,
                  chi0=None, check: bool = True, first: int = 0, total: int | None = None):
     """Validate every start and build its rows: (constant rows, lane rows) as numpy, (n, .).
@@ -142,8 +177,8 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
     psi0 is the paper's L/R coordinate, chi0 the heading: one of them (psi0 = 0 if neither).
     Runs the compiled initial-state program `batch_size` lanes at a time (one shape, compiled
     once); raises `ParamError` naming the first refused start before anything is integrated.
-    `check=False` skips the start-height check (for starts already checked, as the sweep
-    runner's pre-check does for every tile: one validation pass per tile).  `first`/`total`:
+    `check=False` skips the start-height check (for starts already checked by `check_starts`,
+    as a sweep config's are when it is resolved: one validation pass per tile).  `first`/`total`:
     these starts are trajectories first.. of total (for the message naming a refused one).
     """
     require_x64("prepare_rows")
@@ -161,11 +196,8 @@ def prepare_rows(params: Params, mode: str, beta0, omega0, psi0=None, batch_size
         k = min(B, n - lo)
         z = np.asarray(z)[:k]
         zc = np.asarray(p.z_capture)[:k]
-        bad = z < -zc
-        if check and code != 0 and bad.any():
-            i = int(np.nonzero(bad)[0][0])
-            raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], first + lo + i,
-                                         n if total is None else total))
+        if check and code != 0:
+            _refuse_sunk(code, b, z, zc, lo, first, total, n)
         consts.append(np.asarray(cr)[:k])
         rows.append(np.asarray(lr)[:k])
     return np.concatenate(consts), np.concatenate(rows)

@@ -71,6 +71,29 @@ def init_program(mode: int, angle_given: str = "psi0", n_lanes: int = MIN_BATCH)
                    init_function(mode, angle_given), on_default_device(init_specs(n_lanes)))
 
 
+# lanes of the start-check program (`start_check_program`): one shape whatever the batch size
+CHECK_LANES = 256
+
+
+def start_check_function(mode: int, angle_given: str = "psi0"):
+    """(params, beta0, omega0, angle0) of a batch -> the free wheel's height z at the start:
+    the part of `init_function` that the start-height check reads (`inputs.check_starts`),
+    without building the lanes' rows."""
+    def one(p, b, o, s):
+        return free_wheel_state(p, derive(p), mode, b, o, s, angle_given)[0]
+
+    return jax.vmap(one)
+
+
+@functools.lru_cache(maxsize=None)
+def start_check_program(mode: int, angle_given: str = "psi0"):
+    """`start_check_function` for CHECK_LANES lanes, compiled on the default device (or
+    loaded: see `programs`)."""
+    return program(f"start-check-m{int(mode)}-{angle_given}-n{CHECK_LANES}",
+                   start_check_function(mode, angle_given),
+                   on_default_device(init_specs(CHECK_LANES)))
+
+
 def record_specs():
     """The argument shapes of one lane's recording program: (constant row, lane row)."""
     return (jax.ShapeDtypeStruct((const_width(),), jnp.float64),

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import UserError, parse_assignment
 from ..model.params import FIELDS, Params
 from ..schema import INITIAL_NAMES, units_of
 from .config import FORMAT, INTEGRATION_FIELDS
@@ -57,8 +57,6 @@ def _range_text(name: str, values: np.ndarray) -> str:
 
 def parse_cell(text: str) -> dict[str, Any]:
     """``"v=1.2,beta0=-0.3"`` -> {"v": 1.2, "beta0": -0.3} (UserError naming a bad piece)."""
-    from ..errors import parse_assignment
-
     out: dict[str, Any] = {}
     for piece in str(text).split(","):
         if not piece.strip():

@@ -20,10 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from .. import batch
 from ..errors import UserError, check_nesting, parse_assignments
 from ..io.hdf5 import config_sha256
+from ..io.paths import check_input_file
 from ..model.params import FIELDS, Params, ParamError
-from ..schema import ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, units_of
+from ..schema import (ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, Initial,
+                      units_of)
 from .grid import point_values, tile_inputs, tile_range
 
 # version of the resolved-config layout recorded in files.  2 (model v4): psi0 is the paper's
@@ -114,8 +117,6 @@ class SweepConfig:
 
 # --------------------------------------------------------------------------- reading
 def read_toml(path: str | Path) -> dict[str, Any]:
-    from ..io.paths import check_input_file
-
     shown = str(path)
     if "\0" in shown:
         raise UserError(f"config file path {shown!r} contains a NUL character")
@@ -435,11 +436,9 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     _check_keys("params", params_t, PARAM_FIELDS, "Params fields")
     _check_keys("initial", initial_t, INITIAL_NAMES)
     _check_keys("integration", integ_t, INTEGRATION_KEYS)
-    from ..batch import MAX_BATCH_SIZE
-
     batch_size = _int("integration.batch_size",
                       integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)), 1,
-                      MAX_BATCH_SIZE, "lanes computed side by side on each device")
+                      batch.MAX_BATCH_SIZE, "lanes computed side by side on each device")
     chunk_steps = _int("integration.chunk_steps", integ_t.get("chunk_steps", DEFAULT_CHUNK_STEPS),
                        1, MAX_CHUNK_STEPS, "steps between refills of the batch")
 
@@ -496,12 +495,29 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
 
 
 def _validate_grid(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> None:
-    """Build the Params of every grid point, tile by tile (memory bounded by the tile size)."""
+    """The one validation pass, tile by tile (memory bounded by the tile size): the `Params`
+    of every grid point, then every start (`check_starts`).  Nothing is kept: the run builds
+    each tile's inputs once more, unchecked (`tile_inputs(..., validate=False)`), and prepares
+    its rows without checking the starts again."""
     for t in range(cfg.n_tiles):
         try:
-            tile_inputs(cfg, t)
+            params, ic = tile_inputs(cfg, t)
         except ParamError as exc:
             raise UserError(f"config: {_param_hint(exc, cfg, given, t)}") from None
+        check_starts(cfg, t, params, ic)
+
+
+def check_starts(cfg: SweepConfig, t: int, params: Params, ic: Initial) -> None:
+    """The engine's refusal of starts with a wheel below the ground (docs/model.md §7) for
+    tile ``t``'s inputs (`batch.check_starts`: a small program of its own, not the
+    initial-state program, which runs once per tile, in the run), as a `UserError` naming the
+    start (its index in the flattened grid)."""
+    a, _ = tile_range(cfg, t)
+    try:
+        batch.check_starts(params, cfg.mode, ic.beta0, ic.omega0, first=a, total=cfg.n_points,
+                           **{cfg.angle_given: ic.angle})
+    except ParamError as exc:
+        raise UserError(f"config: {' '.join(str(exc).split())}") from None
 
 
 def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]],

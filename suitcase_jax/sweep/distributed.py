@@ -27,7 +27,10 @@ import time
 import uuid
 from typing import Any, Callable, Iterable, Iterator
 
+from .. import batch
 from ..errors import UserError
+from ..runtime import configure, cpu_cores
+from .grid import tile_inputs
 
 EXTRA_HINT = 'pip install "suitcase_jax[dask]" (or: pip install "dask[distributed]")'
 # a task that raised is run again this many times (a lost worker is handled by the scheduler
@@ -92,8 +95,6 @@ def worker_devices(n_workers: int, devices=None) -> int:
     """JAX devices each LocalCluster worker runs its tiles on: ``devices`` if a number, else
     the cores shared out (at least 1), so that the workers together use one device per
     core."""
-    from ..runtime import cpu_cores
-
     if devices is not None and not (isinstance(devices, str)
                                     and devices.strip().lower() == "all"):
         return positive_int(devices, "--devices")
@@ -132,7 +133,7 @@ def local_cluster(n_workers: int, *, dashboard: str | bool | None = None, **kwar
 
     from distributed.worker_memory import parse_memory_limit
 
-    from ._dask_services import QuietScheduler, QuietWorker
+    from ._dask_services import QuietScheduler, QuietWorker   # lazy: it imports Dask (optional)
 
     scheduler = {"cls": QuietScheduler,
                  "options": dict(host=LOOPBACK, port=0, protocol="tcp://", dashboard=False,
@@ -201,8 +202,6 @@ def _worker_setup(cache_dir: str | None) -> None:
     own (JAX_COMPILATION_CACHE_DIR)."""
     import jax
 
-    from ..runtime import configure
-
     configure()
 
     if cache_dir and not jax.config.jax_compilation_cache_dir \
@@ -214,20 +213,17 @@ def _worker_setup(cache_dir: str | None) -> None:
             pass
 
 
-def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None,
-             checked: bool = False) -> dict[str, Any]:
+def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[str, Any]:
     """The Dask task of tile ``t``: its results (keyed by `batch.RESULT_KEYS`), with the
     seconds the worker spent on it and the worker's process id."""
     t0 = time.perf_counter()
     _worker_setup(cache_dir)
-    from .. import batch
-    from .grid import tile_inputs
 
-    params, ic = tile_inputs(cfg, t, validate=False)   # Params checked at the client's load
+    # Params and starts checked when the client resolved cfg: built once here, unchecked
+    params, ic = tile_inputs(cfg, t, validate=False)
     out = list(batch.run_tiles([(t, params, ic.beta0, ic.omega0, ic.angle)], cfg.mode,
                                angle_given=cfg.angle_given, batch_size=cfg.batch_size,
-                               chunk_steps=cfg.chunk_steps, devices=devices,
-                               checked=checked))   # checked: by the client's precheck
+                               chunk_steps=cfg.chunk_steps, devices=devices, checked=True))
     if len(out) != 1 or out[0][0] != t:     # pragma: no cover - a bug, never silent
         raise RuntimeError(f"run_tile: the engine returned {len(out)} tiles for tile {t}")
     return {"result": out[0][1], "seconds": time.perf_counter() - t0, "pid": os.getpid()}
@@ -236,8 +232,8 @@ def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None,
 # --------------------------------------------------------------------------- on the client
 def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = lambda: False,
               progress: Callable[[int], Any] | None = None, devices=None,
-              stats: dict | None = None, log: Callable[[str], None] = lambda s: None,
-              checked: bool = False) -> Iterator[tuple[int, dict]]:
+              stats: dict | None = None, log: Callable[[str], None] = lambda s: None
+              ) -> Iterator[tuple[int, dict]]:
     """Run the tiles (indices) of ``cfg`` as tasks on ``client``'s cluster; yields
     (tile, results) in completion order, each tile once.
 
@@ -255,7 +251,7 @@ def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = l
     futures = {}
     for t in tiles:
         key = f"suitcase-{cfg.name}-tile-{t}-{run}"
-        futures[client.submit(run_tile, cfg, t, devices, cache_dir, checked, key=key,
+        futures[client.submit(run_tile, cfg, t, devices, cache_dir, key=key,
                               priority=-t, retries=RETRIES)] = t
     if stats is not None:
         stats.update(tiles=0, worker_s=0.0, first_s=None, submitted=time.perf_counter(),

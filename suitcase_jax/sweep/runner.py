@@ -19,9 +19,17 @@ from typing import Any, Callable
 
 import numpy as np
 
+import jax
+
+from .. import batch
 from ..errors import UserError
 from ..io import hdf5
-from ..model.params import FIELDS, Params, ParamError
+from ..io.lock import output_lock
+from ..io.paths import check_output_path, errno_of, os_cause
+from ..model.derived import derive
+from ..model.params import FIELDS, Params
+from ..runtime import require_x64
+from . import distributed as dist
 from .config import SweepConfig
 from .grid import tile_inputs, tile_range
 
@@ -70,10 +78,6 @@ def derived_tables(cfg: SweepConfig) -> dict[str, tuple[tuple[str, ...], np.ndar
 def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
     p = Params(**fields)
     try:
-        import jax
-
-        from ..model.derived import derive
-
         d = jax.jit(jax.vmap(derive))(p)
         if name == "c":
             return np.asarray(d.c, dtype=np.float64)
@@ -85,28 +89,6 @@ def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
             vals[i] = Params(**{n: np.asarray(v)[i].item() for n, v in fields.items()}
                              ).resolved()[name]
         return vals
-
-
-# --------------------------------------------------------------------------- pre-check
-def precheck(cfg: SweepConfig) -> None:
-    """Run the engine's own initial-condition check on every tile before anything is written.
-
-    `Params` validation already ran for every grid point (config resolution) and is not repeated
-    here or in the run (``tile_inputs(..., validate=False)``); this adds the engine's refusal
-    of starts with a wheel below the ground (docs/model.md §7), so that such a config also
-    writes nothing.  The run then skips that check (``run_tiles(checked=True)``):
-    one validation pass per tile.  Skipped if the engine does not provide the check.
-    """
-    from .. import batch
-
-    for t in range(cfg.n_tiles):
-        params, ic = tile_inputs(cfg, t, validate=False)  # Params checked at load
-        try:
-            # the engine's compiled initial-state program, at the sweep's batch shape
-            batch.LaneState.start(params, cfg.mode, ic.beta0, ic.omega0, psi0=ic.psi0,
-                                  chi0=ic.chi0, batch_size=cfg.batch_size)
-        except ParamError as exc:
-            raise UserError(f"config: {' '.join(str(exc).split())}") from None
 
 
 # --------------------------------------------------------------------------- Ctrl-C
@@ -163,14 +145,9 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     output or its partial file is looked at and held to the end; a second run on the same
     output is refused at once.
     """
-    from .. import batch
-    from ..runtime import require_x64
-
     require_x64("run_sweep")      # before any file is touched
     cluster = workers is not None or scheduler is not None
     if cluster:
-        from . import distributed as dist
-
         workers = dist.check_options(workers, scheduler)
         dist.check_devices(devices)         # the number is checked by each worker
         dist.import_distributed()           # a missing extra is refused before any work
@@ -180,9 +157,6 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         if dashboard:
             raise UserError("--dashboard needs --workers (it is the local cluster's)")
         batch.resolve_devices(devices)      # a bad value is refused before any work
-
-    from ..io.lock import output_lock
-    from ..io.paths import check_output_path
 
     out = check_output_path(cfg.out, "output", make_parents=True)
     part = check_output_path(hdf5.partial_path(out), "partial output", make_parents=True)
@@ -210,8 +184,6 @@ def make_folders(folder: Path) -> list[Path]:
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        from ..io.paths import os_cause
-
         raise UserError(f"cannot make the output folder {str(folder)!r}: {os_cause(exc)}") \
             from None
     return missing
@@ -238,9 +210,6 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
                   workers, scheduler, stats, dashboard=None) -> SweepResult:
     """`run_sweep` under the output's lock."""
     t0 = time.perf_counter()
-    if cluster:
-        from . import distributed as dist
-
     if resume and not os.path.lexists(part) and out.exists():
         with hdf5.open_results(out, "output") as f:
             try:
@@ -256,7 +225,6 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
         return SweepResult(out, "already complete", counts, cfg.n_tiles, cfg.n_tiles, 0, 0.0)
 
     f = derived = None
-    prechecked = False      # every start checked here: the run does not check them again
     if resume and os.path.lexists(part):
         f = hdf5.open_for_resume(part, cfg)
     else:
@@ -267,8 +235,6 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
         if os.path.lexists(part) and not force:
             raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
                             "--force to start over")
-        precheck(cfg)
-        prechecked = True
         derived = derived_tables(cfg)
 
     try:
@@ -284,8 +250,7 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
                 _reserve(f, part, cfg)
             # the file is closed (and, if complete, renamed) before the cluster is
             return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
-                              devices=devices, client=client, stats=stats,
-                              prechecked=prechecked)
+                              devices=devices, client=client, stats=stats)
     finally:
         if f is not None:
             _close_quietly(f)
@@ -301,8 +266,6 @@ def _create(part: Path, cfg: SweepConfig, derived, force: bool):
     """A new partial file (an old one removed first: only with --force, under the lock): made
     as `creating_path` and renamed into place when complete; a failed create leaves nothing
     behind."""
-    from ..io.paths import os_cause
-
     new = creating_path(part)
     for old in (part, new):
         if os.path.lexists(old):
@@ -352,8 +315,6 @@ def _reserve(f, part: Path, cfg: SweepConfig) -> None:
     """The disk space a resumed file still needs, reserved before anything is computed
     (`hdf5.reserve_space`): a full disk or a file-size limit is one line here, and the
     partial file is kept."""
-    from ..io.paths import os_cause
-
     try:
         hdf5.reserve_space(f)
     except OSError as exc:
@@ -383,18 +344,16 @@ def _close_quietly(f) -> None:
 
 
 def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progress: bool,
-               log: Callable[[str], None], devices, client, stats,
-               prechecked: bool = False) -> SweepResult:
+               log: Callable[[str], None], devices, client, stats) -> SweepResult:
     """The pending tiles of the open (partial) file `f`, computed in this process or, with a
     Dask `client`, on its cluster; written here, each as it arrives; then the file is closed
-    and, if every tile is done, renamed to `out`.  `prechecked`: every start was checked
-    before (`precheck`), the engine does not check them again.
+    and, if every tile is done, renamed to `out`.  Every grid point and start was checked
+    when `cfg` was resolved (`config.resolve_config`): the tiles' inputs are built unchecked
+    and the engine does not check their starts again.
 
     A failed write (disk full, file size limit, the folder gone) ends the run with one line
     naming the file and the cause: the partial file is kept for ``--resume`` when it holds
     finished tiles, removed when it holds none."""
-    from .. import batch
-
     interrupted = False
     n_computed = 0
     ident = hdf5.file_identity(f)       # the file this run writes: the one renamed at the end
@@ -420,15 +379,13 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                                              batch_size=cfg.batch_size,
                                              chunk_steps=cfg.chunk_steps,
                                              progress=bar.update, devices=devices,
-                                             stats=stats, checked=prechecked)
+                                             stats=stats, checked=True)
                 else:
-                    from .distributed import run_tiles as cluster_tiles
-
                     # every tile is a task; after a Ctrl-C those not yet running are
                     # cancelled, those running are finished and written
-                    stream = cluster_tiles(client, cfg, pending, stop=lambda: flag.stop,
-                                           progress=bar.update, devices=devices,
-                                           stats=stats, log=log, checked=prechecked)
+                    stream = dist.run_tiles(client, cfg, pending, stop=lambda: flag.stop,
+                                            progress=bar.update, devices=devices,
+                                            stats=stats, log=log)
                 try:
                     for t, res in stream:
                         missing = [k for k in batch.RESULT_KEYS if k not in res]
@@ -485,8 +442,6 @@ def _plain_error(exc: BaseException) -> OSError:
 
     if exc.__traceback__ is not None:
         traceback.clear_frames(exc.__traceback__)
-    from ..io.paths import errno_of
-
     code = errno_of(exc)
     if code is not None:
         return OSError(code, os.strerror(code))
@@ -495,8 +450,6 @@ def _plain_error(exc: BaseException) -> OSError:
 
 def _write_failed(err: _WriteError, tiles_done: int, n_tiles: int) -> UserError:
     """The one-line error of a failed write; the partial file kept only if it holds tiles."""
-    from ..io.paths import os_cause
-
     part = err.path
     cause = os_cause(err.exc)
     if not part.parent.exists():

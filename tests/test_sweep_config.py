@@ -248,11 +248,12 @@ def test_resolve_config_from_dict():
 
 
 def test_initial_condition_refused_by_engine_writes_nothing(tmp_path, capsys):
-    """beta0 > 0 in state L puts the right wheel below the ground (docs/model.md §7): refused before
+    """beta0 > 0 in state L puts the right wheel below the ground (docs/model.md §7): refused when
+    the config is resolved (with the grid points' Params, one validation pass), so before
     anything is written, even though Params accepts every grid point."""
-    pytest.importorskip("suitcase_jax.integrate.initial")
     p = write(tmp_path, BASE.replace("values = [-0.1, -0.2]", "values = [-0.1, 0.2]"))
-    load_config(p)  # Params-valid
+    with pytest.raises(UserError, match=r"beta0=0\.2 \(trajectory 1 of 2\).*right wheel"):
+        load_config(p)
     out = tmp_path / "res" / "out.h5"
     rc = main(["run", str(p), "--out", str(out), "--quiet"])
     err = capsys.readouterr().err.strip()

@@ -252,7 +252,8 @@ def test_initial_condition_refused_by_engine_writes_nothing(tmp_path, capsys):
     the config is resolved (with the grid points' Params, one validation pass), so before
     anything is written, even though Params accepts every grid point."""
     p = write(tmp_path, BASE.replace("values = [-0.1, -0.2]", "values = [-0.1, 0.2]"))
-    with pytest.raises(UserError, match=r"beta0=0\.2 \(trajectory 1 of 2\).*right wheel"):
+    with pytest.raises(UserError, match=r"beta0=0\.2 \(trajectory 1 of 6\).*right wheel.* at the "
+                       r"grid point axes\.v = 0\.5, axes\.beta0 = 0\.2$"):
         load_config(p)
     out = tmp_path / "res" / "out.h5"
     rc = main(["run", str(p), "--out", str(out), "--quiet"])

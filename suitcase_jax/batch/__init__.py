@@ -25,8 +25,9 @@ from .. import schema
 from ..integrate.lanes import const_width, lane_columns, lane_width
 from ..model.params import Params, ParamError
 from ..runtime import require_x64
-from .inputs import (MAX_BATCH_SIZE, _inputs, batch_lanes, check_chunk_steps, check_param_shapes,
-                     check_starts, lane_params, param_slice, prepare_rows, resolve_devices)
+from .inputs import (MAX_BATCH_SIZE, StartError, _inputs, batch_lanes, check_chunk_steps,
+                     check_param_shapes, check_starts, lane_params, param_slice, prepare_rows,
+                     resolve_devices)
 from .lane import RESULT_FIELDS, LaneState, results_from_rows
 from .pool import run_rows, run_stream
 from .programs import (BLOCK, INNER, MIN_BATCH, SLOW_BLOCK, _chunk_spec, init_function,  # noqa: F401 (_chunk_spec: tests/test_gpu_lowering.py)
@@ -41,8 +42,9 @@ PIECE_LANES = 1 << 14
 
 __all__ = [
     "BLOCK", "INNER", "LaneState", "MAX_BATCH_SIZE", "MIN_BATCH", "PIECE_LANES", "RESULT_FIELDS", "RESULT_KEYS",
-    "SLOW_BLOCK",
-    "batch_lanes", "check_chunk_steps", "const_width", "check_param_shapes", "check_starts", "init_function", "init_program",
+    "SLOW_BLOCK", "StartError",
+    "batch_lanes", "check_chunk_steps", "const_width", "check_param_shapes", "check_starts",
+    "init_function", "init_program",
     "init_specs", "lane_columns", "lane_params", "lane_width", "mesh_program", "param_slice", "prepare_rows",
     "record_program", "record_specs", "resolve_devices", "results_from_rows", "run_batch",
     "run_rows", "run_stream", "run_tiles", "set_state",

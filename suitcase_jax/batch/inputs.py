@@ -135,14 +135,23 @@ def _inputs(params: Params, mode: str, beta0, omega0, psi0, chi0):
     return code, given, b, o, s
 
 
+class StartError(ParamError):
+    """A start refused by its state (`check_starts`, `prepare_rows`); ``index`` is the refused
+    start's (counted from the caller's `first`)."""
+
+    def __init__(self, message: str, index: int):
+        super().__init__(message)
+        self.index = index
+
+
 def _refuse_sunk(code: int, b, z, zc, lo: int, first: int, total: int | None, n: int) -> None:
-    """ParamError naming the first start (of the group at `lo`) whose free wheel is more
+    """`StartError` naming the first start (of the group at `lo`) whose free wheel is more
     than z_capture below the ground (z < -z_capture)."""
     bad = z < -zc
     if bad.any():
         i = int(np.nonzero(bad)[0][0])
-        raise ParamError(start_error(code, b[lo + i], -z[i], zc[i], first + lo + i,
-                                     n if total is None else total))
+        raise StartError(start_error(code, b[lo + i], -z[i], zc[i], first + lo + i,
+                                     n if total is None else total), first + lo + i)
 
 
 def check_starts(params: Params, mode: str, beta0, omega0, psi0=None, *, chi0=None,
@@ -164,7 +173,7 @@ def check_starts(params: Params, mode: str, beta0, omega0, psi0=None, *, chi0=No
     fn = programs.start_check_program(code, given)
     for lo in range(0, n, B):
         sel = np.minimum(np.arange(lo, lo + B), n - 1)   # the last group repeats its last lane
-        p = jax.tree_util.tree_map(lambda a: a[sel], lanes)
+        p = jax.tree_util.tree_map(lambda a, sel=sel: a[sel], lanes)
         k = min(B, n - lo)
         z = np.asarray(fn(p, b[sel], o[sel], s[sel]))[:k]
         _refuse_sunk(code, b, z, np.asarray(p.z_capture)[:k], lo, first, total, n)

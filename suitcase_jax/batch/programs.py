@@ -85,7 +85,7 @@ def start_check_function(mode: int, angle_given: str = "psi0"):
     return jax.vmap(one)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def start_check_program(mode: int, angle_given: str = "psi0"):
     """`start_check_function` for CHECK_LANES lanes, compiled on the default device (or
     loaded: see `programs`)."""

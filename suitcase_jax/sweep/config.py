@@ -511,13 +511,18 @@ def check_starts(cfg: SweepConfig, t: int, params: Params, ic: Initial) -> None:
     """The engine's refusal of starts with a wheel below the ground (docs/model.md §7) for
     tile ``t``'s inputs (`batch.check_starts`: a small program of its own, not the
     initial-state program, which runs once per tile, in the run), as a `UserError` naming the
-    start (its index in the flattened grid)."""
+    start (its index in the flattened grid) and its grid point."""
     a, _ = tile_range(cfg, t)
     try:
         batch.check_starts(params, cfg.mode, ic.beta0, ic.omega0, first=a, total=cfg.n_points,
                            **{cfg.angle_given: ic.angle})
     except ParamError as exc:
-        raise UserError(f"config: {' '.join(str(exc).split())}") from None
+        msg = " ".join(str(exc).split())
+        if isinstance(exc, batch.StartError):
+            pts = point_values(cfg, exc.index, exc.index + 1)
+            msg += " at the grid point " + ", ".join(f"axes.{k} = {_fmt(v[0])}"
+                                                    for k, v in pts.items())
+        raise UserError(f"config: {msg}") from None
 
 
 def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]],

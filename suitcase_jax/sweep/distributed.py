@@ -133,7 +133,8 @@ def local_cluster(n_workers: int, *, dashboard: str | bool | None = None, **kwar
 
     from distributed.worker_memory import parse_memory_limit
 
-    from ._dask_services import QuietScheduler, QuietWorker   # lazy: it imports Dask (optional)
+    # lazy: it imports Dask (optional)
+    from ._dask_services import QuietScheduler, QuietWorker
 
     scheduler = {"cls": QuietScheduler,
                  "options": dict(host=LOOPBACK, port=0, protocol="tcp://", dashboard=False,

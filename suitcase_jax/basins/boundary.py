@@ -63,13 +63,18 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..errors import UserError
+from ..batch import resolve_devices
+from ..errors import InputError, UserError
 from ..io import hdf5
+from ..io.lock import output_lock
+from ..io.paths import check_input_file, check_output_path, os_cause
 from ..outcomes import OUTCOMES, STABLE
 from ..schema import long_name_of, units_of
 from ..sweep.config import SweepConfig
+from ..sweep.runner import creating_path, make_folders, remove_empty_folders
 from . import quadtree as qt
 from . import refine as rf
+from .engine import EngineClassifier
 
 FILE_FORMAT = "suitcase_jax.boundary/1"
 
@@ -84,8 +89,6 @@ def default_out(cfg: SweepConfig) -> Path:
 
 def make_classifier(cfg: SweepConfig, devices=None):
     """The engine as a classifier of full grid-coordinate rows (the config's axis order)."""
-    from .engine import EngineClassifier
-
     return EngineClassifier(cfg, cfg.axis_names, devices=devices)
 
 
@@ -170,16 +173,12 @@ def run_boundary(cfg: SweepConfig, *, method: str = "quadtree", along: str = "be
             tol_across = rf.check_tol(tol_across)
         pad = qt.check_pad(pad)
     out = _check_out(cfg, out, resume, force)
-    from ..io.lock import output_lock
-    from ..sweep.runner import make_folders, remove_empty_folders
 
     made = make_folders(out.parent)
     try:
         with output_lock(out):      # one writer per output, before the output is looked at
             part = _check_existing(out, resume, force)
             if classifier is None:
-                from ..batch import resolve_devices
-
                 resolve_devices(devices)
             if method == "quadtree":
                 return _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse,
@@ -191,8 +190,6 @@ def run_boundary(cfg: SweepConfig, *, method: str = "quadtree", along: str = "be
 
 
 def _check_out(cfg, out, resume, force) -> Path:
-    from ..io.paths import check_output_path
-
     if resume and force:
         raise UserError("--resume and --force exclude each other")
     out = check_output_path(default_out(cfg) if out is None else out, "output",
@@ -249,9 +246,6 @@ def _create_partial(part: Path, make):
     """`make(path)` (the open new file) made beside `part` and renamed to it once created
     (as for `run`): a failed create leaves nothing; any old partial run is removed first
     (only with --force, checked under the output's lock)."""
-    from ..io.paths import os_cause
-    from ..sweep.runner import creating_path
-
     new = creating_path(part)
     for old in (part, new):
         if os.path.lexists(old):
@@ -276,8 +270,6 @@ def _create_partial(part: Path, make):
 
 def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifier, stable,
                 log, t0) -> BoundaryResult:
-    from ..io.paths import os_cause
-
     axes = [a.values.astype(np.float64) for a in cfg.axes]
     n_coarse = 0
     if resume and part.exists():
@@ -365,11 +357,13 @@ def _run_bisect(cfg, k, along, tol, out, part, coarse, resume, devices, classifi
     if interrupted:
         log(f"interrupted: {rounds_done} of {n_rounds} rounds done, kept in {part}; "
             "continue with --resume")
-        return BoundaryResult(part, "interrupted", None, n_coarse, n_refine, rounds_done,
-                              n_rounds, wall)
+        return BoundaryResult(path=part, status="interrupted", boundary=None, n_coarse=n_coarse,
+                              n_refine=n_refine, rounds_done=rounds_done,
+                              n_rounds=n_rounds, wall_s=wall)
     hdf5.rename_into_place(part, out, ident)
-    return BoundaryResult(out, "complete", rb, n_coarse, n_refine, rounds_done, n_rounds, wall,
-                          loops=loops)
+    return BoundaryResult(path=out, status="complete", boundary=rb, n_coarse=n_coarse,
+                          n_refine=n_refine, rounds_done=rounds_done, n_rounds=n_rounds,
+                          wall_s=wall, loops=loops)
 
 
 def bisect_loops(cfg: SweepConfig, k: int, cb: rf.ColumnBrackets, rb: rf.RefinedBoundary,
@@ -388,7 +382,9 @@ def bisect_loops(cfg: SweepConfig, k: int, cb: rf.ColumnBrackets, rb: rf.Refined
 def _empty(cb: rf.ColumnBrackets, k: int) -> rf.RefinedBoundary:
     e = np.empty(0)
     ei = np.empty(0, dtype=np.int64)
-    return rf.RefinedBoundary(k, np.empty((0, cb.lo.shape[1])), e, e, e, ei, ei, ei, ei, 0, 0)
+    return rf.RefinedBoundary(along=k, coords=np.empty((0, cb.lo.shape[1])), location=e, lo=e, hi=e,
+                              outcome_below=ei, outcome_above=ei, column=ei, branch=ei,
+                              evaluations=0, rounds=0)
 
 
 def _flag_attrs(var) -> None:
@@ -477,9 +473,6 @@ def _create(path: Path, cfg: SweepConfig, along: str, tol: float, codes: np.ndar
 
 def _open_resume(path: Path, cfg: SweepConfig, along: str, tol: float):
     import h5netcdf
-
-    from ..errors import InputError
-    from ..io.paths import check_input_file
 
     check_input_file(path, "partial run")
     try:
@@ -656,12 +649,14 @@ def _run_quadtree(cfg, k, kx, tol, tol_across, pad, out, part, coarse, resume, d
     if interrupted:
         log(f"interrupted: {calls_done} refinement calls done, kept in {part}; continue with "
             "--resume")
-        return BoundaryResult(part, "interrupted", None, n_coarse, counter["computed"],
-                              calls_done, 0, wall, method="quadtree")
+        return BoundaryResult(path=part, status="interrupted", boundary=None, n_coarse=n_coarse,
+                              n_refine=counter["computed"],
+                              rounds_done=calls_done, n_rounds=0, wall_s=wall, method="quadtree")
     assert res is not None
     hdf5.rename_into_place(part, out, ident)
-    return BoundaryResult(out, "complete", None, n_coarse, counter["computed"], res.calls,
-                          res.calls, wall, method="quadtree", quadtree=res)
+    return BoundaryResult(path=out, status="complete", boundary=None, n_coarse=n_coarse,
+                          n_refine=counter["computed"], rounds_done=res.calls,
+                          n_rounds=res.calls, wall_s=wall, method="quadtree", quadtree=res)
 
 
 def _var(f, name, dims, dtype, long_name, units=None, data=None, fill=None, flags=False):
@@ -899,8 +894,11 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True,
     """
     import matplotlib.pyplot as plt
 
+    # lazy: suitcase_jax.plot imports matplotlib (+0.15 s on 1.35 s, python -X importtime)
     from ..plot import plot_basin
-    from ..plot.colors import BOUNDARY_CYCLE, codes_to_rgba
+    from ..plot.basin import basin_legend_handles, draw_cells
+    from ..plot.colors import BOUNDARY_CYCLE, OUTCOME_COLORS, codes_to_rgba
+    from ..plot.data import axis_label, names_of
 
     ds = open_boundary(data) if isinstance(data, (str, os.PathLike)) else data
     along = str(ds.attrs["along"])
@@ -919,10 +917,6 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True,
         from matplotlib.colors import to_rgba
         from matplotlib.patches import Patch
 
-        from ..plot.basin import draw_cells
-        from ..plot.colors import OUTCOME_COLORS
-        from ..plot.data import axis_label
-
         fs = ds["fine_stable"].values[0]
         fxv, fyv = ds[f"fine_{x}"].values, ds[f"fine_{along}"].values
         ox, oy = np.argsort(fxv), np.argsort(fyv)
@@ -936,9 +930,6 @@ def plot_refined(data, ax=None, *, x: str | None = None, coarse: bool = True,
         class_handles = [Patch(color=OUTCOME_COLORS["stable"], label="stable"),
                          Patch(color="#f3d9c9", label="not stable")]
     elif coarse:
-        from ..plot.basin import basin_legend_handles
-        from ..plot.data import names_of
-
         plot_basin(ds, x=x, y=along, var="coarse_outcome", ax=ax, boundary=False,
                    statics=False, title="", legend=False)
         class_handles = basin_legend_handles(ds["coarse_outcome"].values,

@@ -73,7 +73,8 @@ def critical_speed(classify: Callable[[np.ndarray], np.ndarray], designs, v_grid
         outcome[idx] = br.lab_hi
         evaluations += br.evaluations
         rounds = br.rounds
-    return CriticalSpeed(vstar, lo, hi, status, outcome, evaluations, rounds)
+    return CriticalSpeed(vstar=vstar, lo=lo, hi=hi, status=status, outcome=outcome,
+                         evaluations=evaluations, rounds=rounds)
 
 
 def basin_fraction(classify: Callable[[np.ndarray], np.ndarray], designs, perturbations, *,

@@ -196,7 +196,8 @@ def _follow(system, a, b, segments, eps, delta, horizon, t_total, max_restarts, 
         d0 = float(d[0])
         ts = np.asarray(ta, dtype=np.float64)
         ts = ts - ts[0] + total           # edge time (a suitcase row's own time is the same)
-        segments.append(Segment(ts[:j], list(xa[:j]), d[:j], d0, list(xb[:j])))
+        segments.append(Segment(t=ts[:j], states=list(xa[:j]), separation=d[:j], eps=d0,
+                                states_b=list(xb[:j])))
         total = float(ts[j])
         if progress:
             progress(f"segment {len(segments)}: t {ta[0]:.3f} -> {ta[j]:.3f} "
@@ -449,6 +450,7 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
     pair's separation (log) with the restarts.  Returns the figure."""
     import matplotlib.pyplot as plt  # lazy: matplotlib and the plot package (~0.12 s)
 
+    # lazy: suitcase_jax.plot imports matplotlib (+0.15 s on 1.35 s, python -X importtime)
     from ..plot.history import shade_states
 
     if fig is None:
@@ -521,8 +523,9 @@ def load_track(path, rows: bool = True, system: SuitcaseSystem | None = None) ->
     segs = []
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         sb = wrap(z["states_b"][a:b]) if "states_b" in z.files else None
-        segs.append(Segment(z["t"][a:b], wrap(z["states"][a:b]), z["separation"][a:b],
-                            float(z["eps"][i]), sb))
+        segs.append(Segment(t=z["t"][a:b], states=wrap(z["states"][a:b]),
+                            separation=z["separation"][a:b],
+                            eps=float(z["eps"][i]), states_b=sb))
     return EdgeTrack(segs, int(z["bisections"]), int(z["classified"]))
 
 

@@ -13,6 +13,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .. import batch
 from ..errors import UserError
 from ..model.params import FIELDS, Params, ParamError
 from ..sweep.config import INITIAL_NAMES, SweepConfig
@@ -68,8 +69,6 @@ class EngineClassifier:
         return params, ic("beta0"), ic("omega0"), ic(self.angle)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        from .. import batch
-
         points = np.asarray(points, dtype=np.float64)
         if points.size == 0:
             return np.empty(0, dtype=np.int64)

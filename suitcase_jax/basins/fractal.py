@@ -197,8 +197,9 @@ def basin_entropy(labels, box: int = 5, *, n_boot: int = 2000, confidence: float
         j = rng.integers(0, sbb_pop.size, size=(n_boot, sbb_pop.size))
         m = sbb_pop[j].mean(axis=1)
         S_bb_ci = (float(np.quantile(m, q[0])), float(np.quantile(m, q[1])))
-    return BasinEntropy(int(box), n_cls, int(s.size), int(bnd.sum()), S_b, S_bb, S_b_ci,
-                        S_bb_ci, confidence)
+    return BasinEntropy(box=int(box), n_classes=n_cls, n_boxes=int(s.size),
+                        n_boundary=int(bnd.sum()), S_b=S_b, S_bb=S_bb, S_b_ci=S_b_ci,
+                        S_bb_ci=S_bb_ci, confidence=confidence)
 
 
 # --------------------------------------------------------------------------- uncertainty
@@ -339,9 +340,11 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
     if ok.sum() >= 10:
         sl = _slopes(lx, np.log(fb[ok]))
         ci_b = (float(np.quantile(sl, q[0])), float(np.quantile(sl, q[1])))
-    return Uncertainty(e, f, t, d, use, float(reg.slope), float(reg.intercept),
-                       float(reg.stderr), float(reg.rvalue ** 2), ci_reg, ci_b, confidence,
-                       _axes_arg(axes, lab.ndim), blk, nb)
+    return Uncertainty(eps=e, f=f, n_pairs=t, n_differ=d, fit=use, alpha=float(reg.slope),
+                       intercept=float(reg.intercept),
+                       stderr=float(reg.stderr), r2=float(reg.rvalue ** 2), ci_regression=ci_reg,
+                       ci_bootstrap=ci_b, confidence=confidence,
+                       axes=_axes_arg(axes, lab.ndim), block=blk, n_blocks=nb)
 
 
 # --------------------------------------------------------------------------- results files
@@ -387,6 +390,7 @@ def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stab
                    sel: dict | None = None) -> LabelMap:
     """The outcome map of a results file as labels: `sel` fixes axes (AXIS: value), `window`
     cuts ranges of the others; the remaining axes (of more than one value) are the map's."""
+    # lazy: suitcase_jax.plot imports matplotlib (+0.15 s on 1.35 s, python -X importtime)
     from ..plot.data import open_results, outcome_codes, select
 
     ds = open_results(path)
@@ -419,7 +423,8 @@ def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stab
         coords = {str(d): np.asarray(da[d].values, float) for d in da.dims}
         attrs = {k: ds.attrs[k] for k in ("config_sha256", "sweep_name", "suitcase_jax_version",
                                           "jax_version") if k in ds.attrs}
-        return LabelMap(labels, codes, tuple(map(str, da.dims)), coords, cl, os.fspath(path),
-                        attrs)
+        return LabelMap(labels=labels, codes=codes, dims=tuple(map(str, da.dims)), coords=coords,
+                        classes=cl, source=os.fspath(path),
+                        attrs=attrs)
     finally:
         ds.close()

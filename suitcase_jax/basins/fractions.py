@@ -24,8 +24,15 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..errors import UserError
+from .. import batch
+from ..errors import UserError, parse_assignment
+from ..io.hdf5 import provenance, sync_file
+from ..io.lock import output_lock
+from ..io.paths import check_output_path, os_cause
+from ..model.params import FIELDS, Params
 from ..outcomes import OUTCOMES, STABLE
+from ..schema import long_name_of, units_of
+from ..sweep.config import read_toml, resolve_config
 
 INTERVALS = ("wilson", "clopper-pearson")
 SAMPLING_KEYS = ("seed", "halfwidth", "confidence", "interval", "round_size", "max_samples",
@@ -169,7 +176,7 @@ def _posint(key: str, x: Any) -> int:
 def parse_variable(name: str, spec: Any) -> Variable:
     key = f"sampling.{name}"
     if not isinstance(spec, dict):
-        return Variable(name, "fixed", value=_num(key, spec))
+        return Variable(name=name, dist="fixed", value=_num(key, spec))
     for k in spec:
         if k not in VAR_KEYS:
             raise UserError(f"sampling: unknown key {key}.{k} = {spec[k]!r}; known: "
@@ -192,7 +199,7 @@ def parse_variable(name: str, spec: Any) -> Variable:
         if not low < high:
             raise UserError(f"sampling: {key}.low = {low:g} must be less than {key}.high = "
                             f"{high:g}")
-        return Variable(name, "uniform", low=low, high=high)
+        return Variable(name=name, dist="uniform", low=low, high=high)
     for k in ("mean", "std"):
         if k not in spec:
             raise UserError(f"sampling: {key} (normal) needs mean and std; {key}.{k} is missing")
@@ -203,7 +210,7 @@ def parse_variable(name: str, spec: Any) -> Variable:
     high = _num(f"{key}.high", spec["high"]) if "high" in spec else math.inf
     if not low < high:
         raise UserError(f"sampling: {key}.low = {low:g} must be less than {key}.high = {high:g}")
-    return Variable(name, "normal", low=low, high=high, mean=mean, std=std)
+    return Variable(name=name, dist="normal", low=low, high=high, mean=mean, std=std)
 
 
 def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sampling:
@@ -231,12 +238,12 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
             variables.append(parse_variable(name, table[name]))
         elif name in axes:
             vals = axes[name].values
-            variables.append(Variable(name, "uniform", low=float(vals.min()),
+            variables.append(Variable(name=name, dist="uniform", low=float(vals.min()),
                                       high=float(vals.max())))
         elif name in cfg.initial:
-            variables.append(Variable(name, "fixed", value=float(cfg.initial[name])))
+            variables.append(Variable(name=name, dist="fixed", value=float(cfg.initial[name])))
         else:
-            variables.append(Variable(name, "fixed", value=0.0))
+            variables.append(Variable(name=name, dist="fixed", value=0.0))
     if "seed" in table:
         seed = table["seed"]
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -254,14 +261,13 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
         raise UserError(f"sampling: interval = {method!r} must be one of {', '.join(INTERVALS)}")
     rs = _posint("round_size", table.get("round_size", 1024))
     mx = _posint("max_samples", table.get("max_samples", 100_000))
-    return Sampling(tuple(variables), int(seed), hw, conf, method, rs, mx)
+    return Sampling(variables=tuple(variables), seed=int(seed), halfwidth=hw, confidence=conf,
+                    interval=method, round_size=rs, max_samples=mx)
 
 
 def fraction_points(cfg) -> tuple[list, list[dict[str, Any]]]:
     """The swept parameter points of a sweep config: (parameter axes, [{name: value}] in C
     order).  Initial-condition axes are not points (they are what is sampled)."""
-    from ..model.params import FIELDS
-
     axes = [a for a in cfg.axes if a.name in FIELDS]
     if not axes:
         return [], [{}]
@@ -311,10 +317,8 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
     "t_outcome", "max_roll"): `batch.run_batch` by default; tests pass a synthetic one.  One
     engine call per round covers all the points still sampling (the batches stay full).
     """
-    from ..model.params import Params
-
     if engine is None:
-        from ..batch import run_batch as engine
+        engine = batch.run_batch    # looked up at the call: tests replace batch.run_batch
     t0 = time.perf_counter()
     axes, points = fraction_points(cfg)
     P = len(points)
@@ -363,17 +367,15 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
                      f"{int(active.sum())} of {P} points still sampling, "
                      f"widest half-width {float(hw.max()):.4f}")
     samples = {k: np.concatenate(v) if v else np.zeros(0) for k, v in store.items()}
-    return FractionsResult(axes, points, counts, n, rounds, converged, samples, sampling,
-                           time.perf_counter() - t0, engine_s)
+    return FractionsResult(axes=axes, points=points, counts=counts, n=n, rounds=rounds,
+                           converged=converged, samples=samples, sampling=sampling,
+                           wall_s=time.perf_counter() - t0, engine_s=engine_s)
 
 
 # --------------------------------------------------------------------------- file
 def to_dataset(res: FractionsResult, cfg=None):
     """The result as an xarray Dataset (dims: the parameter axes, `outcome`, `sample`)."""
     import xarray as xr
-
-    from ..io.hdf5 import provenance
-    from ..schema import long_name_of, units_of
 
     shape = tuple(a.size for a in res.axes)
     dims = tuple(a.name for a in res.axes)
@@ -436,10 +438,6 @@ def write_fractions(path: str | Path, ds, *, force: bool = False) -> Path:
     that a failure leaves no half-written file under the final name; under the output's lock
     (`io.lock.output_lock`; re-entered when the caller holds it).  A disk error is one
     `UserError` naming the file and the cause, and leaves nothing."""
-    from ..io.hdf5 import sync_file
-    from ..io.lock import output_lock
-    from ..io.paths import check_output_path, os_cause
-
     path = check_output_path(path, "output", make_parents=True)
     if path.name.endswith(".partial"):
         raise UserError(f"output path {str(path)!r} must not end in .partial")
@@ -482,6 +480,7 @@ def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=Non
     A second parameter axis gives one line (and band) per value of it."""
     import matplotlib.pyplot as plt
 
+    # lazy: suitcase_jax.plot imports matplotlib (+0.15 s on 1.35 s, python -X importtime)
     from ..plot.colors import BOUNDARY_CYCLE
 
     dims = [d for d in ds["fraction"].dims if d != "outcome"]
@@ -551,9 +550,6 @@ def load_fractions_config(path: str | Path, overrides: list[str] | None = None,
     ``--set`` overrides that start with ``sampling.`` go to the sampling table, the others to
     the sweep config.  An initial condition given only in [sampling] needs no [initial] entry.
     """
-    from ..errors import parse_assignment
-    from ..sweep.config import read_toml, resolve_config
-
     raw = read_toml(path)
     table = raw.pop("sampling", {})
     if not isinstance(table, dict):

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import UserError
 from ..outcomes import STABLE
+from .engine import EngineClassifier
 from .refine import check_tol, is_stable, refine_brackets
 
 DEFAULT_REFS: dict[str, float] = {"beta0": 0.1, "omega0": 1.0, "psi0": 0.1, "chi0": 0.1}
@@ -147,8 +148,9 @@ def minimal_fatal_perturbation(classify: Callable[[np.ndarray], np.ndarray], cas
     ray = np.where(any_ray, np.argmin(np.where(np.isfinite(radius), radius, np.inf), axis=1), -1)
     mfp = np.where(any_ray, radius[np.arange(nc), np.maximum(ray, 0)], np.nan)
     point = np.where(any_ray[:, None], mfp[:, None] * u[np.maximum(ray, 0)] * refs, np.nan)
-    return MFPResult(names, refs, u, radius, rlo, rhi, outcome, mfp, ray, point, evaluations,
-                     rounds)
+    return MFPResult(names=names, refs=refs, directions=u, radius=radius, lo=rlo, hi=rhi,
+                     outcome=outcome, mfp=mfp, ray=ray, point=point, evaluations=evaluations,
+                     rounds=rounds)
 
 
 def engine_mfp(cfg, speeds, directions=None, s_max: float = 4.0, *, n_coarse: int = 8,
@@ -156,8 +158,6 @@ def engine_mfp(cfg, speeds, directions=None, s_max: float = 4.0, *, n_coarse: in
                devices=None, batch_size=None) -> tuple[MFPResult, "object"]:
     """`minimal_fatal_perturbation` of the real engine as a function of v, for the config
     `cfg` (its fixed parameters; v and `names` replaced).  Returns (result, classifier)."""
-    from .engine import EngineClassifier
-
     if directions is None:
         if tuple(names) != ("beta0", "omega0"):
             raise UserError("give directions for perturbations other than (beta0, omega0)")

@@ -400,8 +400,11 @@ def _finish(known: _Known, x, y, lx, ly, nl, nx, ny, calls, stats, pad, stable):
         start = np.maximum.accumulate(np.where(first, np.arange(col.size), 0))
         branch = np.arange(col.size) - start
     ll, li = _loop_columns(col, cj, start_code, stable, nx)
-    return QuadtreeResult(x, y, lx, ly, nl, lay, i, j, codes, known.level, known.call,
-                          cl, ci, cj, lo, hi, below, above, branch, ll, li, stats, calls, pad)
+    return QuadtreeResult(x_coarse=x, y_coarse=y, levels_x=lx, levels_y=ly, n_layers=nl, layer=lay,
+                          i=i, j=j, code=codes, level=known.level, call=known.call,
+                          c_layer=cl, c_i=ci, c_j=cj, lo=lo, hi=hi, outcome_below=below,
+                          outcome_above=above, branch=branch, loop_layer=ll, loop_i=li, stats=stats,
+                          calls=calls, pad=pad)
 
 
 def _loop_columns(col, cj, code_start_side, stable, nx):

@@ -63,8 +63,9 @@ class Brackets:
         return 0.5 * (self.lo + self.hi)
 
     def copy(self) -> "Brackets":
-        return Brackets(self.lo.copy(), self.hi.copy(), self.lab_lo.copy(), self.lab_hi.copy(),
-                        self.rounds, self.evaluations)
+        return Brackets(lo=self.lo.copy(), hi=self.hi.copy(), lab_lo=self.lab_lo.copy(),
+                        lab_hi=self.lab_hi.copy(),
+                        rounds=self.rounds, evaluations=self.evaluations)
 
 
 def make_brackets(lo, hi, lab_lo, lab_hi, stable: Sequence[int] = (STABLE,)) -> Brackets:
@@ -89,7 +90,7 @@ def make_brackets(lo, hi, lab_lo, lab_hi, stable: Sequence[int] = (STABLE,)) -> 
         raise UserError(f"bracket {i} does not bracket a boundary: both ends are "
                         f"{'stable' if is_stable(lab_lo[i], stable) else 'non-stable'} "
                         f"(codes {lab_lo[i]}, {lab_hi[i]})")
-    return Brackets(lo.copy(), hi.copy(), lab_lo, lab_hi)
+    return Brackets(lo=lo.copy(), hi=hi.copy(), lab_lo=lab_lo, lab_hi=lab_hi)
 
 
 def check_tol(tol) -> float:
@@ -225,9 +226,10 @@ def column_brackets(axes: Sequence[np.ndarray], codes: np.ndarray, along: int,
         lo[:, kk] = hi[:, kk] = a[m]
     ys = y[order]
     lo[:, along], hi[:, along] = ys[j], ys[j + 1]
-    return ColumnBrackets(col_idx.astype(np.int64), branch, order[j].astype(np.int64),
-                          lo, hi, cols[col_idx, j].astype(np.int64),
-                          cols[col_idx, j + 1].astype(np.int64))
+    return ColumnBrackets(column=col_idx.astype(np.int64), branch=branch,
+                          cell=order[j].astype(np.int64),
+                          lo=lo, hi=hi, lab_lo=cols[col_idx, j].astype(np.int64),
+                          lab_hi=cols[col_idx, j + 1].astype(np.int64))
 
 
 @dataclasses.dataclass
@@ -266,8 +268,10 @@ def finish(cb: ColumnBrackets, br: Brackets, along: int) -> RefinedBoundary:
     hi = np.where(swap, a, b)
     below = np.where(swap, br.lab_hi, br.lab_lo)
     above = np.where(swap, br.lab_lo, br.lab_hi)
-    return RefinedBoundary(along, br.location, 0.5 * (lo + hi), lo, hi, below, above,
-                           cb.column, cb.branch, br.evaluations, br.rounds)
+    return RefinedBoundary(along=along, coords=br.location, location=0.5 * (lo + hi), lo=lo, hi=hi,
+                           outcome_below=below, outcome_above=above,
+                           column=cb.column, branch=cb.branch, evaluations=br.evaluations,
+                           rounds=br.rounds)
 
 
 def refine_map(classify: Classify, axes: Sequence[np.ndarray], codes: np.ndarray, along: int,

@@ -222,7 +222,8 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
                             f"config (hash {old[:12]} vs {cfg.sha256[:12]}); use --force to "
                             "overwrite it")
         log(f"{out} is already complete; nothing to resume")
-        return SweepResult(out, "already complete", counts, cfg.n_tiles, cfg.n_tiles, 0, 0.0)
+        return SweepResult(path=out, status="already complete", counts=counts,
+                           tiles_done=cfg.n_tiles, n_tiles=cfg.n_tiles, n_computed=0, wall_s=0.0)
 
     f = derived = None
     if resume and os.path.lexists(part):
@@ -429,10 +430,12 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
 
     if interrupted:
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
-        return SweepResult(part, "interrupted", counts, tiles_done, cfg.n_tiles, n_computed,
-                           wall)
+        return SweepResult(path=part, status="interrupted", counts=counts, tiles_done=tiles_done,
+                           n_tiles=cfg.n_tiles, n_computed=n_computed,
+                           wall_s=wall)
     hdf5.rename_into_place(part, out, ident, seal=True)
-    return SweepResult(out, "complete", counts, tiles_done, cfg.n_tiles, n_computed, wall)
+    return SweepResult(path=out, status="complete", counts=counts, tiles_done=tiles_done,
+                       n_tiles=cfg.n_tiles, n_computed=n_computed, wall_s=wall)
 
 
 def _plain_error(exc: BaseException) -> OSError:

@@ -469,8 +469,13 @@ def test_run_batch_streams_pieces(monkeypatch):
     runs = []
     stream = batch.run_stream
     monkeypatch.setattr(batch, "run_stream", lambda *a, **k: (runs.append(1), stream(*a, **k))[1])
+    prepared = []                            # the initial-state program: once per piece
+    prepare = batch.prepare_rows
+    monkeypatch.setattr(batch, "prepare_rows",
+                        lambda *a, **k: (prepared.append(k["check"]), prepare(*a, **k))[1])
     pieces = sj.run_batch(params, b0, 0.0, 0.0, batch_size=8)
     assert runs == [1]
+    assert prepared == [False, False, False], prepared   # 40 lanes in pieces of 16, checked once
     for k in whole:
         np.testing.assert_array_equal(whole[k], pieces[k], err_msg=k)
     bad = b0.copy()

@@ -107,17 +107,17 @@ def run_batch(params: Params, beta0, omega0, psi0=None, mode="L", *, chi0=None,
         return results_from_rows(final)
     spans = [(lo, min(lo + piece, n)) for lo in range(0, n, piece)]
 
-    def rows_of(lo, hi, check):
-        return prepare_rows(param_slice(params, n, lo, hi), mode, b[lo:hi], o[lo:hi],
-                            batch_size=batch_size, check=check, first=lo, total=n,
-                            **{given: s[lo:hi]})
-
-    for lo, hi in spans:            # every start checked (nothing kept) before any work
-        rows_of(lo, hi, True)
+    # every start checked (nothing kept) before any work, by the small start-check program:
+    # the initial-state program then runs once per piece
+    for lo, hi in spans:
+        check_starts(param_slice(params, n, lo, hi), mode, b[lo:hi], o[lo:hi], first=lo,
+                     total=n, **{given: s[lo:hi]})
 
     def pieces():
         for lo, hi in spans:
-            yield (lo, hi), *rows_of(lo, hi, False)
+            yield (lo, hi), *prepare_rows(param_slice(params, n, lo, hi), mode, b[lo:hi],
+                                          o[lo:hi], batch_size=batch_size, check=False,
+                                          first=lo, total=n, **{given: s[lo:hi]})
 
     out: dict[str, np.ndarray] = {}
     for (lo, hi), rows in run_stream(pieces(), batch_size=batch_size, chunk_steps=chunk_steps,

@@ -170,3 +170,24 @@ def test_a_failure_before_any_segment_has_no_track():
         E.edge_track(s, np.array([0.5, 0.0]), np.array([1.5, 0.0]), eps=1e-8, delta=1e-3,
                      horizon=15.0, t_total=20.0)
     assert info.value.track is None
+
+
+def test_the_edge_plot_keys_its_state_strip():
+    """The motion-state strip of `plot_edge` says which colour is which state (only those
+    shown)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from suitcase_jax.basins.edge import EdgeTrack, Segment, plot_edge
+    from suitcase_jax.plot.colors import STATE_NAMES
+
+    t = np.linspace(0.0, 1.0, 200)
+    hist = dict(t=t, alpha=0.1 * np.sin(20 * t), chi=0.05 * np.cos(7 * t),
+                state=np.where(t < 0.5, 1, 3))
+    track = EdgeTrack(segments=[Segment(t=t, states=[None] * t.size,
+                                        separation=1e-8 * np.exp(10 * t), eps=1e-8)],
+                      bisections=1, classified=1)
+    fig = plot_edge(track, hist)
+    strip = fig.axes[2]
+    labels = [x.get_text() for x in strip.get_legend().get_texts()]
+    assert labels == [STATE_NAMES["L"], STATE_NAMES["N"]], labels

@@ -462,6 +462,9 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
     axs[1].plot(t, np.degrees(hist["chi"]), lw=0.8, color="C1")
     axs[1].set_ylabel("heading χ [deg]")
     shade_states(axs[2], t, hist["state"])
+    # the strip's key: the states it shows, by colour
+    axs[2].legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize="small",
+                  frameon=False, handlelength=1.0)
     axs[2].set_yticks([])
     axs[2].set_ylabel("state", rotation=0, ha="right", va="center")
     for seg in track.segments:

@@ -2,8 +2,16 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
+from pathlib import Path
+
+from ..basins.boundary import check_across, check_along, default_out, plot_refined, run_boundary
+from ..batch import resolve_devices
+from ..errors import InputError, UserError
+from ..io.paths import check_image_path, check_output_path
+from ..sweep.config import load_config
 
 
 def register(subparsers) -> None:
@@ -56,12 +64,6 @@ def register(subparsers) -> None:
 
 
 def cmd_boundary(args: argparse.Namespace) -> int:
-    import math
-
-    from ..basins.boundary import check_along, default_out, plot_refined, run_boundary
-    from ..errors import InputError, UserError
-    from ..sweep.config import load_config
-
     if not (math.isfinite(args.tol) and args.tol > 0):
         raise UserError(f"--tol {args.tol:g} must be a positive number")
     if args.tol_across is not None and not (math.isfinite(args.tol_across)
@@ -77,7 +79,6 @@ def cmd_boundary(args: argparse.Namespace) -> int:
         raise UserError(f"--max-points {args.max_points} must be a positive integer")
     if args.plot and args.no_plot:
         raise UserError("--plot and --no-plot exclude each other")
-    from ..batch import resolve_devices
 
     try:
         resolve_devices(args.devices)
@@ -86,13 +87,7 @@ def cmd_boundary(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.overrides, max_points=args.max_points)
     check_along(cfg, args.along)
     if args.method == "quadtree":
-        from ..basins.boundary import check_across
-
         check_across(cfg, args.along, args.across)
-    from pathlib import Path
-
-    from ..io.paths import check_image_path, check_output_path
-
     out = check_output_path(args.out or default_out(cfg), "output", make_parents=True)
     plot = None
     if not args.no_plot:
@@ -142,6 +137,7 @@ def cmd_boundary(args: argparse.Namespace) -> int:
     print(f"  trajectories: {res.n_coarse} coarse + {res.n_refine} refinement (this call); "
           f"wall time {res.wall_s:.1f} s")
     if plot is not None:
+        # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
         import matplotlib
 
         matplotlib.use("Agg")

@@ -5,6 +5,11 @@ import argparse
 import json
 import math
 
+from ..basins import fractal as fr
+from ..errors import UserError, parse_assignments
+from ..io.hdf5 import provenance
+from ..io.paths import check_image_path, check_output_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -44,8 +49,6 @@ def register(subparsers) -> None:
 
 
 def _ints(text: str, what: str) -> list[int]:
-    from ..errors import UserError
-
     try:
         vals = [int(t) for t in str(text).split(",") if t.strip()]
     except ValueError:
@@ -57,9 +60,6 @@ def _ints(text: str, what: str) -> list[int]:
 
 
 def cmd_entropy(args: argparse.Namespace) -> int:
-    from ..basins import fractal as fr
-    from ..errors import UserError, parse_assignments
-
     if not (0 < args.confidence < 1):
         raise UserError(f"--confidence {args.confidence:g} must lie between 0 and 1")
     if args.boot < 100:
@@ -72,12 +72,8 @@ def cmd_entropy(args: argparse.Namespace) -> int:
     sel = parse_assignments(args.sel)
     png = None
     if args.plot:
-        from ..io.paths import check_image_path
-
         png = check_image_path(args.plot, "--plot")
     if args.json:
-        from ..io.paths import check_output_path
-
         check_output_path(args.json, "--json", make_parents=True)
     m = fr.load_label_map(args.results, args.classes, window, sel)
     if args.along == "both":
@@ -131,6 +127,7 @@ def cmd_entropy(args: argparse.Namespace) -> int:
         print(f"  {int(e):5d}  {f:.6f}  {int(t):9d}  {int(d):9d}")
     report["uncertainty"] = {**u.to_dict(), "along": along}
     if png is not None:
+        # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
         import matplotlib
 
         matplotlib.use("Agg")
@@ -145,8 +142,6 @@ def cmd_entropy(args: argparse.Namespace) -> int:
         plt.close(ax.figure)
         print(f"  plot: {png}")
     if args.json:
-        from ..io.hdf5 import provenance
-
         report["provenance"] = {k: (int(v) if hasattr(v, "dtype") else v)
                                 for k, v in provenance().items()}
         with open(args.json, "w", encoding="utf-8") as fh:

@@ -3,6 +3,21 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from ..basins.fractions import (
+    format_table,
+    load_fractions_config,
+    plot_fractions,
+    run_fractions,
+    to_dataset,
+    write_fractions,
+)
+from ..batch import resolve_devices
+from ..errors import InputError, UserError
+from ..io.lock import output_lock
+from ..io.paths import check_image_path, check_output_path
+from ..sweep.runner import make_folders, remove_empty_folders
 
 
 def register(subparsers) -> None:
@@ -39,19 +54,6 @@ def register(subparsers) -> None:
 
 
 def cmd_fractions(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from ..basins.fractions import (
-        format_table,
-        load_fractions_config,
-        plot_fractions,
-        run_fractions,
-        to_dataset,
-        write_fractions,
-    )
-    from ..batch import resolve_devices
-    from ..errors import InputError, UserError
-
     try:
         resolve_devices(args.devices)
     except InputError as exc:
@@ -61,15 +63,10 @@ def cmd_fractions(args: argparse.Namespace) -> int:
         max_samples=args.max_samples, round_size=args.round_size, interval=args.interval,
         confidence=args.confidence)
     out = Path(args.out) if args.out else cfg.out.with_name(cfg.out.stem + "_fractions.nc")
-    from ..io.lock import output_lock
-    from ..io.paths import check_image_path, check_output_path
-
     out = check_output_path(out, "output", make_parents=True)
     if out.name.endswith(".partial"):
         raise UserError(f"output path {str(out)!r} must not end in .partial")
     png = check_image_path(args.plot, "--plot") if args.plot else out.with_suffix(".png")
-    from ..sweep.runner import make_folders, remove_empty_folders
-
     made = make_folders(out.parent)
     try:
         with output_lock(out):      # one writer per output, before the output is looked at
@@ -84,6 +81,7 @@ def cmd_fractions(args: argparse.Namespace) -> int:
             write_fractions(out, ds, force=args.force)
     finally:
         remove_empty_folders(made)
+    # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
     import matplotlib
 
     matplotlib.use("Agg")

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..io.hdf5 import describe
+
 
 def register(subparsers) -> None:
     q = subparsers.add_parser("info", help="describe a sweep results file",
@@ -13,7 +15,5 @@ def register(subparsers) -> None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from ..io.hdf5 import describe
-
     print(describe(args.path))
     return 0

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 
 from ..errors import UserError, parse_assignments
+from ..io.hdf5 import damaged
+from ..io.paths import check_image_path
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -43,6 +45,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def run_plot(args: argparse.Namespace) -> int:
     """Run ``plot`` for parsed arguments; returns the exit status (UserError on bad input)."""
+    # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
     import matplotlib
 
     matplotlib.use("Agg")
@@ -53,8 +56,6 @@ def run_plot(args: argparse.Namespace) -> int:
 
     if args.dpi <= 0:
         raise UserError(f"--dpi {args.dpi} must be positive")
-    from ..io.paths import check_image_path
-
     check_image_path(args.output, "-o")
     sel = parse_assignments(args.sel)
     abs_y = args.half if args.half else bool(args.abs_y)
@@ -65,8 +66,6 @@ def run_plot(args: argparse.Namespace) -> int:
             plot_basin(ds, args.x, args.y, sel=sel, abs_y=abs_y, ax=ax, var=args.var,
                        boundary=not args.no_boundary, title=args.title)
         except OSError as exc:      # a chunk that fails its checksum as it is read
-            from ..io.hdf5 import damaged
-
             raise damaged(args.results, exc) from None
         try:
             fig.savefig(args.output, dpi=args.dpi)

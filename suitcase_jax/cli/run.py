@@ -5,6 +5,12 @@ import argparse
 import shlex
 import sys
 
+from ..batch import resolve_devices
+from ..errors import InputError, UserError
+from ..sweep.config import load_config
+from ..sweep.distributed import check_devices, check_options, import_distributed
+from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
+
 
 def register(subparsers) -> None:
     """Add ``run`` to an argparse subparsers object."""
@@ -42,24 +48,16 @@ def register(subparsers) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..errors import UserError
-    from ..sweep.config import load_config
-    from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
-
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other")
     if args.max_points is not None and args.max_points < 1:
         raise UserError(f"--max-points {args.max_points} must be a positive integer")
     if args.dashboard is not None and args.workers is None:
         raise UserError("--dashboard needs --workers (it serves the local cluster's dashboard)")
-    from ..batch import resolve_devices
-    from ..errors import InputError
 
     cluster = args.workers is not None or args.scheduler is not None
     try:
         if cluster:          # the devices of each worker: checked there
-            from ..sweep.distributed import check_devices, check_options, import_distributed
-
             args.workers = check_options(args.workers, args.scheduler)
             check_devices(args.devices)
             import_distributed()

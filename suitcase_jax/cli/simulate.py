@@ -6,8 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 
 from ..errors import UserError, parse_assignments
+from ..io.hdf5 import provenance
+from ..io.paths import check_animation_path, check_image_path, check_output_path
+from ..model.params import FIELD_NAMES, Params
+from ..simulation import simulate
+from ..sweep.cell import parse_cell
 
 INITIAL = ("beta0", "omega0", "psi0", "chi0", "mode")
 
@@ -58,8 +64,6 @@ def _number(name, value):
 
 def _check_outputs(args) -> None:
     """Every output path and animation setting, before anything is computed."""
-    from ..io.paths import check_animation_path, check_image_path, check_output_path
-
     if args.json is not None:
         check_output_path(args.json, "--json")
     for opt in ("plot", "snapshots", "paths"):
@@ -75,8 +79,8 @@ def _check_outputs(args) -> None:
 
 def _from_cell(args):
     """(params, mode, initial conditions, the line describing the cell) of --from/--cell."""
+    # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
     from ..plot.explore import open_cell
-    from ..sweep.cell import parse_cell
 
     if args.assignments:
         raise UserError(f"--set {args.assignments[0]!r} cannot be combined with --from: the "
@@ -93,8 +97,6 @@ def _from_cell(args):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ..model.params import FIELD_NAMES, Params
-
     if args.cell is not None and args.results is None:
         raise UserError(f"--cell {args.cell!r} needs --from RESULTS.h5 (the file whose cell it is)")
     if args.results is not None:
@@ -124,8 +126,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _run(args, params, mode: str, ic: dict, origin: dict | None = None) -> int:
     """Simulate and write what was asked; ``origin``: the results file and cell (--from)."""
-    from ..simulation import simulate
-
     drawn = (args.plot, args.animate, args.snapshots, args.paths)
     res = simulate(params, mode=mode, record=bool(any(drawn) or args.events), **ic)
     angle = res.initial["angle_given"]
@@ -138,8 +138,6 @@ def _run(args, params, mode: str, ic: dict, origin: dict | None = None) -> int:
             extra = ", ".join(f"{k}={v}" for k, v in e.items() if k not in ("t", "event"))
             print(f"  t={e['t']:.5f} s  {e['event']}  {extra}")
     if args.json:
-        from ..io.hdf5 import provenance
-
         summary = res.summary()
         summary["events"] = res.events
         if origin is not None:
@@ -158,14 +156,14 @@ def _run(args, params, mode: str, ic: dict, origin: dict | None = None) -> int:
 
 
 def _draw(args, res, params, ic, angle, origin: dict) -> None:
-    import time
-
+    # lazy: matplotlib (suitcase_jax.plot imports it) adds 0.44 s to every command's start-up
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..plot.motion import output_metadata
+    from ..plot import plot_history
+    from ..plot.motion import animate, output_metadata, plot_paths, plot_snapshots
 
     meta = output_metadata(res, **origin)
     t_out = "" if math.isnan(res.t_outcome) else f" at {res.t_outcome:.3f} s"
@@ -179,20 +177,12 @@ def _draw(args, res, params, ic, angle, origin: dict) -> None:
         print(f"wrote {path}")
 
     if args.plot:
-        from ..plot import plot_history
-
         save(plot_history(res, title=title), args.plot, 130)
     if args.snapshots:
-        from ..plot.motion import plot_snapshots
-
         save(plot_snapshots(res), args.snapshots, 110)
     if args.paths:
-        from ..plot.motion import plot_paths
-
         save(plot_paths(res, title=f"marker paths — {title}"), args.paths, 110)
     if args.animate:
-        from ..plot.motion import animate
-
         t0 = time.perf_counter()
         anim = animate(res, fps=args.fps, speed=args.speed, camera=args.camera, title=title)
         anim.save(args.animate, metadata=meta)

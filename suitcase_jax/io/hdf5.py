@@ -30,20 +30,35 @@ tiles not yet done hold the fill value; ``done`` says which tiles are valid.
 from __future__ import annotations
 
 import contextlib
+import copy
 import datetime as _dt
+import errno
 import hashlib
+import itertools
 import json
 import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import h5py
+import jax
+import jaxlib
 import numpy as np
 
 from .. import schema
+from .._version import __version__
+from ..errors import InputError, UserError
+from ..model.statics import beta_overturn, beta_tip
 from ..outcomes import OUTCOMES
 from ..programs import source_digest  # (the same digest as the program keys)
+from ..runtime import settings
+from .paths import check_input_file, os_cause
 
 # format 2: Fletcher-32 checksums, build_identity, integrity_sha256.  Format 1 files (without
 # them) are still read (info, plot, --coarse), with the checks they allow; never resumed.
@@ -114,8 +129,6 @@ def canonical_json(d: dict[str, Any]) -> str:
 def config_sha256(resolved: dict[str, Any]) -> str:
     """SHA-256 of a resolved config without ``sweep.out`` (where the file goes is not what it
     contains); `sweep.config.config_hash` is this."""
-    import copy
-
     d = copy.deepcopy(resolved)
     if isinstance(d.get("sweep"), dict):
         d["sweep"].pop("out", None)
@@ -136,8 +149,6 @@ def flat_read(ds: h5py.Dataset, start: int, stop: int) -> np.ndarray:
 
 
 def device_description() -> str:
-    import jax
-
     d = jax.devices()[0]
     kind = str(getattr(d, "device_kind", "") or "")
     if kind and kind.lower() != d.platform.lower():
@@ -150,12 +161,6 @@ def provenance() -> dict[str, Any]:
     applied (`runtime.settings`: the XLA_FLAGS the backend started with, of which the engine's
     own from `integrate/xla_cpu.py`; "unknown: ..." where the backend started before
     `configure` ran) and the device."""
-    import jax
-    import jaxlib
-
-    from .._version import __version__
-    from ..runtime import settings
-
     applied = settings()
     return {
         "suitcase_jax_version": __version__,
@@ -380,8 +385,6 @@ READ_ERRORS = (OSError, KeyError, ValueError, TypeError, IndexError, RuntimeErro
 
 def damaged(path: str | Path, exc: BaseException | str, hint: str = "") -> Exception:
     """The `UserError` for a damaged or inconsistent file (one line; `hint`: what to do)."""
-    from ..errors import UserError
-
     cause = exc if isinstance(exc, str) else " ".join(str(exc).split()) or type(exc).__name__
     if len(cause) > 300:
         cause = cause[:300] + "..."
@@ -434,9 +437,6 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
     """Open a partial file for appending; refuse (`UserError`, one line) one made from a
     different config, by a different build (`build_identity`), of an older format or schema,
     or damaged -- all before anything is computed."""
-    from ..errors import InputError, UserError
-    from .paths import check_input_file
-
     check_input_file(path, "partial run")
     hint = "rerun with --force to start over"
     screen(path, "partial run", f"it cannot be resumed: {hint}")
@@ -573,9 +573,6 @@ def probe_in_child(path: str | Path, what: str = "results file") -> None:
     damaged in a way that crashes the library (it can: one flipped bit of metadata, a double
     free) is reported as damaged instead of killing this process.  Python errors in the child
     are left to the checks in this process (they give the better message)."""
-    import subprocess
-    import sys
-
     size = os.path.getsize(path)
     timeout = 60 + size / 20e6
     env = {k: v for k, v in os.environ.items() if k != "PYTHONSTARTUP"}
@@ -586,8 +583,6 @@ def probe_in_child(path: str | Path, what: str = "results file") -> None:
     except subprocess.TimeoutExpired:
         raise DamagedFile(f"reading it did not finish in {timeout:.0f} s") from None
     if proc.returncode < 0:
-        import signal
-
         try:
             name = signal.Signals(-proc.returncode).name
         except ValueError:
@@ -609,9 +604,6 @@ def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = Non
     this run wrote (`ident`, from `file_identity`); a `UserError` (one line) if not, or if the
     rename fails (the partial file is then kept, complete: ``--resume`` renames it).  `seal`:
     write the whole-file checksum into its user block first (`seal_file`)."""
-    from ..errors import UserError
-    from .paths import os_cause
-
     part, out = Path(part), Path(out)
     try:
         st = os.stat(part)
@@ -663,8 +655,6 @@ def is_write_failure(exc: BaseException) -> bool:
 def sync_file(path: str | Path) -> None:
     """fsync a closed file (before it is renamed into place: the rename must not reach the disk
     before the file's contents)."""
-    import os
-
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -690,9 +680,6 @@ def estimate_size(cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]) -
 def _fallocate(fd: int, size: int) -> int:
     """Make the file of `fd` at least `size` bytes, its blocks allocated (0 if the file system
     cannot: nothing reserved)."""
-    import signal
-    import threading
-
     if os.fstat(fd).st_size >= size:
         return size
     # past a file-size limit (ulimit -f) the kernel sends SIGXFSZ, which kills the process:
@@ -704,8 +691,6 @@ def _fallocate(fd: int, size: int) -> int:
     try:
         os.posix_fallocate(fd, 0, size)
     except OSError as exc:
-        import errno
-
         if exc.errno in (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
             return 0
         raise
@@ -743,8 +728,6 @@ def reserve_space(f: h5py.File) -> int:
 def trim_to_eoa(path: str | Path) -> None:
     """Cut the closed file `path` back to HDF5's end of allocation (the reserve not used),
     read from its superblock (version 0, 8-byte addresses: what `create` writes)."""
-    import struct
-
     with open(path, "r+b") as fh:
         fh.seek(USERBLOCK)
         sb = fh.read(48)
@@ -786,10 +769,6 @@ def read_config(f: h5py.File) -> dict[str, Any]:
 
 def _static_lines(cfg) -> list[str]:
     """The static tipping angle and the overturn limit in beta (state L/R starts only)."""
-    import itertools
-
-    from ..model.statics import beta_overturn, beta_tip
-
     if cfg["sweep"]["mode"] not in ("L", "R"):
         return []
     names = ("l", "h", "b", "e", "f", "alpha_over")
@@ -820,8 +799,6 @@ def screen(path: str | Path, what: str = "results file", hint: str = "") -> bool
     one (`check_whole_file`; returns True), else a read of all of it in a child process
     (`probe_in_child`, for a file that starts like HDF5; returns False).  A damaged file is
     a `UserError`."""
-    from ..errors import UserError
-
     try:
         if check_whole_file(path):
             return True
@@ -837,9 +814,6 @@ def open_results(path: str | Path, what: str = "", *, screened: bool = False) ->
     """A sweep results file opened read-only and checked (`screen`, unless `screened`, then
     `verify`); a clear `UserError` (naming `what` and the path) if it is missing, not a
     regular file, not HDF5, not a suitcase_jax sweep file, or damaged."""
-    from ..errors import UserError
-    from .paths import check_input_file
-
     label = what or "results file"
     path = check_input_file(path, label)
     name = f"{label} {str(path)!r}"
@@ -879,8 +853,6 @@ def _probe_if_hdf5(path: Path, what: str) -> None:
 def check_results(path: str | Path, what: str = "", *, screened: bool = False) -> None:
     """`open_results` plus the outcome codes of every done tile (read in full, so every
     chunk's checksum is checked): the check a reader runs before trusting the file."""
-    from ..errors import UserError
-
     with open_results(path, what, screened=screened) as f:
         try:
             outcome_counts(f)
@@ -893,8 +865,6 @@ def check_results(path: str | Path, what: str = "", *, screened: bool = False) -
 def describe(path: str | Path) -> str:
     """A human-readable description of a results file (for ``suitcase-jax info``); a damaged
     file is a `UserError` (one line)."""
-    from ..errors import InputError
-
     f = open_results(path)
     try:
         return _describe(Path(path), f)

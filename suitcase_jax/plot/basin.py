@@ -1,12 +1,15 @@
 """Categorical basin maps: the outcome of every cell of a 2-D slice, one fixed colour each."""
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from ..model.statics import beta_overturn, beta_tip
 from ..schema import label_of
+from .boundary import _contour_indicator, stable_indicator
 from .colors import (
     BOUNDARY_COLOR,
     FILL_COLOR,
@@ -110,8 +113,6 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
     if legend:
         handles = basin_legend_handles(codes, names, "all" if legend == "all" else "present")
     if boundary:
-        from .boundary import _contour_indicator, stable_indicator
-
         ind = stable_indicator(codes, names, stable)
         kw = {"colors": BOUNDARY_COLOR, "linewidths": 1.8, **dict(boundary_kw or {})}
         if _contour_indicator(ax, xv, yv, ind, **kw) is not None and legend:
@@ -141,8 +142,6 @@ STATIC_STYLE: dict[str, dict[str, Any]] = {
 def slice_geometry(ds, da) -> dict[str, Any] | None:
     """l, h, b, e, f, alpha_over of a 2-D slice (its scalar coordinates, else the recorded
     config) and the sweep's mode; None when a value is unknown or varies over the slice's axes."""
-    import json
-
     try:
         cfg = json.loads(ds.attrs["config"])
     except (KeyError, TypeError, ValueError):
@@ -166,8 +165,6 @@ def draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=True):
 
     Returns legend handles (empty if nothing was drawn).
     """
-    from ..model.statics import beta_overturn, beta_tip
-
     if "beta0" not in (yname, xname):
         return []
     geo = slice_geometry(ds, da)

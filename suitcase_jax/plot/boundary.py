@@ -14,16 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from .colors import BOUNDARY_COLOR, BOUNDARY_CYCLE
-from .data import axis_label, names_of, outcome_codes, prepare_2d, stable_codes
+from ..errors import UserError
+from .colors import BOUNDARY_COLOR, BOUNDARY_CYCLE, code_names
+from .data import as_dataset, axis_label, names_of, outcome_codes, prepare_2d, select, stable_codes
 
 
 def stable_indicator(codes: np.ndarray, names: Mapping[int, str] | None = None,
                      stable: Sequence[str] = ("stable",)) -> np.ndarray:
     """1.0 where the outcome is stable, 0.0 where it is any other computed outcome, NaN where the
     cell is not computed (negative code)."""
-    from .colors import code_names
-
     names = code_names() if names is None else names
     codes = np.asarray(codes)
     ind = np.isin(codes, stable_codes(names, stable)).astype(float)
@@ -177,8 +176,6 @@ def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | 
     """
     import matplotlib.pyplot as plt
 
-    from .data import as_dataset, select
-
     colors = list(colors or BOUNDARY_CYCLE)
     if isinstance(data, Mapping) and not hasattr(data, "data_vars"):
         items: list[tuple[str, Any, dict[str, Any]]] = [
@@ -186,14 +183,10 @@ def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | 
     else:
         ds = as_dataset(data)
         if by is None:
-            from ..errors import UserError
-
             raise UserError("plot_boundaries needs by=AXIS (e.g. by='f') or a mapping of "
                             "label -> dataset")
         ds_by = select(ds, {}, var)
         if by not in ds_by.dims:
-            from ..errors import UserError
-
             raise UserError(f"axis {by!r} (by=) is not in the results; available axes: "
                             f"{', '.join(map(str, ds_by.dims))}")
         units = ds[by].attrs.get("units", "") if by in ds.coords else ""

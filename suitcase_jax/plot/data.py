@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserError
+from ..io import hdf5
+from ..io.paths import check_input_file
 from ..schema import INITIAL
 from .colors import code_names
 
@@ -41,9 +43,6 @@ def open_results(path: str | os.PathLike):
     and their checksums), so a damaged one is one error line, not a wrong picture."""
     import xarray as xr
 
-    from ..io import hdf5
-    from ..io.paths import check_input_file
-
     path = os.fspath(check_input_file(path, "results file"))
     hdf5.screen(path, "results file")        # before anything here parses the file
     if _is_sweep_file(path):
@@ -59,8 +58,6 @@ def _is_sweep_file(path: str) -> bool:
     """Whether `path` says it is a sweep file (HDF5 with a suitcase_jax.sweep format);
     unreadable files are left to the reader's own error."""
     import h5py
-
-    from ..io import hdf5
 
     try:
         with h5py.File(path, "r") as f:

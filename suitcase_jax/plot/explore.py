@@ -7,11 +7,20 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import UserError
+from ..io import hdf5
+from ..io.paths import check_animation_path, check_image_path
+from ..simulation import simulate
+from ..sweep.cell import cell_of
+from .colors import code_names
+from .data import open_results
+from .history import plot_history
+from .motion import animate, output_metadata, plot_paths, plot_snapshots
 
 VIEWS = ("history", "animation", "snapshots", "paths")
 
@@ -40,14 +49,8 @@ def open_cell(results_file: str | os.PathLike, **coords: Any):
     """(Cell, the file's outcome name at it) for the grid point of ``results_file`` nearest to
     ``coords``; `UserError` for a missing file, an unknown axis, a value outside an axis (the
     message names the axis's range) or an axis with several values left out."""
-    from pathlib import Path
-
-    from ..io.hdf5 import open_results, read_config
-    from ..sweep.cell import cell_of
-    from .colors import code_names
-
-    with open_results(Path(results_file), "results file") as f:
-        cell = cell_of(read_config(f), **coords)
+    with hdf5.open_results(Path(results_file), "results file") as f:
+        cell = cell_of(hdf5.read_config(f), **coords)
         ds = f["outcome"]
         code = int(ds[cell.index])
         names = code_names(ds.attrs.get("flag_values"), ds.attrs.get("flag_meanings"))
@@ -63,13 +66,9 @@ def explore(results_file: str | os.PathLike, *, show: str = "history", out=None,
     The title names the cell and the outcome the file holds for it."""
     if show not in VIEWS:
         raise UserError(f"show={show!r}: use one of {', '.join(VIEWS)}")
-    from ..io.paths import check_animation_path, check_image_path
-
     if out is not None:
         (check_animation_path if show == "animation" else check_image_path)(out, "out")
     cell, file_outcome = open_cell(results_file, **coords)
-    from ..simulation import simulate
-
     res = simulate(**cell.simulate_kwargs())
     title = (f"cell {cell.label()} of {os.path.basename(os.fspath(results_file))}: "
              f"{res.outcome}" + ("" if res.outcome == file_outcome
@@ -79,17 +78,12 @@ def explore(results_file: str | os.PathLike, *, show: str = "history", out=None,
         if show == "animation":
             view.save(out)
         else:
-            from .motion import output_metadata
-
             view.savefig(out, dpi=120, metadata=_png_metadata(out, output_metadata(res)))
     return Explored(cell, file_outcome, res, view)
 
 
 def draw(res, show: str, *, title: str | None = None, **kw):
     """The view ``show`` (see `VIEWS`) of a simulate result."""
-    from .history import plot_history
-    from .motion import animate, plot_paths, plot_snapshots
-
     if show == "history":
         return plot_history(res, title=title, **kw)
     if show == "animation":
@@ -117,8 +111,6 @@ def explore_on_click(ax, results_file: str | os.PathLike, *, x: str = "v", y: st
     sel = dict(sel or {})
     sign = 1.0
     if abs_y:
-        from .data import open_results
-
         ds = open_results(results_file)
         try:
             sign = -1.0 if np.all(np.asarray(ds[y].values, float) <= 0) else 1.0

@@ -27,7 +27,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserError
+from .basin import plot_basin
+from .boundary import plot_boundary
 from .colors import BOUNDARY_COLOR, MEASUREMENT_COLOR
+from .data import axis_label, prepare_2d
 
 
 @dataclasses.dataclass
@@ -166,9 +169,6 @@ def plot_comparison(data, measurements, *, K: float | None = None, d0_units: str
     a right-hand axis in d0 units.  Returns ``(ax, secondary_axis_or_None)``."""
     import matplotlib.pyplot as plt
 
-    from .basin import plot_basin
-    from .boundary import plot_boundary
-
     if ax is None:
         _, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
     if show_map:
@@ -177,8 +177,6 @@ def plot_comparison(data, measurements, *, K: float | None = None, d0_units: str
     plot_boundary(data, x, y, sel=sel, abs_y=abs_y, ax=ax, color=BOUNDARY_COLOR,
                   label="simulation: stability boundary", **sel_kwargs)
     if not show_map:
-        from .data import axis_label, prepare_2d
-
         _, da, xv, yv = prepare_2d(data, x, y, sel=sel, abs_y=abs_y, **sel_kwargs)
         ax.set_xlabel(axis_label(da, da.dims[1]))
         ax.set_ylabel(axis_label(da, da.dims[0], absolute=bool(abs_y)))

@@ -20,6 +20,8 @@ GIF frame delays are whole hundredths of a second, so real time is exact for fps
 """
 from __future__ import annotations
 
+import base64
+import io
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -27,9 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import UserError
+from ..io.hdf5 import provenance
+from ..io.paths import check_animation_path
 from ..outcomes import STATES
 from ..schema import MARKERS
 from .colors import STATE_COLORS, STATE_NAMES
+from .history import shade_states
 
 #: marker colours of the path plots (the wheels in their state's colour)
 MARKER_COLORS: dict[str, str] = {"A": "#000000", "C": "#e08214", "L": STATE_COLORS["L"],
@@ -95,8 +101,6 @@ def frame_schedule(t, fps: float, speed: float = 1.0) -> tuple[np.ndarray, np.nd
 
 
 def _positive(name: str, x: Any) -> None:
-    from ..errors import UserError
-
     if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)) \
             or not math.isfinite(float(x)) or float(x) <= 0:
         raise UserError(f"{name}={x!r} must be a positive number")
@@ -118,8 +122,6 @@ def choose_camera(result, camera: str = "auto") -> str:
     ground, with its cross lines and the wheels' tracks, scrolls past; y and z hold the whole
     motion).  "auto": fixed unless the run travels more than FOLLOW_RATIO times the size of its
     motion across and up."""
-    from ..errors import UserError
-
     if camera not in ("auto", "fixed", "follow"):
         raise UserError(f"camera={camera!r}: use auto, fixed or follow")
     if camera != "auto":
@@ -323,8 +325,6 @@ class MotionAnimation:
                  figsize=(6.4, 4.8), dpi: float = 80.0, title: str | None = None):
         import matplotlib.pyplot as plt
 
-        from .history import shade_states
-
         self.result = result
         h = _history(result)
         self.fps, self.speed, self.dpi = float(fps), float(speed), float(dpi)
@@ -433,8 +433,6 @@ class MotionAnimation:
         through ffmpeg (FFMpegWriter; refused with a `UserError` naming .gif when matplotlib
         finds no ffmpeg).  The file records the run's parameters, initial conditions and the
         versions (`output_metadata`: the GIF's comment, the MP4's comment tag)."""
-        from ..io.paths import check_animation_path
-
         p = check_animation_path(path, "animation")
         meta = output_metadata(self.result) if metadata is None else metadata
         dpi = float(dpi or self.dpi)
@@ -456,8 +454,6 @@ class MotionAnimation:
     def to_gif(self, *, dpi: float | None = None) -> bytes:
         """The animation as GIF bytes (what `save` writes to a .gif), for a notebook or a web
         page."""
-        import io
-
         buf = io.BytesIO()
         dpi = float(dpi or self.dpi)
         writer = _GifWriter(fps=self.fps, comment=output_metadata(self.result)["Description"])
@@ -475,8 +471,6 @@ class MotionAnimation:
 
     def _repr_html_(self) -> str:
         """In a notebook: the animation as an inline GIF."""
-        import base64
-
         return (f'<img src="data:image/gif;base64,{base64.b64encode(self.to_gif()).decode()}" '
                 'alt="suitcase animation"/>')
 
@@ -575,8 +569,6 @@ def animate(result, out=None, *, fps: float = 25.0, speed: float = 1.0, camera: 
     shows itself with play controls).
     """
     if out is not None:
-        from ..io.paths import check_animation_path
-
         check_animation_path(out, "animation")
     anim = MotionAnimation(result, fps=fps, speed=speed, camera=camera, figsize=figsize, dpi=dpi,
                            title=title)
@@ -590,8 +582,6 @@ def output_metadata(result, **extra: Any) -> dict[str, str]:
     """What an image or animation of one trajectory records: the resolved parameters, the
     initial conditions, the outcome, the versions (`io.hdf5.provenance`) and ``extra`` (e.g.
     the results file and cell it was opened from)."""
-    from ..io.hdf5 import provenance
-
     info: dict[str, Any] = {"params": getattr(result, "params", None),
                             "initial": getattr(result, "initial", None),
                             "outcome": getattr(result, "outcome", None), **extra}
@@ -653,8 +643,6 @@ def snapshot_moments(result) -> list[dict[str, Any]]:
 def pick_moments(moments: Sequence[dict], max_panels: int) -> list[dict]:
     """At most ``max_panels`` of ``moments``, spread evenly over the list, first and last kept."""
     if max_panels < 2:
-        from ..errors import UserError
-
         raise UserError(f"max_panels={max_panels!r} must be at least 2 (the start and the end)")
     n = len(moments)
     if n <= max_panels:
@@ -714,8 +702,6 @@ def plot_paths(result, *, fig=None, title: str | None = None, figsize=(10.0, 7.0
     z_L(t), z_R(t) in mm (negative: spring compression), shaded by motion state.  Returns the
     Figure (axes labelled ``plan``, ``rear``, ``z_L``, ``z_R``)."""
     import matplotlib.pyplot as plt
-
-    from .history import shade_states
 
     h = _history(result)
     m = markers(result)

@@ -13,21 +13,11 @@ call it; the library's entry points refuse to run without float64, in one error 
 from __future__ import annotations
 
 from ._version import __version__
+from .batch import run_batch
 from .model.params import ParamError, Params
 from .outcomes import OUTCOMES, STATES
 from .runtime import ConfigError, configure, settings
+from .simulation import simulate
 
 __all__ = ["Params", "ParamError", "OUTCOMES", "STATES", "simulate", "run_batch", "configure",
            "settings", "ConfigError", "__version__"]
-
-
-def __getattr__(name):  # lazy: keep `import suitcase_jax` cheap
-    if name == "simulate":
-        from .simulation import simulate
-
-        return simulate
-    if name == "run_batch":
-        from .batch import run_batch
-
-        return run_batch
-    raise AttributeError(name)

@@ -23,7 +23,7 @@ LAYERS: dict[str, int] = {
     "batch": 3, "programs": 3,   # programs: the engine's compiled programs, exported
     "simulation": 4, "io": 4,    # io writes/reads files; it knows nothing of sweeps
     "sweep": 5, "plot": 5, "basins": 5,
-    "cli": 6, "": 6,             # "": the package's __init__ (lazy re-exports of the API)
+    "cli": 6, "": 6,             # "": the package's __init__ (re-exports of the API)
 }
 
 
@@ -143,7 +143,8 @@ def test_the_parser_sees_lazy_and_relative_imports():
     # the checker itself: an import inside a function and `from .. import x` both count
     g = graph()
     assert "suitcase_jax.model.params" in g["suitcase_jax.sweep.config"]
-    assert "suitcase_jax.sweep.config" in g["suitcase_jax.cli.run"]  # imported inside a function
+    assert "suitcase_jax.sweep.config" in g["suitcase_jax.cli.run"]
+    assert "suitcase_jax.plot.explore" in g["suitcase_jax.cli.simulate"]  # inside a function
 
 
 # The lane row's layout is the engine package's (batch/, integrate/): elsewhere a lane's state

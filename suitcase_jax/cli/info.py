@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..io.hdf5 import describe
+from ..io import hdf5  # (the module: tests replace hdf5.describe)
 
 
 def register(subparsers) -> None:
@@ -15,5 +15,5 @@ def register(subparsers) -> None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    print(describe(args.path))
+    print(hdf5.describe(args.path))
     return 0

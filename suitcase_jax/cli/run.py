@@ -7,9 +7,9 @@ import sys
 
 from ..batch import resolve_devices
 from ..errors import InputError, UserError
+from ..sweep import runner  # (the module: tests/fake_cli.py replaces runner.run_sweep)
 from ..sweep.config import load_config
 from ..sweep.distributed import check_devices, check_options, import_distributed
-from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
 
 
 def register(subparsers) -> None:
@@ -67,10 +67,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         msg = str(exc)
         raise UserError(msg if msg.startswith("--") else f"--devices: {msg}") from None
     cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
-    res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
+    res = runner.run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
                     devices=args.devices, workers=args.workers, scheduler=args.scheduler,
                     dashboard=args.dashboard)
-    print(format_summary(res))
+    print(runner.format_summary(res))
     if res.status == "interrupted":
         cmd = ["suitcase-jax", "run", args.config, "--resume"]
         if args.out:
@@ -86,5 +86,5 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.scheduler is not None:
             cmd += ["--scheduler", args.scheduler]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return runner.EXIT_INTERRUPTED
     return 0

@@ -5,6 +5,12 @@ import argparse
 import shlex
 import sys
 
+from ..batch import resolve_devices
+from ..errors import InputError, UserError
+from ..sweep import runner  # (the module: tests/fake_cli.py replaces runner.run_sweep)
+from ..sweep.config import load_config
+from ..sweep.distributed import check_devices, check_options, import_distributed
+
 
 def register(subparsers) -> None:
     """Add ``run`` to an argparse subparsers object."""
@@ -42,24 +48,16 @@ def register(subparsers) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..errors import UserError
-    from ..sweep.config import load_config
-    from ..sweep.runner import EXIT_INTERRUPTED, format_summary, run_sweep
-
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other")
     if args.max_points is not None and args.max_points < 1:
         raise UserError(f"--max-points {args.max_points} must be a positive integer")
     if args.dashboard is not None and args.workers is None:
         raise UserError("--dashboard needs --workers (it serves the local cluster's dashboard)")
-    from ..batch import resolve_devices
-    from ..errors import InputError
 
     cluster = args.workers is not None or args.scheduler is not None
     try:
         if cluster:          # the devices of each worker: checked there
-            from ..sweep.distributed import check_devices, check_options, import_distributed
-
             args.workers = check_options(args.workers, args.scheduler)
             check_devices(args.devices)
             import_distributed()
@@ -69,10 +67,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         msg = str(exc)
         raise UserError(msg if msg.startswith("--") else f"--devices: {msg}") from None
     cfg = load_config(args.config, args.overrides, out=args.out, max_points=args.max_points)
-    res = run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
+    res = runner.run_sweep(cfg, resume=args.resume, force=args.force, progress=not args.quiet,
                     devices=args.devices, workers=args.workers, scheduler=args.scheduler,
                     dashboard=args.dashboard)
-    print(format_summary(res))
+    print(runner.format_summary(res))
     if res.status == "interrupted":
         cmd = ["suitcase-jax", "run", args.config, "--resume"]
         if args.out:
@@ -88,5 +86,5 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.scheduler is not None:
             cmd += ["--scheduler", args.scheduler]
         print(f"resume with: {shlex.join(cmd)}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return runner.EXIT_INTERRUPTED
     return 0

@@ -6,6 +6,7 @@ for every x, *all* y positions where the stable/unstable label changes (midpoint
 adjacent computed cells); `plot_boundary` draws the contour of the stable indicator at level 0.5,
 which closes loops by itself.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -19,8 +20,9 @@ from .colors import BOUNDARY_COLOR, BOUNDARY_CYCLE, code_names
 from .data import as_dataset, axis_label, names_of, outcome_codes, prepare_2d, select, stable_codes
 
 
-def stable_indicator(codes: np.ndarray, names: Mapping[int, str] | None = None,
-                     stable: Sequence[str] = ("stable",)) -> np.ndarray:
+def stable_indicator(
+    codes: np.ndarray, names: Mapping[int, str] | None = None, stable: Sequence[str] = ("stable",)
+) -> np.ndarray:
     """1.0 where the outcome is stable, 0.0 where it is any other computed outcome, NaN where the
     cell is not computed (negative code)."""
     names = code_names() if names is None else names
@@ -75,15 +77,15 @@ class Boundary:
 
     def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All crossings flattened: ``(x, y, kind)`` arrays."""
-        xs = np.concatenate([np.full(c.size, xv) for xv, c in zip(self.x, self.crossings)]
-                            or [np.empty(0)])
+        xs = np.concatenate(
+            [np.full(c.size, xv) for xv, c in zip(self.x, self.crossings)] or [np.empty(0)]
+        )
         ys = np.concatenate(self.crossings or [np.empty(0)])
         ks = np.concatenate(self.kinds or [np.empty(0, int)]).astype(int)
         return xs, ys, ks
 
 
-def crossings_from_indicator(xv: np.ndarray, yv: np.ndarray, ind: np.ndarray,
-                             **meta) -> Boundary:
+def crossings_from_indicator(xv: np.ndarray, yv: np.ndarray, ind: np.ndarray, **meta) -> Boundary:
     """`Boundary` of an indicator array ``ind[iy, ix]`` (1 stable, 0 not, NaN unknown).
 
     y must be ascending.  Uncomputed cells are skipped: a change across a gap is placed midway
@@ -98,13 +100,20 @@ def crossings_from_indicator(xv: np.ndarray, yv: np.ndarray, ind: np.ndarray,
         ch = np.flatnonzero(vals[1:] != vals[:-1])
         crossings.append(0.5 * (ys[ch] + ys[ch + 1]))
         kinds.append(np.where(vals[ch] > vals[ch + 1], 1, -1).astype(int))
-    return Boundary(np.asarray(xv, float), crossings, kinds, **meta)
+    return Boundary(x=np.asarray(xv, float), crossings=crossings, kinds=kinds, **meta)
 
 
-def boundary_crossings(data, x: str | None = None, y: str | None = None, *,
-                       sel: Mapping[str, Any] | None = None, abs_y: bool | str = False,
-                       var: str = "outcome", stable: Sequence[str] = ("stable",),
-                       **sel_kwargs) -> Boundary:
+def boundary_crossings(
+    data,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = False,
+    var: str = "outcome",
+    stable: Sequence[str] = ("stable",),
+    **sel_kwargs,
+) -> Boundary:
     """All stable/unstable crossings of the map of ``var`` over ``x``/``y`` (see `Boundary`).
 
     Arguments as `plot_basin`; ``stable`` names the outcomes counted as stable.
@@ -123,11 +132,22 @@ def _contour_indicator(ax, xv, yv, ind, **kw):
     return ax.contour(xv, yv, np.ma.masked_invalid(ind), levels=[0.5], **kw)
 
 
-def plot_boundary(data, x: str | None = None, y: str | None = None, *,
-                  sel: Mapping[str, Any] | None = None, abs_y: bool | str = False, ax=None,
-                  method: str = "contour", color=BOUNDARY_COLOR, linewidth: float = 1.8,
-                  label: str | None = None, var: str = "outcome",
-                  stable: Sequence[str] = ("stable",), **sel_kwargs):
+def plot_boundary(
+    data,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = False,
+    ax=None,
+    method: str = "contour",
+    color=BOUNDARY_COLOR,
+    linewidth: float = 1.8,
+    label: str | None = None,
+    var: str = "outcome",
+    stable: Sequence[str] = ("stable",),
+    **sel_kwargs,
+):
     """Draw the stable/unstable boundary of one map.
 
     ``method="contour"`` (default): contour of the stable indicator at 0.5 (handles loops and
@@ -164,11 +184,22 @@ def plot_boundary(data, x: str | None = None, y: str | None = None, *,
     raise ValueError(f"method={method!r}; use 'contour', 'points' or 'edge'")
 
 
-def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | None = None, *,
-                    sel: Mapping[str, Any] | None = None, abs_y: bool | str = False, ax=None,
-                    colors: Sequence[str] | None = None, method: str = "contour",
-                    legend: bool = True, var: str = "outcome",
-                    stable: Sequence[str] = ("stable",), **sel_kwargs):
+def plot_boundaries(
+    data,
+    by: str | None = None,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = False,
+    ax=None,
+    colors: Sequence[str] | None = None,
+    method: str = "contour",
+    legend: bool = True,
+    var: str = "outcome",
+    stable: Sequence[str] = ("stable",),
+    **sel_kwargs,
+):
     """Several boundaries in one figure (the paper's Fig. 4: one per f value).
 
     ``data``: a Dataset (or path) with an axis ``by`` — one boundary per value of ``by`` — or a
@@ -179,16 +210,20 @@ def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | 
     colors = list(colors or BOUNDARY_CYCLE)
     if isinstance(data, Mapping) and not hasattr(data, "data_vars"):
         items: list[tuple[str, Any, dict[str, Any]]] = [
-            (str(k), as_dataset(v), {}) for k, v in data.items()]
+            (str(k), as_dataset(v), {}) for k, v in data.items()
+        ]
     else:
         ds = as_dataset(data)
         if by is None:
-            raise UserError("plot_boundaries needs by=AXIS (e.g. by='f') or a mapping of "
-                            "label -> dataset")
+            raise UserError(
+                "plot_boundaries needs by=AXIS (e.g. by='f') or a mapping of label -> dataset"
+            )
         ds_by = select(ds, {}, var)
         if by not in ds_by.dims:
-            raise UserError(f"axis {by!r} (by=) is not in the results; available axes: "
-                            f"{', '.join(map(str, ds_by.dims))}")
+            raise UserError(
+                f"axis {by!r} (by=) is not in the results; available axes: "
+                f"{', '.join(map(str, ds_by.dims))}"
+            )
         units = ds[by].attrs.get("units", "") if by in ds.coords else ""
         vals = ds[by].values if by in ds.coords else np.arange(ds.sizes[by])
         items = [(f"{by} = {val:g} {units}".strip(), ds, {by: val}) for val in vals]
@@ -196,12 +231,24 @@ def plot_boundaries(data, by: str | None = None, x: str | None = None, y: str | 
         _, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
     first = None
     for i, (label, ds_i, pick) in enumerate(items):
-        _, da, xv, yv = prepare_2d(ds_i, x, y, var=var, sel={**dict(sel or {}), **pick},
-                                   abs_y=abs_y, **sel_kwargs)
+        _, da, xv, yv = prepare_2d(
+            ds_i, x, y, var=var, sel={**dict(sel or {}), **pick}, abs_y=abs_y, **sel_kwargs
+        )
         first = first or (da, xv, yv)
-        plot_boundary(ds_i, x, y, sel={**dict(sel or {}), **pick}, abs_y=abs_y, ax=ax,
-                      method=method, color=colors[i % len(colors)], label=label, var=var,
-                      stable=stable, **sel_kwargs)
+        plot_boundary(
+            ds_i,
+            x,
+            y,
+            sel={**dict(sel or {}), **pick},
+            abs_y=abs_y,
+            ax=ax,
+            method=method,
+            color=colors[i % len(colors)],
+            label=label,
+            var=var,
+            stable=stable,
+            **sel_kwargs,
+        )
     if first is not None:
         da, xv, yv = first
         yname, xname = da.dims

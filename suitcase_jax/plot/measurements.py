@@ -14,6 +14,7 @@ Example::
     0.5,30
     1.0,22
 """
+
 from __future__ import annotations
 
 import csv
@@ -51,9 +52,11 @@ class Measurements:
         if self.beta0 is not None:
             return np.abs(self.beta0)
         if self.K is None:
-            raise UserError("measurements give d0 only: state the proportionality K "
-                            "(d0 = K·|beta0|) to place them on a beta0 axis")
-        assert self.d0 is not None      # read_measurements gives beta0, d0 or both
+            raise UserError(
+                "measurements give d0 only: state the proportionality K "
+                "(d0 = K·|beta0|) to place them on a beta0 axis"
+            )
+        assert self.d0 is not None  # read_measurements gives beta0, d0 or both
         return np.abs(self.d0) / self.K
 
     def d0_values(self) -> np.ndarray:
@@ -62,7 +65,7 @@ class Measurements:
             return np.asarray(self.d0, float)
         if self.K is None:
             raise UserError("measurements give beta0 only: state K to convert them to d0")
-        assert self.beta0 is not None   # read_measurements gives beta0, d0 or both
+        assert self.beta0 is not None  # read_measurements gives beta0, d0 or both
         return self.K * np.abs(self.beta0)
 
 
@@ -70,8 +73,9 @@ _HEADER = re.compile(r"^\s*([^\[\]]+?)\s*(?:\[([^\]]*)\])?\s*$")
 _META = re.compile(r"^#\s*(\w+)\s*[=:]\s*(.+?)\s*$")
 
 
-def read_measurements(path_or_text, *, K: float | None = None,
-                      d0_units: str | None = None) -> Measurements:
+def read_measurements(
+    path_or_text, *, K: float | None = None, d0_units: str | None = None
+) -> Measurements:
     """Read a measurement CSV (path, or the CSV text itself if it contains a newline)."""
     if isinstance(path_or_text, (str, os.PathLike)) and "\n" not in str(path_or_text):
         path = os.fspath(path_or_text)
@@ -109,23 +113,34 @@ def read_measurements(path_or_text, *, K: float | None = None,
         except ValueError as exc:
             raise UserError(f"measurement file {where!r}, column {name!r}: {exc}") from None
     if "v" not in columns:
-        raise UserError(f"measurement file {where!r} has no column 'v' "
-                        f"(columns: {', '.join(names)})")
+        raise UserError(
+            f"measurement file {where!r} has no column 'v' (columns: {', '.join(names)})"
+        )
     beta = next((columns[k] for k in ("beta0", "|beta0|", "beta0_abs") if k in columns), None)
     d0 = columns.get("d0")
     if beta is None and d0 is None:
-        raise UserError(f"measurement file {where!r} needs a column 'beta0' or 'd0' "
-                        f"(columns: {', '.join(names)})")
+        raise UserError(
+            f"measurement file {where!r} needs a column 'beta0' or 'd0' "
+            f"(columns: {', '.join(names)})"
+        )
     if K is None and "K" in meta:
         try:
             K = float(meta["K"].split()[0])
         except ValueError:
-            raise UserError(f"measurement file {where!r}: K = {meta['K']!r} "
-                            "is not a number") from None
+            raise UserError(
+                f"measurement file {where!r}: K = {meta['K']!r} is not a number"
+            ) from None
     if K is not None and not (np.isfinite(K) and K > 0):
         raise UserError(f"proportionality K = {K!r} must be a positive number")
     units_d0 = d0_units or units.get("d0") or meta.get("d0_units") or "mm"
-    return Measurements(columns["v"], beta, d0, None if K is None else float(K), units_d0, columns)
+    return Measurements(
+        v=columns["v"],
+        beta0=beta,
+        d0=d0,
+        K=None if K is None else float(K),
+        d0_units=units_d0,
+        columns=columns,
+    )
 
 
 def add_d0_axis(ax, K: float, d0_units: str = "mm", label: str | None = None):
@@ -138,33 +153,65 @@ def add_d0_axis(ax, K: float, d0_units: str = "mm", label: str | None = None):
     return sec
 
 
-def plot_measurements(ax, measurements, *, K: float | None = None, d0_units: str | None = None,
-                      secondary: bool = True, color=MEASUREMENT_COLOR, label: str | None = None,
-                      marker: str = "o", size: float = 36.0):
+def plot_measurements(
+    ax,
+    measurements,
+    *,
+    K: float | None = None,
+    d0_units: str | None = None,
+    secondary: bool = True,
+    color=MEASUREMENT_COLOR,
+    label: str | None = None,
+    marker: str = "o",
+    size: float = 36.0,
+):
     """Draw measured points (red dots) on ``ax`` at (v, |β0|); add the d0 axis if K is known.
 
     ``measurements``: a `Measurements`, or a path/CSV text for `read_measurements`.
     Returns the secondary axis (or None).
     """
-    m = measurements if isinstance(measurements, Measurements) else \
-        read_measurements(measurements, K=K, d0_units=d0_units)
+    m = (
+        measurements
+        if isinstance(measurements, Measurements)
+        else read_measurements(measurements, K=K, d0_units=d0_units)
+    )
     if K is not None:
         m = dataclasses.replace(m, K=float(K))
     if d0_units is not None:
         m = dataclasses.replace(m, d0_units=d0_units)
     if label is None:
         label = "measurement" + (f" (d₀ = {m.K:g} {m.d0_units}/rad · |β₀|)" if m.K else "")
-    ax.scatter(m.v, m.beta_abs(), s=size, c=color, marker=marker, edgecolors="k",
-               linewidths=0.5, zorder=5, label=label)
+    ax.scatter(
+        m.v,
+        m.beta_abs(),
+        s=size,
+        c=color,
+        marker=marker,
+        edgecolors="k",
+        linewidths=0.5,
+        zorder=5,
+        label=label,
+    )
     if secondary and m.K is not None:
         return add_d0_axis(ax, m.K, m.d0_units)
     return None
 
 
-def plot_comparison(data, measurements, *, K: float | None = None, d0_units: str | None = None,
-                    x: str | None = None, y: str | None = None,
-                    sel: Mapping[str, Any] | None = None, abs_y: bool | str = True, ax=None,
-                    show_map: bool = True, legend: bool = True, **sel_kwargs):
+def plot_comparison(
+    data,
+    measurements,
+    *,
+    K: float | None = None,
+    d0_units: str | None = None,
+    x: str | None = None,
+    y: str | None = None,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = True,
+    ax=None,
+    show_map: bool = True,
+    legend: bool = True,
+    **sel_kwargs,
+):
     """The paper's Fig. 9: simulated map and boundary (blue) with measured points (red dots) and
     a right-hand axis in d0 units.  Returns ``(ax, secondary_axis_or_None)``."""
     import matplotlib.pyplot as plt
@@ -172,10 +219,20 @@ def plot_comparison(data, measurements, *, K: float | None = None, d0_units: str
     if ax is None:
         _, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
     if show_map:
-        plot_basin(data, x, y, sel=sel, abs_y=abs_y, ax=ax, legend=False, boundary=False,
-                   **sel_kwargs)
-    plot_boundary(data, x, y, sel=sel, abs_y=abs_y, ax=ax, color=BOUNDARY_COLOR,
-                  label="simulation: stability boundary", **sel_kwargs)
+        plot_basin(
+            data, x, y, sel=sel, abs_y=abs_y, ax=ax, legend=False, boundary=False, **sel_kwargs
+        )
+    plot_boundary(
+        data,
+        x,
+        y,
+        sel=sel,
+        abs_y=abs_y,
+        ax=ax,
+        color=BOUNDARY_COLOR,
+        label="simulation: stability boundary",
+        **sel_kwargs,
+    )
     if not show_map:
         _, da, xv, yv = prepare_2d(data, x, y, sel=sel, abs_y=abs_y, **sel_kwargs)
         ax.set_xlabel(axis_label(da, da.dims[1]))

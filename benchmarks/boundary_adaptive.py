@@ -28,6 +28,7 @@ apart), and compares:
 --bisect also runs the one-dimensional bisection from the same coarse grid (method bisect).
 The box may be shared: say so when quoting the times; compare ratios measured the same way.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,13 +68,18 @@ def cluster_table(v, where, thick, gap: float = 0.01) -> list[dict]:
     for idx in np.split(np.arange(v.size), np.nonzero(np.diff(v) > gap)[0] + 1):
         if not idx.size:
             continue
-        out.append({"v": [round(float(v[idx[0]]), 4), round(float(v[idx[-1]]), 4)],
-                    "columns": int(idx.size),
-                    "abs_beta0": [round(float(where[idx].min()), 4),
-                                  round(float(where[idx].max()), 4)],
-                    "thickness_rad_min_median_max": [round(float(np.min(thick[idx])), 5),
-                                                     round(float(np.median(thick[idx])), 5),
-                                                     round(float(np.max(thick[idx])), 5)]})
+        out.append(
+            {
+                "v": [round(float(v[idx[0]]), 4), round(float(v[idx[-1]]), 4)],
+                "columns": int(idx.size),
+                "abs_beta0": [round(float(where[idx].min()), 4), round(float(where[idx].max()), 4)],
+                "thickness_rad_min_median_max": [
+                    round(float(np.min(thick[idx])), 5),
+                    round(float(np.median(thick[idx])), 5),
+                    round(float(np.max(thick[idx])), 5),
+                ],
+            }
+        )
     return out
 
 
@@ -87,10 +93,10 @@ def dense_loops(st: np.ndarray, yabs: np.ndarray):
     dy = float(np.abs(np.diff(yabs)).mean())
     for c in loops:
         s = st[c]
-        a = int(np.argmin(s))                         # first non-stable point
-        b = a + int(np.argmax(s[a:]))                 # next stable point
+        a = int(np.argmin(s))  # first non-stable point
+        b = a + int(np.argmax(s[a:]))  # next stable point
         where.append(float(yabs[a]))
-        thick.append((b - a) * dy)                    # a non-stable run of b - a points
+        thick.append((b - a) * dy)  # a non-stable run of b - a points
     return loops, np.array(where), np.array(thick)
 
 
@@ -110,12 +116,14 @@ def first_edge(st: np.ndarray, yabs: np.ndarray) -> np.ndarray:
 def parse_wall(log: str | None) -> float | None:
     if not log or not os.path.exists(log):
         return None
-    m = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)",
-                  Path(log).read_text(errors="replace"))
+    m = re.search(
+        r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)",
+        Path(log).read_text(errors="replace"),
+    )
     if not m:
         return None
     parts = [float(p) for p in m.group(1).split(":")]
-    return sum(p * 60 ** i for i, p in enumerate(reversed(parts)))
+    return sum(p * 60**i for i, p in enumerate(reversed(parts)))
 
 
 def main(argv=None) -> int:
@@ -124,8 +132,12 @@ def main(argv=None) -> int:
     ap.add_argument("--brute-log", help="/usr/bin/time -v log of that run (its wall time)")
     ap.add_argument("--brute-wall", type=float, help="its wall time, s")
     ap.add_argument("--tol", type=float, default=1e-3, help="rad along beta0 (default 1e-3)")
-    ap.add_argument("--tol-across", type=float, default=1e-3,
-                    help="m/s along v (default 1e-3, the brute force's column spacing)")
+    ap.add_argument(
+        "--tol-across",
+        type=float,
+        default=1e-3,
+        help="m/s along v (default 1e-3, the brute force's column spacing)",
+    )
     ap.add_argument("--pad", type=int, default=1)
     ap.add_argument("--coarse", default="33x16", help="coarse points NVxNB (default 33x16)")
     ap.add_argument("--bisect", action="store_true", help="also run --method bisect")
@@ -146,9 +158,14 @@ def main(argv=None) -> int:
     enable_compilation_cache()
     nv, nb = (int(t) for t in args.coarse.lower().split("x"))
     cfg = load_config(CONFIG, {"axes.v.num": nv, "axes.beta0.num": nb})
-    out = {"config": str(CONFIG.relative_to(ROOT)), "coarse": [nv, nb], "tol": args.tol,
-           "tol_across": args.tol_across, "pad": args.pad,
-           "loadavg_before": [round(x, 2) for x in os.getloadavg()]}
+    out = {
+        "config": str(CONFIG.relative_to(ROOT)),
+        "coarse": [nv, nb],
+        "tol": args.tol,
+        "tol_across": args.tol_across,
+        "pad": args.pad,
+        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
+    }
 
     # ---- brute force
     ds = xr.open_dataset(args.brute, engine="h5netcdf")
@@ -157,25 +174,36 @@ def main(argv=None) -> int:
         print(f"warning: {args.brute} is not a run of {CONFIG.name} as shipped", file=sys.stderr)
     vb = ds["v"].values
     yb = np.abs(ds["beta0"].values)
-    stb = ds["outcome"].values == STABLE                     # (v, beta0), |beta0| ascending
+    stb = ds["outcome"].values == STABLE  # (v, beta0), |beta0| ascending
     ds.close()
     b_loops, b_where, b_thick = dense_loops(stb, yb)
     b_edge = first_edge(stb, yb)
     wall_b = args.brute_wall or parse_wall(args.brute_log)
-    out["brute"] = {"shape": list(stb.shape), "trajectories": int(stb.size), "wall_s": wall_b,
-                    "columns_with_loops": int(b_loops.size),
-                    "loop_clusters_v": clusters(vb[b_loops]),
-                    "loop_abs_beta0_range": [float(b_where.min()), float(b_where.max())]
-                    if b_loops.size else None,
-                    "filament_thickness_rad": [float(b_thick.min()), float(np.median(b_thick)),
-                                               float(b_thick.max())] if b_loops.size else None,
-                    "step_v": float(np.diff(vb).mean()), "step_beta0": float(np.diff(yb).mean()),
-                    "clusters": cluster_table(vb[b_loops], b_where, b_thick)}
+    out["brute"] = {
+        "shape": list(stb.shape),
+        "trajectories": int(stb.size),
+        "wall_s": wall_b,
+        "columns_with_loops": int(b_loops.size),
+        "loop_clusters_v": clusters(vb[b_loops]),
+        "loop_abs_beta0_range": [float(b_where.min()), float(b_where.max())]
+        if b_loops.size
+        else None,
+        "filament_thickness_rad": [
+            float(b_thick.min()),
+            float(np.median(b_thick)),
+            float(b_thick.max()),
+        ]
+        if b_loops.size
+        else None,
+        "step_v": float(np.diff(vb).mean()),
+        "step_beta0": float(np.diff(yb).mean()),
+        "clusters": cluster_table(vb[b_loops], b_where, b_thick),
+    }
 
     # ---- adaptive
     clf = EngineClassifier(cfg, cfg.axis_names, devices=args.devices)
     t = time.perf_counter()
-    clf(np.array([[1.5, -0.2]] * 2))                        # compile (or load) the programs
+    clf(np.array([[1.5, -0.2]] * 2))  # compile (or load) the programs
     out["compile_or_load_s"] = round(time.perf_counter() - t, 1)
     calls = []
 
@@ -192,47 +220,78 @@ def main(argv=None) -> int:
     tag = f"quadtree_tol{args.tol:g}_pad{args.pad}"
     path = where / f"{tag}.nc"
     t0 = time.perf_counter()
-    res = bd.run_boundary(cfg, method="quadtree", tol=args.tol, tol_across=args.tol_across,
-                          pad=args.pad, out=path, classifier=timed, force=True,
-                          log=lambda m: print(m, file=sys.stderr))
+    res = bd.run_boundary(
+        cfg,
+        method="quadtree",
+        tol=args.tol,
+        tol_across=args.tol_across,
+        pad=args.pad,
+        out=path,
+        classifier=timed,
+        force=True,
+        log=lambda m: print(m, file=sys.stderr),
+    )
     wall = time.perf_counter() - t0
     q = res.quadtree
     ya = np.abs(qt.fine_coords(q.y_coarse, q.levels_y, np.arange(q.ny)))
     va = qt.fine_coords(q.x_coarse, q.levels_x, np.arange(q.nx))
-    sta = q.painted(0).astype(bool)                           # (v, beta0) in reading order
+    sta = q.painted(0).astype(bool)  # (v, beta0) in reading order
     a_loops, a_where, a_thick = dense_loops(sta, ya)
-    assert np.array_equal(np.sort(q.loop_i), a_loops)          # painted map == crossings
+    assert np.array_equal(np.sort(q.loop_i), a_loops)  # painted map == crossings
     a_edge = first_edge(sta, ya)
     n_traj = res.n_coarse + res.n_refine
     out["adaptive"] = {
-        "trajectories": n_traj, "coarse": res.n_coarse, "refine": res.n_refine,
+        "trajectories": n_traj,
+        "coarse": res.n_coarse,
+        "refine": res.n_refine,
         "fraction_of_brute": round(n_traj / stb.size, 4),
         "fraction_of_its_fine_lattice": round(n_traj / (q.nx * q.ny), 4),
-        "fine_lattice": [q.nx, q.ny], "step_v": q.step_x, "step_beta0": q.step_y,
-        "calls": calls, "levels": [s.__dict__ for s in q.stats], "wall_s": round(wall, 1),
-        "columns_with_loops": q.columns_with_loops, "n_columns": q.n_columns,
+        "fine_lattice": [q.nx, q.ny],
+        "step_v": q.step_x,
+        "step_beta0": q.step_y,
+        "calls": calls,
+        "levels": [s.__dict__ for s in q.stats],
+        "wall_s": round(wall, 1),
+        "columns_with_loops": q.columns_with_loops,
+        "n_columns": q.n_columns,
         "loop_clusters_v": clusters(va[a_loops]),
         "loop_abs_beta0_range": [float(a_where.min()), float(a_where.max())]
-        if a_loops.size else None,
-        "filament_thickness_rad": [float(a_thick.min()), float(np.median(a_thick)),
-                                   float(a_thick.max())] if a_loops.size else None,
-        "crossings": q.n, "clusters": cluster_table(va[a_loops], a_where, a_thick)}
+        if a_loops.size
+        else None,
+        "filament_thickness_rad": [
+            float(a_thick.min()),
+            float(np.median(a_thick)),
+            float(a_thick.max()),
+        ]
+        if a_loops.size
+        else None,
+        "crossings": q.n,
+        "clusters": cluster_table(va[a_loops], a_where, a_thick),
+    }
     # ---- agreement
     db = np.diff(vb).mean()
-    near_b = np.array([np.abs(va[a_loops] - v).min() <= db if a_loops.size else False
-                       for v in vb[b_loops]], bool)
-    near_a = np.array([np.abs(vb[b_loops] - v).min() <= db if b_loops.size else False
-                       for v in va[a_loops]], bool)
+    near_b = np.array(
+        [np.abs(va[a_loops] - v).min() <= db if a_loops.size else False for v in vb[b_loops]], bool
+    )
+    near_a = np.array(
+        [np.abs(vb[b_loops] - v).min() <= db if b_loops.size else False for v in va[a_loops]], bool
+    )
     nb_of_a = np.abs(vb[None, :] - va[:, None]).argmin(axis=1)
     d_edge = np.abs(a_edge - b_edge[nb_of_a])
     out["agreement"] = {
-        "brute_loop_columns_with_an_adaptive_one_within_a_column": [int(near_b.sum()),
-                                                                    int(near_b.size)],
-        "adaptive_loop_columns_with_a_brute_one_within_a_column": [int(near_a.sum()),
-                                                                   int(near_a.size)],
+        "brute_loop_columns_with_an_adaptive_one_within_a_column": [
+            int(near_b.sum()),
+            int(near_b.size),
+        ],
+        "adaptive_loop_columns_with_a_brute_one_within_a_column": [
+            int(near_a.sum()),
+            int(near_a.size),
+        ],
         "first_edge_abs_diff_rad_median_p95_max": [
-            float(np.nanmedian(d_edge)), float(np.nanpercentile(d_edge, 95)),
-            float(np.nanmax(d_edge))],
+            float(np.nanmedian(d_edge)),
+            float(np.nanpercentile(d_edge, 95)),
+            float(np.nanmax(d_edge)),
+        ],
     }
     if keep is not None:
         import matplotlib
@@ -240,20 +299,34 @@ def main(argv=None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        for name, xl, yl in (("full", None, None), ("loops_low", (1.09, 1.20), (-0.335, -0.27)),
-                             ("loops_high", (1.80, 1.87), (-0.135, -0.11))):
+        for name, xl, yl in (
+            ("full", None, None),
+            ("loops_low", (1.09, 1.20), (-0.335, -0.27)),
+            ("loops_high", (1.80, 1.87), (-0.135, -0.11)),
+        ):
             ax = bd.plot_refined(path, xlim=xl, ylim=yl)
             ax.figure.savefig(where / f"{tag}_{name}.png", dpi=150)
             plt.close(ax.figure)
     if args.bisect:
         t0 = time.perf_counter()
         ncalls = len(calls)
-        rb = bd.run_boundary(cfg, method="bisect", tol=args.tol, out=where / "bisect.nc",
-                             classifier=timed, force=True, log=lambda m: None)
-        out["bisect"] = {"trajectories": rb.n_coarse + rb.n_refine, "rounds": rb.n_rounds,
-                         "wall_s": round(time.perf_counter() - t0, 1),
-                         "columns_with_loops": rb.columns_with_loops,
-                         "n_columns": nv, "calls": calls[ncalls:]}
+        rb = bd.run_boundary(
+            cfg,
+            method="bisect",
+            tol=args.tol,
+            out=where / "bisect.nc",
+            classifier=timed,
+            force=True,
+            log=lambda m: None,
+        )
+        out["bisect"] = {
+            "trajectories": rb.n_coarse + rb.n_refine,
+            "rounds": rb.n_rounds,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "columns_with_loops": rb.columns_with_loops,
+            "n_columns": nv,
+            "calls": calls[ncalls:],
+        }
     tmp.cleanup()
     out["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
     if wall_b:

@@ -17,6 +17,7 @@ in a temporary folder.  Prints:
 - the crossings found, their branches, and the load average of the machine (the box may be
   shared: say so when quoting the numbers).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,19 +45,20 @@ def main(argv=None) -> int:
 
     from suitcase_jax.cli import configure_process
 
-    configure_process()          # the CLI's settings and persistent cache: compile once per shape
+    configure_process()  # the CLI's settings and persistent cache: compile once per shape
     import jax
 
     from suitcase_jax.basins import boundary as bd
     from suitcase_jax.basins.engine import EngineClassifier
     from suitcase_jax.sweep.config import load_config
 
-    cfg = load_config(ROOT / "sweeps" / "fig9.toml",
-                      {"axes.v.num": args.speeds, "axes.beta0.num": args.coarse})
+    cfg = load_config(
+        ROOT / "sweeps" / "fig9.toml", {"axes.v.num": args.speeds, "axes.beta0.num": args.coarse}
+    )
     load0 = os.getloadavg()
     clf = EngineClassifier(cfg, cfg.axis_names, devices=args.devices)
     t = time.perf_counter()
-    clf(np.array([[1.0, -0.1]] * 2))                     # warm-up: compile (or load) programs
+    clf(np.array([[1.0, -0.1]] * 2))  # warm-up: compile (or load) programs
     compile_s = time.perf_counter() - t
 
     timings = {}
@@ -69,26 +71,39 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = bd.run_boundary(cfg, method="bisect", tol=args.tol, out=Path(tmp) / "b.nc",
-                              classifier=timed,
-                              devices=args.devices, log=lambda m: print(m, file=sys.stderr))
+        res = bd.run_boundary(
+            cfg,
+            method="bisect",
+            tol=args.tol,
+            out=Path(tmp) / "b.nc",
+            classifier=timed,
+            devices=args.devices,
+            log=lambda m: print(m, file=sys.stderr),
+        )
         wall = time.perf_counter() - t0
     rb = res.boundary
     calls = timings["calls"]
     span = abs(cfg.axes[1].values[-1] - cfg.axes[1].values[0])
     grid_n = args.speeds * (math.ceil(span / args.tol) + 1)
     out = {
-        "speeds": args.speeds, "coarse": args.coarse, "tol": args.tol,
+        "speeds": args.speeds,
+        "coarse": args.coarse,
+        "tol": args.tol,
         "devices": len(jax.devices()) if args.devices == "all" else int(args.devices),
-        "batch_size": cfg.batch_size, "t_end": cfg.resolved["integration"]["t_end"],
+        "batch_size": cfg.batch_size,
+        "t_end": cfg.resolved["integration"]["t_end"],
         "compile_or_load_s": round(compile_s, 1),
-        "coarse_s": round(calls[0][1], 1), "coarse_traj": calls[0][0],
+        "coarse_s": round(calls[0][1], 1),
+        "coarse_traj": calls[0][0],
         "refine_s": round(sum(c[1] for c in calls[1:]), 1),
-        "refine_traj": sum(c[0] for c in calls[1:]), "rounds": len(calls) - 1,
+        "refine_traj": sum(c[0] for c in calls[1:]),
+        "rounds": len(calls) - 1,
         "round_sizes": [c[0] for c in calls[1:]],
         "round_s": [round(c[1], 1) for c in calls[1:]],
-        "wall_s": round(wall, 1), "grid_traj_same_resolution": grid_n,
-        "crossings": rb.n, "max_branches_per_column": int(rb.branch.max()) + 1 if rb.n else 0,
+        "wall_s": round(wall, 1),
+        "grid_traj_same_resolution": grid_n,
+        "crossings": rb.n,
+        "max_branches_per_column": int(rb.branch.max()) + 1 if rb.n else 0,
         "columns_with_loops": int(len({int(c) for c in rb.column[rb.branch >= 2]})),
         "loadavg_before": [round(x, 2) for x in load0],
         "loadavg_after": [round(x, 2) for x in os.getloadavg()],

@@ -18,6 +18,7 @@ first) is the start bracket; then the same analysis as notebook 07: bisection of
 Prints one line per case and a table; writes results/bench/edge_v{v}.png (the track's roll,
 heading and state strip) and .npz (the track) for each case.  Wall time per case is printed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,31 +43,46 @@ def scan_bracket(system, v, b_from, b_to, k, n):
     labels = np.asarray(system.classify(system.start(betas, 0.0, 0.0)))
     changes = np.flatnonzero(labels[1:] != labels[:-1])
     if k >= changes.size:
-        raise SystemExit(f"v = {v}: {changes.size} change(s) of outcome on beta0 in "
-                         f"[{b_from}, {b_to}] ({n} points, labels {labels.tolist()}); "
-                         f"no change number {k}")
+        raise SystemExit(
+            f"v = {v}: {changes.size} change(s) of outcome on beta0 in "
+            f"[{b_from}, {b_to}] ({n} points, labels {labels.tolist()}); "
+            f"no change number {k}"
+        )
     j = changes[k]
     pair = (betas[j], betas[j + 1]) if labels[j] == 0 else (betas[j + 1], betas[j])
     return pair[0], pair[1], labels
 
 
-def run_case(v: float, b_from: float, b_to: float, k: int, t_total: float, out: Path,
-             quick: bool = False, scan: int = 32) -> dict:
+def run_case(
+    v: float,
+    b_from: float,
+    b_to: float,
+    k: int,
+    t_total: float,
+    out: Path,
+    quick: bool = False,
+    scan: int = 32,
+) -> dict:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     import suitcase_jax as sj
 
-    getattr(sj, 'configure', lambda: None)()   # this process owns its JAX (older checkouts: at import)
+    getattr(
+        sj, "configure", lambda: None
+    )()  # this process owns its JAX (older checkouts: at import)
     from suitcase_jax.basins import edge as E
 
     t0 = time.perf_counter()
-    params = sj.Params(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, v=v, dt=1e-3,
-                       t_end=10.0)
+    params = sj.Params(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, v=v, dt=1e-3, t_end=10.0)
     system = E.SuitcaseSystem(params, "L", classify_time=15.0)
-    opts = (dict(eps=1e-6, delta=1e-3, horizon=1.5, t_total=t_total) if quick else
-            dict(eps=1e-11, delta=1e-3, horizon=10.0, t_total=t_total))
+    opts = (
+        dict(eps=1e-6, delta=1e-3, horizon=1.5, t_total=t_total)
+        if quick
+        else dict(eps=1e-11, delta=1e-3, horizon=10.0, t_total=t_total)
+    )
     b_stable, b_fall, labels = scan_bracket(system, v, b_from, b_to, k, scan)
     a, b, (ba, bb, _, _) = E.bisect_start(system, b_stable, b_fall, 1e-7 if quick else 1e-15)
     beta_star = 0.5 * (ba + bb)
@@ -74,28 +90,45 @@ def run_case(v: float, b_from: float, b_to: float, k: int, t_total: float, out: 
     E.save_track(out / f"edge_v{v}.npz", track, system, beta_star=beta_star)
     hist, events = E.history_of(system, track.states)
     per = E.periodicity(hist["t"], events, event="release", wheel="L", tail=0.6)
-    row = {"v": v, "bracket": (float(b_stable), float(b_fall)),
-           "line_changes": int(np.sum(labels[1:] != labels[:-1])), "beta_star": beta_star, "edge_s": float(track.t[-1]),
-           "segments": len(track.segments), "trajectories": track.classified,
-           "period": per["period"], "spread": per["spread"], "per_period": per["m"],
-           "periods_seen": per["n"]}
+    row = {
+        "v": v,
+        "bracket": (float(b_stable), float(b_fall)),
+        "line_changes": int(np.sum(labels[1:] != labels[:-1])),
+        "beta_star": beta_star,
+        "edge_s": float(track.t[-1]),
+        "segments": len(track.segments),
+        "trajectories": track.classified,
+        "period": per["period"],
+        "spread": per["spread"],
+        "per_period": per["m"],
+        "periods_seen": per["n"],
+    }
     periodic = per["n"] >= 2 and per["spread"] < 1e-2
     row["periodic"] = bool(periodic)
     if periodic:
         seg = track.segments[-1]
-        _, t_pair, d_pair = E.pair_growth(system, seg.states[0], seg.states_b[0],
-                                          1.0 if quick else 4.0)
+        _, t_pair, d_pair = E.pair_growth(
+            system, seg.states[0], seg.states_b[0], 1.0 if quick else 4.0
+        )
         mu, _ = E.pair_multiplier(t_pair, d_pair, per["period"])
         mu_s, _ = E.section_multiplier(system, track, wheel=0, per_period=per["m"])
-        orbit = E.describe_orbit(hist, events, float(per["times"][-per["m"] - 1]),
-                                 per["period"])
-        row.update(mu_pair=float(mu), mu_section=float(mu_s),
-                   roll_deg=[float(np.degrees(x)) for x in orbit["roll_range"]],
-                   heading_deg=[float(np.degrees(x)) for x in orbit["heading_range"]],
-                   states=orbit["states"], events=orbit["events"])
+        orbit = E.describe_orbit(hist, events, float(per["times"][-per["m"] - 1]), per["period"])
+        row.update(
+            mu_pair=float(mu),
+            mu_section=float(mu_s),
+            roll_deg=[float(np.degrees(x)) for x in orbit["roll_range"]],
+            heading_deg=[float(np.degrees(x)) for x in orbit["heading_range"]],
+            states=orbit["states"],
+            events=orbit["events"],
+        )
     fig = plt.figure(figsize=(9, 6), layout="constrained")
-    E.plot_edge(track, hist, fig=fig, title=f"edge trajectory, v = {v} m/s",
-                period=per["period"] if periodic else None)
+    E.plot_edge(
+        track,
+        hist,
+        fig=fig,
+        title=f"edge trajectory, v = {v} m/s",
+        period=per["period"] if periodic else None,
+    )
     fig.savefig(out / f"edge_v{v}.png", dpi=100)
     plt.close(fig)
     row["wall_s"] = time.perf_counter() - t0
@@ -113,8 +146,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = args.case[:1] if args.quick else args.case
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, load "
-          f"{os.getloadavg()[0]:.1f}")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     rows = []
     for case in cases:
         try:
@@ -129,32 +161,40 @@ def main(argv=None) -> int:
 
         t0 = time.perf_counter()
         try:
-            row = run_case(v, b_from, b_to, k, 0.5 if args.quick else args.t_total, out,
-                           args.quick, args.scan)
-        except EdgeError as exc:   # reported, not hidden: the tracking failed at this speed
+            row = run_case(
+                v, b_from, b_to, k, 0.5 if args.quick else args.t_total, out, args.quick, args.scan
+            )
+        except EdgeError as exc:  # reported, not hidden: the tracking failed at this speed
             tracked = float(exc.track.t[-1]) if exc.track is not None else 0.0
-            row = {"v": v, "failed": str(exc), "edge_s": tracked,
-                   "segments": len(exc.track.segments) if exc.track is not None else 0,
-                   "wall_s": time.perf_counter() - t0}
-        print({k: (round(x, 6) if isinstance(x, float) else x) for k, x in row.items()},
-              flush=True)
+            row = {
+                "v": v,
+                "failed": str(exc),
+                "edge_s": tracked,
+                "segments": len(exc.track.segments) if exc.track is not None else 0,
+                "wall_s": time.perf_counter() - t0,
+            }
+        print({k: (round(x, 6) if isinstance(x, float) else x) for k, x in row.items()}, flush=True)
         rows.append(row)
-    print("| v | beta0* | edge s | periodic | period s (spread) | per period | multiplier "
-          "(pair / section) | roll deg | heading deg | wall s |")
+    print(
+        "| v | beta0* | edge s | periodic | period s (spread) | per period | multiplier "
+        "(pair / section) | roll deg | heading deg | wall s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "failed" in r:
-            print(f"| {r['v']} | - | {r['edge_s']:.2f} | tracking failed after "
-                  f"{r['segments']} segment(s): {r['failed']} | | | | | | {r['wall_s']:.0f} |")
+            print(
+                f"| {r['v']} | - | {r['edge_s']:.2f} | tracking failed after "
+                f"{r['segments']} segment(s): {r['failed']} | | | | | | {r['wall_s']:.0f} |"
+            )
             continue
-        mu = (f"{r['mu_pair']:.2f} / {r['mu_section']:.2f}" if r["periodic"] else "-")
-        roll = (f"{r['roll_deg'][0]:.2f} .. {r['roll_deg'][1]:.2f}" if r["periodic"] else "-")
-        head = (f"{r['heading_deg'][0]:.2f} .. {r['heading_deg'][1]:.2f}" if r["periodic"]
-                else "-")
-        per = ("-" if math.isnan(r["period"]) else
-               f"{r['period']:.5f} ({r['spread']:.1e})")
-        print(f"| {r['v']} | {r['beta_star']:.6f} | {r['edge_s']:.2f} | {r['periodic']} | "
-              f"{per} | {r['per_period']} | {mu} | {roll} | {head} | {r['wall_s']:.0f} |")
+        mu = f"{r['mu_pair']:.2f} / {r['mu_section']:.2f}" if r["periodic"] else "-"
+        roll = f"{r['roll_deg'][0]:.2f} .. {r['roll_deg'][1]:.2f}" if r["periodic"] else "-"
+        head = f"{r['heading_deg'][0]:.2f} .. {r['heading_deg'][1]:.2f}" if r["periodic"] else "-"
+        per = "-" if math.isnan(r["period"]) else f"{r['period']:.5f} ({r['spread']:.1e})"
+        print(
+            f"| {r['v']} | {r['beta_star']:.6f} | {r['edge_s']:.2f} | {r['periodic']} | "
+            f"{per} | {r['per_period']} | {mu} | {roll} | {head} | {r['wall_s']:.0f} |"
+        )
     return 0
 
 

@@ -10,6 +10,7 @@ The same as ``suitcase-jax fractions sweeps/fig9.toml --halfwidth 0.01 --set
 axes.v.values=[...]``.  Prints the table, the wall time, the engine time and the samples; writes
 results/bench/fractions_curve.nc and .png.  At p = 0.5 a half-width of 0.01 needs ~9604 samples.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,20 +41,36 @@ def main(argv=None) -> int:
     from suitcase_jax.cli import configure_process
 
     configure_process()
-    from suitcase_jax.basins.fractions import (format_table, load_fractions_config,
-                                               plot_fractions, run_fractions, to_dataset,
-                                               write_fractions)
+    from suitcase_jax.basins.fractions import (
+        format_table,
+        load_fractions_config,
+        plot_fractions,
+        run_fractions,
+        to_dataset,
+        write_fractions,
+    )
 
-    sets = [f"axes.v.values={list(args.v)}", f"integration.batch_size={args.batch_size}",
-            "sampling.beta0.low=-0.4", "sampling.beta0.high=-0.01"]
+    sets = [
+        f"axes.v.values={list(args.v)}",
+        f"integration.batch_size={args.batch_size}",
+        "sampling.beta0.low=-0.4",
+        "sampling.beta0.high=-0.01",
+    ]
     if args.t_end is not None:
         sets.append(f"integration.t_end={args.t_end}")
-    cfg, sampling = load_fractions_config(ROOT / "sweeps" / "fig9.toml", sets,
-                                          halfwidth=args.halfwidth, seed=args.seed,
-                                          round_size=args.round_size)
-    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
-          f"load {os.getloadavg()[0]:.1f}; batch {cfg.batch_size}, t_end "
-          f"{cfg.fixed['t_end']} s, seed {sampling.seed}", flush=True)
+    cfg, sampling = load_fractions_config(
+        ROOT / "sweeps" / "fig9.toml",
+        sets,
+        halfwidth=args.halfwidth,
+        seed=args.seed,
+        round_size=args.round_size,
+    )
+    print(
+        f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
+        f"load {os.getloadavg()[0]:.1f}; batch {cfg.batch_size}, t_end "
+        f"{cfg.fixed['t_end']} s, seed {sampling.seed}",
+        flush=True,
+    )
     t0 = time.perf_counter()
     res = run_fractions(cfg, sampling, progress=lambda m: print(m, flush=True))
     wall = time.perf_counter() - t0
@@ -66,9 +83,11 @@ def main(argv=None) -> int:
     ax.figure.savefig(out.with_suffix(".png"), dpi=120)
     print(format_table(ds))
     n = int(res.n.sum())
-    print(f"{n} samples ({', '.join(str(int(k)) for k in res.n)} per v) in {wall:.1f} s "
-          f"wall ({res.engine_s:.1f} s in the engine): {n / wall:.0f} samples/s; "
-          f"load now {os.getloadavg()[0]:.1f} -> {out}")
+    print(
+        f"{n} samples ({', '.join(str(int(k)) for k in res.n)} per v) in {wall:.1f} s "
+        f"wall ({res.engine_s:.1f} s in the engine): {n / wall:.0f} samples/s; "
+        f"load now {os.getloadavg()[0]:.1f} -> {out}"
+    )
     return 0
 
 

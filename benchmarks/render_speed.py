@@ -8,6 +8,7 @@ warm simulate call of the same process.
 
     python benchmarks/render_speed.py [--out DIR] [--dpi 80]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,7 +20,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import suitcase_jax as sj  # noqa: E402
+import suitcase_jax as sj
 
 getattr(sj, "configure", lambda **k: None)()
 
@@ -45,9 +46,11 @@ def main() -> None:
     res = sj.simulate(**kw)
     warm = time.perf_counter() - t0
     T = float(res.history["t"][-1])
-    print(f"run: {res.outcome} at {res.t_outcome:.3f} s, {res.history['t'].size} samples, "
-          f"travel {res.history['r_A'][-1, 0]:.2f} m; simulate first {first:.2f} s, "
-          f"warm {warm:.3f} s")
+    print(
+        f"run: {res.outcome} at {res.t_outcome:.3f} s, {res.history['t'].size} samples, "
+        f"travel {res.history['r_A'][-1, 0]:.2f} m; simulate first {first:.2f} s, "
+        f"warm {warm:.3f} s"
+    )
     speed = T / args.seconds
     for camera in ("fixed", "follow"):
         t0 = time.perf_counter()
@@ -58,11 +61,13 @@ def main() -> None:
         anim.save(path)
         t_save = time.perf_counter() - t0
         matplotlib.pyplot.close(anim.fig)
-        print(f"{args.seconds:g} s GIF at {args.fps:g} fps, camera {camera}: {anim.n_frames} "
-              f"frames, set-up {t_make:.2f} s + render and write {t_save:.2f} s "
-              f"({1e3 * t_save / anim.n_frames:.1f} ms per frame) = "
-              f"{(t_make + t_save) / warm:.1f}x the warm simulate call; "
-              f"{os.path.getsize(path) / 1e6:.2f} MB -> {path}")
+        print(
+            f"{args.seconds:g} s GIF at {args.fps:g} fps, camera {camera}: {anim.n_frames} "
+            f"frames, set-up {t_make:.2f} s + render and write {t_save:.2f} s "
+            f"({1e3 * t_save / anim.n_frames:.1f} ms per frame) = "
+            f"{(t_make + t_save) / warm:.1f}x the warm simulate call; "
+            f"{os.path.getsize(path) / 1e6:.2f} MB -> {path}"
+        )
     for name, fn in (("snapshots", M.plot_snapshots), ("paths", M.plot_paths)):
         t0 = time.perf_counter()
         fig = fn(res)

@@ -18,6 +18,7 @@
 `--against` compares field by field with `np.array_equal(..., equal_nan=True)` (bit for bit for
 finite values) and prints the first differences; exit status 1 if anything differs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,17 +45,23 @@ def workloads():
     for flight in (True, False):
         for mode in ("L", "R", "B"):
             q = sj.Params(**FIG9, t_end=4.0, flight=flight).replace(
-                v=rng.uniform(0.6, 2.8, m), e=rng.uniform(0.10, 0.16, m),
-                f=rng.uniform(0.03, 0.09, m), zeta=rng.uniform(0.2, 0.8, m),
-                h=rng.uniform(0.50, 0.56, m))
+                v=rng.uniform(0.6, 2.8, m),
+                e=rng.uniform(0.10, 0.16, m),
+                f=rng.uniform(0.03, 0.09, m),
+                zeta=rng.uniform(0.2, 0.8, m),
+                h=rng.uniform(0.50, 0.56, m),
+            )
             beta = {"L": -1.0, "R": 1.0, "B": 0.0}[mode] * rng.uniform(0.02, 0.4, m)
             omega = rng.uniform(-2.0, 2.0, m)
             psi = rng.uniform(-0.3, 0.3, m)
             r = sj.run_batch(q, beta, omega, psi, mode=mode, batch_size=32)
             out.update({f"batch/{flight}/{mode}/{k}": np.asarray(v) for k, v in r.items()})
 
-    cases = [("capture", dict(v=1.81151, beta0=-0.12667)), ("over", dict(v=2.5, beta0=-0.4)),
-             ("three", dict(v=1.2, beta0=-0.3, flight=False))]
+    cases = [
+        ("capture", dict(v=1.81151, beta0=-0.12667)),
+        ("over", dict(v=2.5, beta0=-0.4)),
+        ("three", dict(v=1.2, beta0=-0.3, flight=False)),
+    ]
     for name, kw in cases:
         beta0 = kw.pop("beta0")
         s = sj.simulate(sj.Params(**FIG9, t_end=6.0, **kw), "L", beta0, 0.0, chi0=0.0)
@@ -96,12 +103,15 @@ def main(argv=None) -> int:
         if k not in ref or k not in out:
             bad.append(f"{k}: only in {'new' if k in out else 'reference'}")
         elif ref[k].shape != out[k].shape or not np.array_equal(
-                ref[k], out[k], equal_nan=ref[k].dtype.kind == "f"):
+            ref[k], out[k], equal_nan=ref[k].dtype.kind == "f"
+        ):
             diff = "shape" if ref[k].shape != out[k].shape else int(np.sum(ref[k] != out[k]))
             bad.append(f"{k}: differs ({diff})")
     n_map = out["map/outcome"].size
-    print(f"compared {len(out)} arrays (64x64 map: {n_map} cells; 6 x 96-lane batches; "
-          f"3 simulate runs): {'ALL BIT-IDENTICAL' if not bad else f'{len(bad)} differ'}")
+    print(
+        f"compared {len(out)} arrays (64x64 map: {n_map} cells; 6 x 96-lane batches; "
+        f"3 simulate runs): {'ALL BIT-IDENTICAL' if not bad else f'{len(bad)} differ'}"
+    )
     for line in bad[:30]:
         print("  " + line)
     return 1 if bad else 0

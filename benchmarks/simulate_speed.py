@@ -16,6 +16,7 @@ a 20 s trajectory of the same kind takes.  With `--baseline-src` (a checkout of 
 engine, e.g. a git worktree) the same runs in a subprocess with that source first on the path,
 one engine after the other in this session.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,9 @@ def measure(reps: int) -> list[dict]:
     """In this process: each case's first call, then `reps` warm calls."""
     import suitcase_jax as sj
 
-    getattr(sj, 'configure', lambda: None)()   # this process owns its JAX (older checkouts: at import)
+    getattr(
+        sj, "configure", lambda: None
+    )()  # this process owns its JAX (older checkouts: at import)
 
     out = []
     for v, b0 in CASES:
@@ -50,19 +53,36 @@ def measure(reps: int) -> list[dict]:
             r = sj.simulate(p, "L", b0, 0.0, psi0=0.0)
             warm.append(time.perf_counter() - t0)
         t_sim = float(r.history["t"][-1])
-        out.append(dict(v=v, beta0=b0, outcome=r.outcome, t_sim=t_sim,
-                        steps=int(r.history["t"].size - 1), first=first, warm=min(warm),
-                        per_s=min(warm) / t_sim))
+        out.append(
+            dict(
+                v=v,
+                beta0=b0,
+                outcome=r.outcome,
+                t_sim=t_sim,
+                steps=int(r.history["t"].size - 1),
+                first=first,
+                warm=min(warm),
+                per_s=min(warm) / t_sim,
+            )
+        )
     return out
 
 
 def measure_subprocess(src: Path, reps: int) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=str(src))
-    code = (f"import sys, json; sys.path.insert(0, {str(src)!r}); "
-            f"sys.path.insert(1, {str(HERE / 'benchmarks')!r}); import simulate_speed as s; "
-            f"print('RESULT', json.dumps(s.measure({reps})))")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True, cwd=str(src))
+    code = (
+        f"import sys, json; sys.path.insert(0, {str(src)!r}); "
+        f"sys.path.insert(1, {str(HERE / 'benchmarks')!r}); import simulate_speed as s; "
+        f"print('RESULT', json.dumps(s.measure({reps})))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=str(src),
+    )
     line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[7:])
 
@@ -74,20 +94,30 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import jax
 
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores; JAX {jax.__version__}; "
-          f"{time.strftime('%Y-%m-%d %H:%M')}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores; JAX {jax.__version__}; "
+        f"{time.strftime('%Y-%m-%d %H:%M')}"
+    )
     rows = [("this engine", measure_subprocess(HERE, a.reps))]
     if a.baseline_src:
-        rows.append((f"baseline {a.baseline_src.name}",
-                     measure_subprocess(a.baseline_src.resolve(), a.reps)))
-    print("| engine | v | outcome | simulated s | steps | first call s | warm s | "
-          "s per simulated s | 20 s trajectory s |")
+        rows.append(
+            (
+                f"baseline {a.baseline_src.name}",
+                measure_subprocess(a.baseline_src.resolve(), a.reps),
+            )
+        )
+    print(
+        "| engine | v | outcome | simulated s | steps | first call s | warm s | "
+        "s per simulated s | 20 s trajectory s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, res in rows:
         for r in res:
-            print(f"| {name} | {r['v']} | {r['outcome']} | {r['t_sim']:.2f} | {r['steps']} | "
-                  f"{r['first']:.1f} | {r['warm']:.3f} | {r['per_s']:.3f} | "
-                  f"{20 * r['per_s']:.2f} |")
+            print(
+                f"| {name} | {r['v']} | {r['outcome']} | {r['t_sim']:.2f} | {r['steps']} | "
+                f"{r['first']:.1f} | {r['warm']:.3f} | {r['per_s']:.3f} | "
+                f"{20 * r['per_s']:.2f} |"
+            )
     if len(rows) == 2:
         for r0, r1 in zip(rows[0][1], rows[1][1]):
             print(f"v = {r0['v']}: baseline / this engine = {r1['warm'] / r0['warm']:.2f}")

@@ -14,6 +14,7 @@ step found the loop cells in the windows of LOOP_WINDOWS; the study reruns each 
 dt/2 and dt/4 and reports, per speed, the first unstable |beta0|, the unstable filament above
 it and the stable strip above that, and how many cells keep their outcome.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,7 +28,7 @@ import numpy as np
 import suitcase_jax as sj
 from suitcase_jax.batch import run_batch
 
-sj.configure()   # this script owns its process: float64, devices, XLA flags
+sj.configure()  # this script owns its process: float64, devices, XLA flags
 
 FIG9 = dict(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, flight=True)
 FIG4 = dict(l=1.0, h=0.6, b=0.3, m=10.0, e=0.5, flight=False)
@@ -58,7 +59,7 @@ def cases(n, seed=0):
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        flight = i % 5 != 4          # 4 of 5 with flight, 1 of 5 the three-state variant
+        flight = i % 5 != 4  # 4 of 5 with flight, 1 of 5 the three-state variant
         base = dict(FIG9) if flight else dict(FIG4)
         base["e"] = float(rng.uniform(0.08, 0.3) if flight else rng.uniform(0.3, 0.6))
         base["f"] = float(rng.uniform(0.03, 0.12))
@@ -74,8 +75,7 @@ def agreement(dt, n_cases, t_end):
     results = {}
     for d in (dt, dt / 4):
         keys = sorted({k for c in cs for k in c[0]})
-        params = sj.Params(**{k: np.array([c[0][k] for c in cs]) for k in keys},
-                           dt=d, t_end=t_end)
+        params = sj.Params(**{k: np.array([c[0][k] for c in cs]) for k in keys}, dt=d, t_end=t_end)
         b = np.array([c[1] for c in cs])
         s = np.array([c[2] for c in cs])
         t0 = time.perf_counter()
@@ -83,28 +83,38 @@ def agreement(dt, n_cases, t_end):
         results[d]["wall"] = time.perf_counter() - t0
     a, f = results[dt], results[dt / 4]
     same = a["outcome"] == f["outcome"]
-    print(f"\n### Outcomes at dt = {dt:g} s against dt/4 = {dt / 4:g} s "
-          f"({n_cases} cases, t_end = {t_end:g} s)\n")
+    print(
+        f"\n### Outcomes at dt = {dt:g} s against dt/4 = {dt / 4:g} s "
+        f"({n_cases} cases, t_end = {t_end:g} s)\n"
+    )
     print("| # | flight | v | beta0 | psi0 | e | f | outcome dt | outcome dt/4 | t dt | t dt/4 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for i, (c, b0, p0) in enumerate(cs):
-        print(f"| {i} | {'on' if c['flight'] else 'off'} | {c['v']:.2f} | {b0:.3f} | "
-              f"{p0:.2f} | {c['e']:.3f} | {c['f']:.3f} | {sj.OUTCOMES[a['outcome'][i]]} | "
-              f"{sj.OUTCOMES[f['outcome'][i]]} | {a['t_outcome'][i]:.4f} | {f['t_outcome'][i]:.4f} |")
+        print(
+            f"| {i} | {'on' if c['flight'] else 'off'} | {c['v']:.2f} | {b0:.3f} | "
+            f"{p0:.2f} | {c['e']:.3f} | {c['f']:.3f} | {sj.OUTCOMES[a['outcome'][i]]} | "
+            f"{sj.OUTCOMES[f['outcome'][i]]} | {a['t_outcome'][i]:.4f} | {f['t_outcome'][i]:.4f} |"
+        )
     dtt = np.abs(a["t_outcome"] - f["t_outcome"])[same & np.isfinite(a["t_outcome"])]
-    print(f"\nagreeing outcomes: {same.sum()} of {same.size}; "
-          f"|t_outcome difference| where they agree: median {np.median(dtt):.2e} s, "
-          f"max {np.max(dtt):.2e} s; wall {a['wall']:.1f} s (dt) and {f['wall']:.1f} s (dt/4)")
+    print(
+        f"\nagreeing outcomes: {same.sum()} of {same.size}; "
+        f"|t_outcome difference| where they agree: median {np.median(dtt):.2e} s, "
+        f"max {np.max(dtt):.2e} s; wall {a['wall']:.1f} s (dt) and {f['wall']:.1f} s (dt/4)"
+    )
     return same
 
 
 # speed of an independent loop point -> |beta0| window of the local scan (found by a scan of
 # |beta0| 0.05-0.36 at 2.5e-4 rad, dt = 1 ms, the engine with the continuous-time capture rule)
-LOOP_WINDOWS = {1.1016: (0.314, 0.336), 1.1533: (0.280, 0.300), 1.1659: (0.277, 0.295),
-                1.8342: (0.118, 0.134)}
-LOOP_DV = 1e-3        # m/s between the speeds of a local scan
-LOOP_NV = 5           # speeds per local scan
-LOOP_DB = 2.5e-4      # rad between the tilts of a local scan
+LOOP_WINDOWS = {
+    1.1016: (0.314, 0.336),
+    1.1533: (0.280, 0.300),
+    1.1659: (0.277, 0.295),
+    1.8342: (0.118, 0.134),
+}
+LOOP_DV = 1e-3  # m/s between the speeds of a local scan
+LOOP_NV = 5  # speeds per local scan
+LOOP_DB = 2.5e-4  # rad between the tilts of a local scan
 
 
 def column_structure(b_abs, stable, unstable):
@@ -121,7 +131,12 @@ def column_structure(b_abs, stable, unstable):
     k = j + int(np.argmax(~s[j:])) if j < b.size and (~s[j:]).any() else b.size
     step = b[1] - b[0]
     loop = bool(s[i:].any())
-    return float(b[i]), (j - i) * step, ((k - j) * step if loop and j < b.size and s[j] else 0.0), loop
+    return (
+        float(b[i]),
+        (j - i) * step,
+        ((k - j) * step if loop and j < b.size and s[j] else 0.0),
+        loop,
+    )
 
 
 def loop_study(dt, t_end):
@@ -136,23 +151,26 @@ def loop_study(dt, t_end):
     V, B, center = np.array(V), np.array(B), np.array(center)
     res, walls = {}, {}
     for d in (dt, dt / 2, dt / 4):
-        params = sj.Params(**{k: v for k, v in FIG9.items() if k != "flight"}, v=V, dt=d,
-                           t_end=t_end)
+        params = sj.Params(
+            **{k: v for k, v in FIG9.items() if k != "flight"}, v=V, dt=d, t_end=t_end
+        )
         t0 = time.perf_counter()
         res[d] = run_batch(params, -B, np.zeros_like(B), np.zeros_like(B), batch_size=1024)
         walls[d] = time.perf_counter() - t0
-    stable_code, over, jack = (sj.OUTCOMES.index(n) for n in ("stable", "overturned",
-                                                              "jackknifed"))
-    print(f"\n### Loops and filaments of the Fig. 9 map at dt = {dt:g}, {dt / 2:g}, "
-          f"{dt / 4:g} s\n")
-    print(f"{LOOP_NV} speeds {LOOP_DV:g} m/s apart around each independent loop point, |beta0| "
-          f"every {LOOP_DB:g} rad in the window shown, t_end = {t_end:g} s, Omega0 = psi0 = 0 "
-          f"({V.size} trajectories per step; wall {', '.join(f'{walls[d]:.0f}' for d in walls)} s). "
-          "Per speed and step: first unstable |beta0| (overturned or jackknifed), the unstable "
-          "filament above it and the stable strip above that (rad), and the cells whose "
-          "outcome equals the one at dt/4.\n")
-    print("| v | window |beta0| | dt | first unstable | filament | stable strip | loop | "
-          "cells = dt/4 |")
+    stable_code, over, jack = (sj.OUTCOMES.index(n) for n in ("stable", "overturned", "jackknifed"))
+    print(f"\n### Loops and filaments of the Fig. 9 map at dt = {dt:g}, {dt / 2:g}, {dt / 4:g} s\n")
+    print(
+        f"{LOOP_NV} speeds {LOOP_DV:g} m/s apart around each independent loop point, |beta0| "
+        f"every {LOOP_DB:g} rad in the window shown, t_end = {t_end:g} s, Omega0 = psi0 = 0 "
+        f"({V.size} trajectories per step; wall {', '.join(f'{walls[d]:.0f}' for d in walls)} s). "
+        "Per speed and step: first unstable |beta0| (overturned or jackknifed), the unstable "
+        "filament above it and the stable strip above that (rad), and the cells whose "
+        "outcome equals the one at dt/4.\n"
+    )
+    print(
+        "| v | window |beta0| | dt | first unstable | filament | stable strip | loop | "
+        "cells = dt/4 |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     n_loop = {d: 0 for d in res}
     n_cols = 0
@@ -163,18 +181,23 @@ def loop_study(dt, t_end):
         n_cols += 1
         for d in res:
             oc = res[d]["outcome"][sel]
-            first, fil, strip, loop = column_structure(B[sel], oc == stable_code,
-                                                       (oc == over) | (oc == jack))
+            first, fil, strip, loop = column_structure(
+                B[sel], oc == stable_code, (oc == over) | (oc == jack)
+            )
             n_loop[d] += loop
             lo, hi = LOOP_WINDOWS[c]
-            print(f"| {v:.4f} | {lo:.3f}-{hi:.3f} | {d:g} | {first:.5f} | {fil:.5f} | "
-                  f"{strip:.5f} | {'yes' if loop else 'no'} | {int((oc == ref).sum())}/"
-                  f"{oc.size} |")
+            print(
+                f"| {v:.4f} | {lo:.3f}-{hi:.3f} | {d:g} | {first:.5f} | {fil:.5f} | "
+                f"{strip:.5f} | {'yes' if loop else 'no'} | {int((oc == ref).sum())}/"
+                f"{oc.size} |"
+            )
     ref = res[dt / 4]["outcome"]
     same = {d: int((res[d]["outcome"] == ref).sum()) for d in (dt, dt / 2)}
-    print(f"\nspeeds with a loop: "
-          f"{', '.join(f'{n_loop[d]} of {n_cols} at dt = {d:g}' for d in res)}; cells with the "
-          f"outcome of dt/4: {', '.join(f'{same[d]} of {ref.size} at dt = {d:g}' for d in same)}")
+    print(
+        f"\nspeeds with a loop: "
+        f"{', '.join(f'{n_loop[d]} of {n_cols} at dt = {d:g}' for d in res)}; cells with the "
+        f"outcome of dt/4: {', '.join(f'{same[d]} of {ref.size} at dt = {d:g}' for d in same)}"
+    )
     return res
 
 
@@ -187,9 +210,11 @@ def main():
     ap.add_argument("--no-loops", action="store_true", help="skip the loop and filament cells")
     ap.add_argument("--loops-only", action="store_true", help="only the loop and filament cells")
     args = ap.parse_args()
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-          f"JAX {jax.__version__} on {jax.devices()[0].platform}, x64 "
-          f"{jax.config.jax_enable_x64}, suitcase_jax {sj.__version__}")
+    print(
+        f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+        f"JAX {jax.__version__} on {jax.devices()[0].platform}, x64 "
+        f"{jax.config.jax_enable_x64}, suitcase_jax {sj.__version__}"
+    )
     if not args.loops_only:
         if not args.no_order:
             order_study()

@@ -13,6 +13,7 @@ batch size (1024), t_end = 2 ms; prints the peak RSS (ru_maxrss) and the wall ti
 Runs the `suitcase_jax` on sys.path (point PYTHONPATH at another checkout to compare).  Writes
 only into a temporary folder.  Use one process per measurement (peak RSS is per process).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,8 +44,10 @@ def config(n_v: int, n_beta: int, tile_size: int, batch_size: int, out: Path) ->
         "params": {"e": 0.135, "f": 0.06, "m": 7.2},
         "initial": {"omega0": 0.0, "psi0": 0.0},
         "integration": {"dt": 1e-3, "t_end": 2e-3, "batch_size": batch_size},
-        "axes": {"v": {"start": 0.5, "stop": 3.0, "num": n_v},
-                 "beta0": {"start": -0.35, "stop": -0.05, "num": n_beta}},
+        "axes": {
+            "v": {"start": 0.5, "stop": 3.0, "num": n_v},
+            "beta0": {"start": -0.35, "stop": -0.05, "num": n_beta},
+        },
     }
 
 
@@ -79,8 +82,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import jax
 
-    print(f"python {sys.version.split()[0]}, jax {jax.__version__}, {os.cpu_count()} CPUs, "
-          f"suitcase_jax from {Path(__import__('suitcase_jax').__file__).parent}")
+    print(
+        f"python {sys.version.split()[0]}, jax {jax.__version__}, {os.cpu_count()} CPUs, "
+        f"suitcase_jax from {Path(__import__('suitcase_jax').__file__).parent}"
+    )
     with tempfile.TemporaryDirectory(prefix="sweep_memory_") as tmp:
         out = Path(tmp) / "mem.h5"
         if args.what == "tiles":
@@ -91,23 +96,31 @@ def main(argv=None) -> int:
             rss = [r for _, r in per]
             half = len(rss) // 2
             growth = (rss[-1] - rss[half]) / max(1, len(rss) - 1 - half)
-            print(f"{cfg.n_tiles} tiles of 8 trajectories (t_end 2 ms), {res.status}; "
-                  f"resolve {t_res:.2f} s, run_sweep {wall:.1f} s")
-            print(f"RSS after tile 1: {rss[0]:.1f} MB, tile 10: {rss[min(9, len(rss)-1)]:.1f} "
-                  f"MB, tile {len(rss)}: {rss[-1]:.1f} MB; growth over the second half "
-                  f"{growth * 1024:.1f} kB/tile")
-            print(f"wall time per tile (tiles 2..): median {statistics.median(times):.4f} s, "
-                  f"mean {statistics.fmean(times):.4f} s; first tile (pre-check and "
-                  f"compilation) done {per[0][0] - t1:.1f} s into run_sweep")
+            print(
+                f"{cfg.n_tiles} tiles of 8 trajectories (t_end 2 ms), {res.status}; "
+                f"resolve {t_res:.2f} s, run_sweep {wall:.1f} s"
+            )
+            print(
+                f"RSS after tile 1: {rss[0]:.1f} MB, tile 10: {rss[min(9, len(rss) - 1)]:.1f} "
+                f"MB, tile {len(rss)}: {rss[-1]:.1f} MB; growth over the second half "
+                f"{growth * 1024:.1f} kB/tile"
+            )
+            print(
+                f"wall time per tile (tiles 2..): median {statistics.median(times):.4f} s, "
+                f"mean {statistics.fmean(times):.4f} s; first tile (pre-check and "
+                f"compilation) done {per[0][0] - t1:.1f} s into run_sweep"
+            )
         else:
             import math
 
             n_beta = 1000
             n_v = math.ceil(args.points / n_beta)
             cfg, res, t_res, wall, _ = run(config(n_v, n_beta, 4096, 1024, out))
-            print(f"{cfg.n_points} trajectories in {cfg.n_tiles} tiles (t_end 2 ms), "
-                  f"{res.status}; resolve {t_res:.1f} s, run_sweep {wall:.1f} s; "
-                  f"file {out.stat().st_size / 2**20:.0f} MB")
+            print(
+                f"{cfg.n_points} trajectories in {cfg.n_tiles} tiles (t_end 2 ms), "
+                f"{res.status}; resolve {t_res:.1f} s, run_sweep {wall:.1f} s; "
+                f"file {out.stat().st_size / 2**20:.0f} MB"
+            )
             print(f"peak RSS {peak_mb():.0f} MB (ru_maxrss), RSS at the end {rss_mb():.0f} MB")
     return 0
 

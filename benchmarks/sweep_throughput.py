@@ -8,6 +8,7 @@ Steps are counted per trajectory as t_outcome/dt (t_end/dt when undecided), i.e.
 trajectory needed, not the steps its lane spent waiting at the end of a chunk.  Every
 (batch_size, chunk_steps) pair compiles once; the "first" column includes that compile.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def workload(n: int, t_end: float, seed: int = 0):
@@ -67,13 +68,19 @@ def main(argv=None) -> int:
     params, beta0, omega0, psi0 = workload(n, t_end)
 
     print(f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs")
-    print(f"python {platform.python_version()}, jax {jax.__version__}, "
-          f"suitcase_jax {suitcase_jax.__version__}, x64={jax.config.jax_enable_x64}")
+    print(
+        f"python {platform.python_version()}, jax {jax.__version__}, "
+        f"suitcase_jax {suitcase_jax.__version__}, x64={jax.config.jax_enable_x64}"
+    )
     print(f"device: {device_description()}")
-    print(f"workload: {n} trajectories, Fig. 9 suitcase, v in [0.3, 3], beta0 in [-0.4, -0.02],"
-          f" t_end {t_end:g} s, dt {dt:g} s")
-    head = (f"{'batch':>6} {'chunk':>6} {'first s':>9} {'second s':>9} {'compile s':>9} "
-            f"{'traj/s':>9} {'steps/s':>11} {'outcomes':>24}")
+    print(
+        f"workload: {n} trajectories, Fig. 9 suitcase, v in [0.3, 3], beta0 in [-0.4, -0.02],"
+        f" t_end {t_end:g} s, dt {dt:g} s"
+    )
+    head = (
+        f"{'batch':>6} {'chunk':>6} {'first s':>9} {'second s':>9} {'compile s':>9} "
+        f"{'traj/s':>9} {'steps/s':>11} {'outcomes':>24}"
+    )
     print(head)
     print("-" * len(head))
     for bs in sizes:
@@ -87,8 +94,11 @@ def main(argv=None) -> int:
             steps = trajectory_steps(res, t_end, dt)
             counts = np.bincount(res["outcome"].astype(int), minlength=6)
             oc = "/".join(str(c) for c in counts)
-            print(f"{bs:>6} {cs:>6} {first:>9.2f} {second:>9.2f} {first - second:>9.2f} "
-                  f"{n / second:>9.1f} {steps / second:>11.3g} {oc:>24}", flush=True)
+            print(
+                f"{bs:>6} {cs:>6} {first:>9.2f} {second:>9.2f} {first - second:>9.2f} "
+                f"{n / second:>9.1f} {steps / second:>11.3g} {oc:>24}",
+                flush=True,
+            )
     print("outcomes: stable/overturned/jackknifed/undecided/nonfinite/flight_excluded")
     return 0
 

@@ -3,6 +3,7 @@
 README.md stays the one copy (it is also the package's long description); this adds it to the
 build as ``index.md`` with ``](docs/x.md)`` links rewritten to ``](x.md)``.
 """
+
 from __future__ import annotations
 
 import re

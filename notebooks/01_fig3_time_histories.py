@@ -23,7 +23,8 @@
 # the paper's initial condition in its L-state coordinates (docs/model.md §4 (v4): the pose is
 # Rz(ψ0)·Rot(a_L, β0), so the heading starts at about 0.1 − 0.92·0.2 ≈ −0.08 rad). The
 # geometry is that of `suitcase_jax.Params`' defaults, written out below so that the notebook
-# does not depend on them; the contact damping is the model's default (docs/model.md §3, v4: ζ = 0.2).
+# does not depend on them; the contact damping is the model's default
+# (docs/model.md §3, v4: ζ = 0.2).
 # No sweep config is involved: this is a single `simulate` call.
 #
 # `SIZE` (environment variable `SUITCASE_NOTEBOOK_SIZE`) only changes the simulated time
@@ -48,9 +49,14 @@ sj.configure()  # this notebook owns its kernel: float64, one CPU device per cor
 
 # outputs (figures) go to $SUITCASE_NOTEBOOK_OUT, else a temp dir (tiny) or results/notebooks
 REPO = Path(sj.__file__).resolve().parents[1]  # the checkout (editable install)
-OUT = Path(os.environ.get("SUITCASE_NOTEBOOK_OUT") or (
-    tempfile.mkdtemp(prefix="suitcase_nb01_") if SIZE == "tiny"
-    else REPO / "results" / "notebooks"))
+OUT = Path(
+    os.environ.get("SUITCASE_NOTEBOOK_OUT")
+    or (
+        tempfile.mkdtemp(prefix="suitcase_nb01_")
+        if SIZE == "tiny"
+        else REPO / "results" / "notebooks"
+    )
+)
 OUT.mkdir(parents=True, exist_ok=True)
 print(f"SIZE = {SIZE}, outputs in {OUT}")
 
@@ -75,9 +81,12 @@ print(f"contact damping zeta = {float(params.zeta):g} (c = {res.params['c']:.1f}
 # may still be pressed into its contact spring in N).
 
 # %%
-fig = sp.plot_history(res, shade_all=True,
-                      title=f"Fig. 3 case: outcome {res.outcome} "
-                            + ("" if np.isnan(res.t_outcome) else f"at t = {res.t_outcome:.3f} s"))
+fig = sp.plot_history(
+    res,
+    shade_all=True,
+    title=f"Fig. 3 case: outcome {res.outcome} "
+    + ("" if np.isnan(res.t_outcome) else f"at t = {res.t_outcome:.3f} s"),
+)
 fig.savefig(OUT / "01_fig3_time_histories_main.png", dpi=120)
 plt.show()
 
@@ -134,44 +143,64 @@ segments = [(a, b, sj.STATES[c]) for a, b, c in sp.state_segments(t, h["state"])
 airborne = (h["z_L"] > 1e-9) & (h["z_R"] > 1e-9)
 
 reading = []
-reading.append(f"The run starts in state {segments[0][2]} and stays there until "
-               f"t = {segments[0][1]:.3f} s (right wheel lifted by {h['z_R'][0] * 1e3:.1f} mm).")
-reading.append("Sequence of motion states: "
-               + " -> ".join(f"{s} ({b - a:.3f} s)" for a, b, s in segments)
-               + (f" -> {res.final_state} (final)" if res.final_state != segments[-1][2] else "")
-               + ".")
+reading.append(
+    f"The run starts in state {segments[0][2]} and stays there until "
+    f"t = {segments[0][1]:.3f} s (right wheel lifted by {h['z_R'][0] * 1e3:.1f} mm)."
+)
+reading.append(
+    "Sequence of motion states: "
+    + " -> ".join(f"{s} ({b - a:.3f} s)" for a, b, s in segments)
+    + (f" -> {res.final_state} (final)" if res.final_state != segments[-1][2] else "")
+    + "."
+)
 for ev in sorted(impacts + liftoffs, key=lambda ev: ev["t"]):
     if ev["event"] == "liftoff":
-        reading.append(f"At t = {ev['t']:.3f} s the {WHEEL[ev['wheel']]} wheel lifts off "
-                       f"({ev['from']} -> {ev['to']}).")
+        reading.append(
+            f"At t = {ev['t']:.3f} s the {WHEEL[ev['wheel']]} wheel lifts off "
+            f"({ev['from']} -> {ev['to']})."
+        )
         continue
     other = "R" if ev["wheel"] == "L" else "L"
-    reading.append(f"At t = {ev['t']:.3f} s the {WHEEL[ev['wheel']]} wheel hits the ground "
-                   f"(|ż| = {abs(ev['zdot']):.3f} m/s); the {WHEEL[other]} wheel is "
-                   f"{'on' if on_ground(other, ev['t']) else 'off'} the ground at that moment.")
-reading.append(f"Impacts: left {res.impacts['L']}, right {res.impacts['R']}; "
-               f"both wheels in the air for {airborne.sum() * float(params.dt):.3f} s in total; "
-               f"largest roll {np.degrees(res.max_roll):.1f} deg, "
-               f"largest heading {np.degrees(res.max_heading):.1f} deg.")
+    reading.append(
+        f"At t = {ev['t']:.3f} s the {WHEEL[ev['wheel']]} wheel hits the ground "
+        f"(|ż| = {abs(ev['zdot']):.3f} m/s); the {WHEEL[other]} wheel is "
+        f"{'on' if on_ground(other, ev['t']) else 'off'} the ground at that moment."
+    )
+reading.append(
+    f"Impacts: left {res.impacts['L']}, right {res.impacts['R']}; "
+    f"both wheels in the air for {airborne.sum() * float(params.dt):.3f} s in total; "
+    f"largest roll {np.degrees(res.max_roll):.1f} deg, "
+    f"largest heading {np.degrees(res.max_heading):.1f} deg."
+)
 both_down = res.outcome == "stable" and res.final_state == "B"
-reading.append(f"Outcome: {res.outcome}"
-               + ("" if np.isnan(res.t_outcome) else f" at t = {res.t_outcome:.3f} s")
-               + f", final state {res.final_state}: it "
-               + ("ends with both wheels on the ground." if both_down
-                  else "does NOT end with both wheels on the ground."))
+reading.append(
+    f"Outcome: {res.outcome}"
+    + ("" if np.isnan(res.t_outcome) else f" at t = {res.t_outcome:.3f} s")
+    + f", final state {res.final_state}: it "
+    + (
+        "ends with both wheels on the ground."
+        if both_down
+        else "does NOT end with both wheels on the ground."
+    )
+)
 
 first_R = next((ev for ev in impacts if ev["wheel"] == "R"), None)
 checks = {"it rolls on the left wheel first": segments[0][2] == "L"}
 if first_R is not None:
     after = t >= first_R["t"]
     rise = max(0.0, float(h["z_L"][after].max()) * 1e3)
-    checks["the left wheel is on the ground at the right wheel's first impact"] = \
-        on_ground("L", first_R["t"])
-    checks[f"the left wheel then stays on the ground (it rises by up to {rise:.1f} mm)"] = \
+    checks["the left wheel is on the ground at the right wheel's first impact"] = on_ground(
+        "L", first_R["t"]
+    )
+    checks[f"the left wheel then stays on the ground (it rises by up to {rise:.1f} mm)"] = (
         rise < 1e-6
+    )
 else:
     checks["the right wheel has an impact"] = False
 checks["it ends with both wheels on the ground"] = both_down
-reading.append("The paper's reading, point by point: " + "; ".join(
-    f"{what}: {'yes' if ok else 'no'}" for what, ok in checks.items()) + ".")
+reading.append(
+    "The paper's reading, point by point: "
+    + "; ".join(f"{what}: {'yes' if ok else 'no'}" for what, ok in checks.items())
+    + "."
+)
 print("\n".join(f"- {line}" for line in reading))

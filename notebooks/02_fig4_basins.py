@@ -62,11 +62,18 @@ OUT = notebook_output_dir(SIZE, "nb02")  # tiny: a temporary folder
 
 # tiny: 8 lanes per batch and one 3 x 3 map per tile, the shapes the other notebooks' tiny
 # runs use too, so that they share compiled code (every new shape compiles on CPU)
-TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
-        "integration.batch_size": 8, "sweep.tile_size": 9}
+TINY = {
+    "axes.v.num": 3,
+    "axes.beta0.num": 3,
+    "integration.t_end": 2.0,
+    "integration.batch_size": 8,
+    "sweep.tile_size": 9,
+}
 cfg = load_config(CONFIG, TINY if SIZE == "tiny" else None, out=OUT / f"fig4_{SIZE}.h5")
-print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
-      f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}")
+print(
+    f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
+    f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}"
+)
 
 # %%
 # tiny: always recompute; otherwise reuse a complete file of the same config and resume a
@@ -75,8 +82,10 @@ result = run_or_reuse(cfg, fresh=SIZE == "tiny", progress=SIZE == "full")
 ds = sp.open_results(result.path)
 P = cfg.resolved["params"]
 tips = {f: abs(beta_tip(P["l"], P["h"], P["b"], P["e"], f)) for f in ds["f"].values}
-print("static tipping angle |beta_tip| per f: "
-      + ", ".join(f"f = {f:g}: {t:.3f} rad" for f, t in tips.items()))
+print(
+    "static tipping angle |beta_tip| per f: "
+    + ", ".join(f"f = {f:g}: {t:.3f} rad" for f, t in tips.items())
+)
 
 # %% [markdown]
 # ## One map per f and Ω0
@@ -88,9 +97,14 @@ print("static tipping angle |beta_tip| per f: "
 
 # %%
 f_values, w_values = ds["f"].values, ds["omega0"].values
-fig, axes = plt.subplots(len(w_values), len(f_values),
-                         figsize=(4.2 * len(f_values), 3.8 * len(w_values)),
-                         layout="constrained", sharey=True, squeeze=False)
+fig, axes = plt.subplots(
+    len(w_values),
+    len(f_values),
+    figsize=(4.2 * len(f_values), 3.8 * len(w_values)),
+    layout="constrained",
+    sharey=True,
+    squeeze=False,
+)
 entries = {}  # one legend for the figure: every outcome and line drawn in any of the maps
 for i, w in enumerate(w_values):
     for ax, f in zip(axes[i], f_values):
@@ -100,8 +114,13 @@ for i, w in enumerate(w_values):
             entries.setdefault(handle.get_label(), handle)
         legend.remove()
         ax.set_title(f"f = {f:g} m, Ω0 = {w:g} rad/s", fontsize="small", loc="right")
-fig.legend(handles=list(entries.values()), loc="outside upper center", ncol=len(entries),
-           fontsize="small", frameon=False)
+fig.legend(
+    handles=list(entries.values()),
+    loc="outside upper center",
+    ncol=len(entries),
+    fontsize="small",
+    frameon=False,
+)
 plt.show()
 
 # %% [markdown]
@@ -112,16 +131,21 @@ plt.show()
 
 # %%
 ds0 = ds.sel(omega0=0.0)
-f_with_boundary = [f for f in f_values
-                   if sp.boundary_crossings(ds0, f=f, abs_y=True).counts.any()]
+f_with_boundary = [f for f in f_values if sp.boundary_crossings(ds0, f=f, abs_y=True).counts.any()]
 ax = sp.plot_boundaries(ds0, by="f", abs_y=True, legend=bool(f_with_boundary))
-for f, color in zip(f_values, BOUNDARY_CYCLE):   # plot_boundaries' colours, in order
+for f, color in zip(f_values, BOUNDARY_CYCLE):  # plot_boundaries' colours, in order
     if tips[f] <= float(np.abs(ds["beta0"]).max()):
         ax.axhline(tips[f], color=color, ls="--", lw=1.0)
 if len(f_with_boundary) < len(f_values):
     missing = [f"{f:g}" for f in f_values if f not in f_with_boundary]
-    ax.text(0.02, 0.02, f"no boundary in the computed range for f = {', '.join(missing)} m",
-            transform=ax.transAxes, fontsize="small", va="bottom")
+    ax.text(
+        0.02,
+        0.02,
+        f"no boundary in the computed range for f = {', '.join(missing)} m",
+        transform=ax.transAxes,
+        fontsize="small",
+        va="bottom",
+    )
 ax.set_title("Fig. 4 geometry, three-state variant, Ω0 = 0: boundaries (dashed: β_tip)")
 ax.figure.savefig(OUT / "02_fig4_basins_main.png", dpi=120)
 plt.show()
@@ -145,12 +169,22 @@ for w in w_values:
         spread = np.nanmax(low) - np.nanmin(low) if np.isfinite(low).any() else float("nan")
         codes = dsw["outcome"].sel(f=f).values.ravel()
         counts = {sj.OUTCOMES[c]: int((codes == c).sum()) for c in np.unique(codes) if c >= 0}
-        print(f"Ω0 = {w:g}, f = {f:g} m: stable fraction {fr:.2f} of {int(n)} cells, "
-              f"boundary moves by {spread:.3f} rad over v (β_tip {tips[f]:.3f}); "
-              f"more than one crossing at v = {np.round(multi, 2).tolist() or 'none'}; {counts}")
+        print(
+            f"Ω0 = {w:g}, f = {f:g} m: stable fraction {fr:.2f} of {int(n)} cells, "
+            f"boundary moves by {spread:.3f} rad over v (β_tip {tips[f]:.3f}); "
+            f"more than one crossing at v = {np.round(multi, 2).tolist() or 'none'}; {counts}"
+        )
     steps = np.diff(frac.values)
-    trend = ("falls" if np.all(steps <= 0) and steps.sum() < 0 else
-             "does not change" if np.all(steps == 0) else
-             "rises" if np.all(steps >= 0) else "is not monotonic")
-    print(f"Ω0 = {w:g}: paper: the repelling region grows with f. Here the stable fraction "
-          f"{trend} with f" + ("  [tiny grid: not meaningful]" if SIZE == "tiny" else "."))
+    trend = (
+        "falls"
+        if np.all(steps <= 0) and steps.sum() < 0
+        else "does not change"
+        if np.all(steps == 0)
+        else "rises"
+        if np.all(steps >= 0)
+        else "is not monotonic"
+    )
+    print(
+        f"Ω0 = {w:g}: paper: the repelling region grows with f. Here the stable fraction "
+        f"{trend} with f" + ("  [tiny grid: not meaningful]" if SIZE == "tiny" else ".")
+    )

@@ -53,11 +53,17 @@ CONFIG = REPO / "sweeps" / "fig9.toml"
 MEASUREMENTS = REPO / "notebooks" / "data" / "fig9_measurements_example.csv"  # ILLUSTRATIVE
 OUT = notebook_output_dir(SIZE, "nb03")  # tiny: a temporary folder
 
-TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
-        "integration.batch_size": 8}  # 8 lanes: one compiled batch shape on CPU
+TINY = {
+    "axes.v.num": 3,
+    "axes.beta0.num": 3,
+    "integration.t_end": 2.0,
+    "integration.batch_size": 8,
+}  # 8 lanes: one compiled batch shape on CPU
 cfg = load_config(CONFIG, TINY if SIZE == "tiny" else None, out=OUT / f"fig9_{SIZE}.h5")
-print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
-      f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}")
+print(
+    f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
+    f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}"
+)
 
 # %%
 # tiny: always recompute; otherwise reuse a complete file of the same config and resume a
@@ -70,8 +76,10 @@ ds = sp.open_results(result.path)
 
 # %%
 meas = sp.read_measurements(MEASUREMENTS)
-print(f"{MEASUREMENTS.name}: {meas.v.size} points, K = {meas.K:g} {meas.d0_units}/rad "
-      "(ILLUSTRATIVE data, not the paper's)")
+print(
+    f"{MEASUREMENTS.name}: {meas.v.size} points, K = {meas.K:g} {meas.d0_units}/rad "
+    "(ILLUSTRATIVE data, not the paper's)"
+)
 for v, d0, beta in zip(meas.v, meas.d0_values(), meas.beta_abs()):
     print(f"  v = {v:4.2f} m/s   d0 = {d0:5.1f} {meas.d0_units}   |beta0| = d0/K = {beta:.3f} rad")
 
@@ -97,20 +105,30 @@ b = sp.boundary_crossings(ds, abs_y=True)
 edge = b.edge("lowest")
 frac = sp.stable_fraction(ds, along="v")
 for v, e, n, fr in zip(b.x, edge, b.counts, frac.values):
-    where = (f"beta0* = {e:.3f} rad" if np.isfinite(e) else
-             "stable over the whole computed range" if fr == 1 else
-             "unstable over the whole computed range" if fr == 0 else "no stable-below crossing")
+    where = (
+        f"beta0* = {e:.3f} rad"
+        if np.isfinite(e)
+        else "stable over the whole computed range"
+        if fr == 1
+        else "unstable over the whole computed range"
+        if fr == 0
+        else "no stable-below crossing"
+    )
     print(f"v = {v:4.2f} m/s: {where}" + (f" ({n} crossings)" if n > 1 else ""))
 ok = np.isfinite(edge)
 if ok.sum() >= 2:
     slope = np.polyfit(b.x[ok], edge[ok], 1)[0]
-    print(f"least-squares slope of beta0*(v): {slope:+.3f} rad per m/s -> the attractive region "
-          f"{'shrinks' if slope < 0 else 'does not shrink'} with speed")
+    print(
+        f"least-squares slope of beta0*(v): {slope:+.3f} rad per m/s -> the attractive region "
+        f"{'shrinks' if slope < 0 else 'does not shrink'} with speed"
+    )
     below = meas.beta_abs() < np.interp(meas.v, b.x[ok], edge[ok])
     print(f"illustrative points below the simulated boundary: {int(below.sum())} of {below.size}")
 else:
-    print("too few speeds with a boundary to tell the trend"
-          + (" [tiny grid: expected]" if SIZE == "tiny" else ""))
+    print(
+        "too few speeds with a boundary to tell the trend"
+        + (" [tiny grid: expected]" if SIZE == "tiny" else "")
+    )
 print("stable fraction per speed:", np.round(frac.values, 2).tolist())
 
 # %% [markdown]
@@ -131,19 +149,30 @@ print("stable fraction per speed:", np.round(frac.values, 2).tolist())
 # %%
 V, BETA0 = 2.46, -0.177
 ax = sp.plot_basin(ds, abs_y=True)
-star, = ax.plot(V, abs(BETA0), marker="*", color="k", ms=14, ls="none", label="opened below")
-ax.legend(handles=[*ax.get_legend().legend_handles, star], loc="lower left", ncol=3,
-          bbox_to_anchor=(0.0, 1.01), fontsize="small", frameon=False, borderaxespad=0.0)
+(star,) = ax.plot(V, abs(BETA0), marker="*", color="k", ms=14, ls="none", label="opened below")
+ax.legend(
+    handles=[*ax.get_legend().legend_handles, star],
+    loc="lower left",
+    ncol=3,
+    bbox_to_anchor=(0.0, 1.01),
+    fontsize="small",
+    frameon=False,
+    borderaxespad=0.0,
+)
 if sp.clicks_supported(ax.figure):
     sp.explore_on_click(ax, result.path, abs_y=True, show="snapshots")
     print("click a cell of the map to open it")
 plt.show()
 opened = sp.explore(result.path, v=V, beta0=BETA0, show="snapshots")
-print(f"cell {opened.cell.label()}: the file says {opened.file_outcome}, the re-simulation "
-      f"gives {opened.result.outcome} ({'agrees' if opened.agrees else 'DIFFERS'})")
+print(
+    f"cell {opened.cell.label()}: the file says {opened.file_outcome}, the re-simulation "
+    f"gives {opened.result.outcome} ({'agrees' if opened.agrees else 'DIFFERS'})"
+)
 for e in opened.result.events:
-    print(f"  t = {e['t']:.3f} s  {e['event']}"
-          + "".join(f", {k} {v}" for k, v in e.items() if k in ("wheel", "from", "to")))
+    print(
+        f"  t = {e['t']:.3f} s  {e['event']}"
+        + "".join(f", {k} {v}" for k, v in e.items() if k in ("wheel", "from", "to"))
+    )
 plt.show()
 
 # %% [markdown]

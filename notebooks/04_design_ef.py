@@ -53,14 +53,20 @@ CONFIG = REPO / "sweeps" / "design_ef.toml"
 OUT = notebook_output_dir(SIZE, "nb04")  # tiny: a temporary folder
 
 OVERRIDES = {
-    "tiny": {"axes.e.num": 3, "axes.f.num": 3, "integration.t_end": 2.0,
-             "integration.batch_size": 8},  # 8 lanes: one compiled batch shape on CPU
+    "tiny": {
+        "axes.e.num": 3,
+        "axes.f.num": 3,
+        "integration.t_end": 2.0,
+        "integration.batch_size": 8,
+    },  # 8 lanes: one compiled batch shape on CPU
     "medium": {"axes.e.num": 6, "axes.f.num": 6, "integration.batch_size": 8},
     "full": None,
 }[SIZE]
 cfg = load_config(CONFIG, OVERRIDES, out=OUT / f"design_ef_{SIZE}.h5")
-print(f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
-      f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}")
+print(
+    f"SIZE = {SIZE}: {CONFIG.name}, grid {dict(zip(cfg.axis_names, cfg.shape))}, "
+    f"t_end = {cfg.resolved['integration']['t_end']} s -> {cfg.out}"
+)
 
 # %%
 # tiny: always recompute; otherwise reuse a complete file of the same config and resume a
@@ -80,8 +86,10 @@ fig, (ax_map, ax_frac) = plt.subplots(1, 2, figsize=(11.5, 4.6), layout="constra
 sp.plot_basin(ds, x="e", y="f", ax=ax_map, title="")
 ax_map.set_xlabel("e [m]: along the suitcase, from the axle")
 ax_map.set_ylabel("f [m]: normal to the A-L-R plane")
-fig.suptitle(f"{cfg.name}: v = {cfg.resolved['params']['v']:g} m/s, "
-             f"beta0 = {cfg.initial['beta0']:g} rad", fontsize="medium")
+fig.suptitle(
+    f"{cfg.name}: v = {cfg.resolved['params']['v']:g} m/s, beta0 = {cfg.initial['beta0']:g} rad",
+    fontsize="medium",
+)
 frac_e = sp.stable_fraction(ds, along="e")
 frac_f = sp.stable_fraction(ds, along="f")
 ax_frac.plot(frac_e["e"].values, frac_e.values, "o-", label="along e (over all f)")
@@ -100,6 +108,7 @@ plt.show()
 # Rank correlation (Spearman) between the position and the stable fraction: negative means
 # fewer stable cells at larger e (or f), as the paper says.
 
+
 # %%
 def spearman(x, y):
     """Rank correlation, ties given their average rank (pandas' rank)."""
@@ -114,10 +123,13 @@ def spearman(x, y):
 
 for name, fr in (("e", frac_e), ("f", frac_f)):
     rho = spearman(fr[name].values, fr.values)
-    verdict = ("undetermined (no variation)" if np.isnan(rho)
-               else "falls" if rho < 0 else "does not fall")
-    print(f"stable fraction along {name}: {np.round(fr.values, 2).tolist()}; "
-          f"Spearman rho = {rho:+.2f} -> it {verdict} with {name}"
-          + ("  [tiny grid: not meaningful]" if SIZE == "tiny" else ""))
+    verdict = (
+        "undetermined (no variation)" if np.isnan(rho) else "falls" if rho < 0 else "does not fall"
+    )
+    print(
+        f"stable fraction along {name}: {np.round(fr.values, 2).tolist()}; "
+        f"Spearman rho = {rho:+.2f} -> it {verdict} with {name}"
+        + ("  [tiny grid: not meaningful]" if SIZE == "tiny" else "")
+    )
 counts = {k: v for k, v in result.counts.items() if v}
 print("outcomes:", counts)

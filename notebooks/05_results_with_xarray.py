@@ -51,8 +51,12 @@ OUT = notebook_output_dir(SIZE, "nb05")  # tiny: a temporary folder
 
 PATH = os.environ.get("SUITCASE_RESULTS")
 if PATH is None:
-    TINY = {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
-            "integration.batch_size": 8}
+    TINY = {
+        "axes.v.num": 3,
+        "axes.beta0.num": 3,
+        "integration.t_end": 2.0,
+        "integration.batch_size": 8,
+    }
     cfg = load_config(CONFIG, TINY if SIZE == "tiny" else None, out=OUT / f"quick_{SIZE}.h5")
     # tiny: recompute; full: reuse / resume a file of the same config
     PATH = run_or_reuse(cfg, fresh=SIZE == "tiny", progress=SIZE == "full").path
@@ -67,12 +71,29 @@ ds
 
 # %%
 config = json.loads(ds.attrs["config"])  # the resolved config as run
-print("axes:", {a["name"]: (a["values"][0], a["values"][-1], len(a["values"]))
-                for a in config["axes"]})
-print("fixed:", {k: config["params"][k] for k in ("l", "h", "b", "e", "f", "m")},
-      "| t_end", config["integration"]["t_end"], "s | dt", ds.attrs["dt"], "s")
-print("provenance:", ds.attrs["suitcase_jax_version"], "| jax", ds.attrs["jax_version"],
-      "|", ds.attrs["device"], "|", ds.attrs["date_created"])
+print(
+    "axes:",
+    {a["name"]: (a["values"][0], a["values"][-1], len(a["values"])) for a in config["axes"]},
+)
+print(
+    "fixed:",
+    {k: config["params"][k] for k in ("l", "h", "b", "e", "f", "m")},
+    "| t_end",
+    config["integration"]["t_end"],
+    "s | dt",
+    ds.attrs["dt"],
+    "s",
+)
+print(
+    "provenance:",
+    ds.attrs["suitcase_jax_version"],
+    "| jax",
+    ds.attrs["jax_version"],
+    "|",
+    ds.attrs["device"],
+    "|",
+    ds.attrs["date_created"],
+)
 
 # %% [markdown]
 # ## Outcome codes and counts
@@ -81,8 +102,9 @@ print("provenance:", ds.attrs["suitcase_jax_version"], "| jax", ds.attrs["jax_ve
 # (CF conventions), so decode by name, never by a hard-coded number.
 
 # %%
-names = dict(zip(ds.outcome.attrs["flag_values"].tolist(),
-                 ds.outcome.attrs["flag_meanings"].split()))
+names = dict(
+    zip(ds.outcome.attrs["flag_values"].tolist(), ds.outcome.attrs["flag_meanings"].split())
+)
 code = {name: c for c, name in names.items()}
 counts = {name: int((ds.outcome == c).sum()) for c, name in names.items()}
 print(counts, "total", int(ds.outcome.size))
@@ -99,17 +121,22 @@ print(by_name.value_counts().to_dict())
 # %%
 v_mid = float(ds.v[ds.sizes["v"] // 2])
 column = ds.sel(v=v_mid, method="nearest")  # one speed: every beta0
-print(f"v = {float(column.v):.2f} m/s:",
-      [f"{b:+.3f}: {names[int(o)]}" for b, o in zip(column.beta0.values, column.outcome.values)])
+print(
+    f"v = {float(column.v):.2f} m/s:",
+    [f"{b:+.3f}: {names[int(o)]}" for b, o in zip(column.beta0.values, column.outcome.values)],
+)
 
 small = ds.sel(beta0=slice(-0.0, -0.2))  # the smaller tilts only (descending axis)
-print("small tilts |beta0| <= 0.2:", dict(small.sizes),
-      "stable share", float((small.outcome == code["stable"]).mean()))
+print(
+    "small tilts |beta0| <= 0.2:",
+    dict(small.sizes),
+    "stable share",
+    float((small.outcome == code["stable"]).mean()),
+)
 
 stable = ds.outcome == code["stable"]
 t_recover = ds.t_outcome.where(stable)  # time to settle in state B, stable runs only
-print("mean time to settle per speed [s]:",
-      np.round(t_recover.mean("beta0").values, 3).tolist())
+print("mean time to settle per speed [s]:", np.round(t_recover.mean("beta0").values, 3).tolist())
 share = stable.mean("beta0")
 print("stable share per speed:", np.round(share.values, 2).tolist())
 
@@ -121,17 +148,16 @@ print("stable share per speed:", np.round(share.values, 2).tolist())
 # `.where`, and the bar chart counts the outcomes.
 
 # %%
-fig, (ax_map, ax_bar) = plt.subplots(1, 2, figsize=(11.5, 4.4), layout="constrained",
-                                     gridspec_kw={"width_ratios": [1.6, 1.0]})
+fig, (ax_map, ax_bar) = plt.subplots(
+    1, 2, figsize=(11.5, 4.4), layout="constrained", gridspec_kw={"width_ratios": [1.6, 1.0]}
+)
 roll_deg = np.degrees(ds.max_roll).assign_attrs(long_name="largest |roll|", units="deg")
-roll_deg.where(ds.outcome != code["overturned"]).plot(
-    ax=ax_map, x="v", y="beta0", cmap="viridis")
+roll_deg.where(ds.outcome != code["overturned"]).plot(ax=ax_map, x="v", y="beta0", cmap="viridis")
 ax_map.set_title("largest |roll| (overturned runs blank)", fontsize="small")
 present = {k: v for k, v in counts.items() if v}
-import suitcase_jax.plot as sp  # noqa: E402  (only for the fixed outcome colours)
+import suitcase_jax.plot as sp
 
-ax_bar.bar(list(present), list(present.values()),
-           color=[sp.outcome_color(k) for k in present])
+ax_bar.bar(list(present), list(present.values()), color=[sp.outcome_color(k) for k in present])
 ax_bar.set_ylabel("trajectories")
 ax_bar.set_title("outcomes", fontsize="small")
 fig.savefig(OUT / "05_results_with_xarray_main.png", dpi=120)

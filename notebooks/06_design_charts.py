@@ -36,8 +36,8 @@
 # `SIZE = "full"`: 6 × 6 designs per h, three h (0.45, 0.50 and the Fig. 9 suitcase's 0.553 m),
 # 12 scan speeds from 0.5 to 6 m/s (at the lower towing heights v\* lies well above the
 # Fig. 9 range of 3 m/s), v\* to 0.02 m/s, 8 tilts, the config's 10 s (about a minute on 2
-# cores; saved to `results/notebooks/design_charts_full.nc` and reused). `SIZE = "tiny"` (the tests): 2 × 2 designs, one h, 3 speeds, 2 s — a smoke test,
-# not physics.
+# cores; saved to `results/notebooks/design_charts_full.nc` and reused). `SIZE = "tiny"` (the
+# tests): 2 × 2 designs, one h, 3 speeds, 2 s — a smoke test, not physics.
 
 # %%
 import os
@@ -62,18 +62,39 @@ CONFIG = REPO / "sweeps" / "design_ef.toml"
 OUT = notebook_output_dir(SIZE, "nb06")
 
 S = {
-    "tiny": dict(e=np.linspace(0.05, 0.35, 2), f=np.linspace(0.0, 0.12, 2), h=[0.553],
-                 v_grid=np.linspace(0.5, 2.5, 3), tol=0.25, tilts=np.linspace(-0.05, -0.3, 3),
-                 t_end=2.0),
-    "full": dict(e=np.linspace(0.05, 0.35, 6), f=np.linspace(0.0, 0.12, 6),
-                 h=[0.45, 0.50, 0.553], v_grid=np.linspace(0.5, 6.0, 12), tol=0.02,
-                 tilts=np.linspace(-0.02, -0.4, 8), t_end=10.0),
+    "tiny": dict(
+        e=np.linspace(0.05, 0.35, 2),
+        f=np.linspace(0.0, 0.12, 2),
+        h=[0.553],
+        v_grid=np.linspace(0.5, 2.5, 3),
+        tol=0.25,
+        tilts=np.linspace(-0.05, -0.3, 3),
+        t_end=2.0,
+    ),
+    "full": dict(
+        e=np.linspace(0.05, 0.35, 6),
+        f=np.linspace(0.0, 0.12, 6),
+        h=[0.45, 0.50, 0.553],
+        v_grid=np.linspace(0.5, 6.0, 12),
+        tol=0.02,
+        tilts=np.linspace(-0.02, -0.4, 8),
+        t_end=10.0,
+    ),
 }[SIZE]
 V_FRACTION = 1.5
-cfg = load_config(CONFIG, {"integration.t_end": S["t_end"], "integration.batch_size": 8,
-                           "axes.e.num": 2, "axes.f.num": 2})  # axes unused: designs below
-print(f"SIZE = {SIZE}: {len(S['e'])} x {len(S['f'])} designs x {len(S['h'])} h, "
-      f"beta0 = {cfg.initial['beta0']} rad, t_end = {S['t_end']} s")
+cfg = load_config(
+    CONFIG,
+    {
+        "integration.t_end": S["t_end"],
+        "integration.batch_size": 8,
+        "axes.e.num": 2,
+        "axes.f.num": 2,
+    },
+)  # axes unused: designs below
+print(
+    f"SIZE = {SIZE}: {len(S['e'])} x {len(S['f'])} designs x {len(S['h'])} h, "
+    f"beta0 = {cfg.initial['beta0']} rad, t_end = {S['t_end']} s"
+)
 
 # %%
 E, F, H = np.meshgrid(S["e"], S["f"], S["h"], indexing="ij")
@@ -83,25 +104,54 @@ if SIZE != "tiny" and store.exists():
     charts = xr.open_dataset(store, engine="h5netcdf").load()
     print(f"reusing {store}")
 else:
-    vclf = EngineClassifier(cfg, ("e", "f", "h", "v"))          # beta0 from the config
+    vclf = EngineClassifier(cfg, ("e", "f", "h", "v"))  # beta0 from the config
     cs = critical_speed(vclf, designs, S["v_grid"], S["tol"])
     fclf = EngineClassifier(cfg, ("e", "f", "h", "beta0"), fixed={"v": V_FRACTION})
     frac = basin_fraction(fclf, designs, S["tilts"])
     shape = E.shape
     dims = ("e", "f", "h")
     charts = xr.Dataset(
-        {"vstar": (dims, cs.vstar.reshape(shape), {"units": "m/s", "long_name":
-                   f"critical speed for beta0 = {cfg.initial['beta0']} rad"}),
-         "vstar_status": (dims, cs.status.reshape(shape),
-                          {"long_name": "-1: v* below the scan, 0: bracketed, 1: above"}),
-         "fraction": (dims, frac.reshape(shape), {"units": "1", "long_name":
-                      f"stable fraction of {len(S['tilts'])} tilts at v = {V_FRACTION} m/s"})},
-        coords={"e": ("e", S["e"], {"units": "m"}), "f": ("f", S["f"], {"units": "m"}),
-                "h": ("h", np.asarray(S["h"], float), {"units": "m"})},
-        attrs={"v_grid": S["v_grid"], "tol": S["tol"], "tilts": S["tilts"],
-               "trajectories": vclf.n_trajectories + fclf.n_trajectories})
-    print(f"{vclf.n_trajectories} trajectories for v* ({cs.rounds} bisection rounds), "
-          f"{fclf.n_trajectories} for the fraction")
+        {
+            "vstar": (
+                dims,
+                cs.vstar.reshape(shape),
+                {
+                    "units": "m/s",
+                    "long_name": f"critical speed for beta0 = {cfg.initial['beta0']} rad",
+                },
+            ),
+            "vstar_status": (
+                dims,
+                cs.status.reshape(shape),
+                {"long_name": "-1: v* below the scan, 0: bracketed, 1: above"},
+            ),
+            "fraction": (
+                dims,
+                frac.reshape(shape),
+                {
+                    "units": "1",
+                    "long_name": (
+                        f"stable fraction of {len(S['tilts'])} tilts at v = {V_FRACTION} m/s"
+                    ),
+                },
+            ),
+        },
+        coords={
+            "e": ("e", S["e"], {"units": "m"}),
+            "f": ("f", S["f"], {"units": "m"}),
+            "h": ("h", np.asarray(S["h"], float), {"units": "m"}),
+        },
+        attrs={
+            "v_grid": S["v_grid"],
+            "tol": S["tol"],
+            "tilts": S["tilts"],
+            "trajectories": vclf.n_trajectories + fclf.n_trajectories,
+        },
+    )
+    print(
+        f"{vclf.n_trajectories} trajectories for v* ({cs.rounds} bisection rounds), "
+        f"{fclf.n_trajectories} for the fraction"
+    )
     if SIZE != "tiny":
         charts.to_netcdf(store, engine="h5netcdf")
 
@@ -113,28 +163,39 @@ else:
 
 # %%
 nh = charts.sizes["h"]
-fig, axs = plt.subplots(2, nh, figsize=(4.2 * nh + 1.2, 7.2), layout="constrained",
-                        squeeze=False, sharex=True, sharey=True)
+fig, axs = plt.subplots(
+    2,
+    nh,
+    figsize=(4.2 * nh + 1.2, 7.2),
+    layout="constrained",
+    squeeze=False,
+    sharex=True,
+    sharey=True,
+)
 vmin, vmax = float(S["v_grid"][0]), float(S["v_grid"][-1])
 for j, h in enumerate(charts["h"].values):
     c = charts.sel(h=h)
-    m1 = axs[0, j].pcolormesh(c["e"], c["f"], c["vstar"].T, cmap="viridis", vmin=vmin,
-                              vmax=vmax, shading="nearest")
+    m1 = axs[0, j].pcolormesh(
+        c["e"], c["f"], c["vstar"].T, cmap="viridis", vmin=vmin, vmax=vmax, shading="nearest"
+    )
     st = c["vstar_status"].values
     for code, mark in ((BELOW, "v"), (ABOVE, "^")):
         ie, jf = np.nonzero(st == code)
-        axs[0, j].plot(c["e"].values[ie], c["f"].values[jf], mark, color="k", ms=7,
-                       ls="none")
-    m2 = axs[1, j].pcolormesh(c["e"], c["f"], c["fraction"].T, cmap="RdYlGn", vmin=0, vmax=1,
-                              shading="nearest")
+        axs[0, j].plot(c["e"].values[ie], c["f"].values[jf], mark, color="k", ms=7, ls="none")
+    m2 = axs[1, j].pcolormesh(
+        c["e"], c["f"], c["fraction"].T, cmap="RdYlGn", vmin=0, vmax=1, shading="nearest"
+    )
     axs[0, j].set_title(f"h = {h:g} m", fontsize="medium")
     axs[1, j].set_xlabel("e [m]")
 axs[0, 0].set_ylabel("f [m]")
 axs[1, 0].set_ylabel("f [m]")
 fig.colorbar(m1, ax=axs[0, :], label="critical speed v* [m/s]")
 fig.colorbar(m2, ax=axs[1, :], label=f"stable fraction at v = {V_FRACTION} m/s")
-fig.suptitle(f"Fig. 9 suitcase, beta0 = {cfg.initial['beta0']} rad"
-             + ("  [tiny: smoke test]" if SIZE == "tiny" else ""), fontsize="medium")
+fig.suptitle(
+    f"Fig. 9 suitcase, beta0 = {cfg.initial['beta0']} rad"
+    + ("  [tiny: smoke test]" if SIZE == "tiny" else ""),
+    fontsize="medium",
+)
 fig.savefig(OUT / "06_design_charts_main.png", dpi=110)
 plt.show()
 
@@ -153,6 +214,8 @@ for h in charts["h"].values:
         vs = c["vstar"].mean(other, skipna=True).values  # NaN where not bracketed
         above = (c["vstar_status"] == ABOVE).sum(other).values
         fr = c["fraction"].mean(other).values
-        print(f"h = {h:g} m, along {name}: mean v* {np.round(vs, 2).tolist()} m/s "
-              f"(above the scan: {above.tolist()}), mean fraction {np.round(fr, 2).tolist()}"
-              + ("  [tiny: not meaningful]" if SIZE == "tiny" else ""))
+        print(
+            f"h = {h:g} m, along {name}: mean v* {np.round(vs, 2).tolist()} m/s "
+            f"(above the scan: {above.tolist()}), mean fraction {np.round(fr, 2).tolist()}"
+            + ("  [tiny: not meaningful]" if SIZE == "tiny" else "")
+        )

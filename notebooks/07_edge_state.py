@@ -48,15 +48,18 @@ sj.configure()  # this notebook owns its kernel: float64, one CPU device per cor
 REPO = Path(sj.__file__).resolve().parents[1]
 OUT = notebook_output_dir(SIZE, "nb07")
 TINY = SIZE == "tiny"
-V = 1.5                        # m/s: a speed where the Fig. 9 boundary is sharp
-BRACKET = (-0.166, -0.192)     # beta0: stable, jackknifes (a 16-point line at v = 1.5)
+V = 1.5  # m/s: a speed where the Fig. 9 boundary is sharp
+BRACKET = (-0.166, -0.192)  # beta0: stable, jackknifes (a 16-point line at v = 1.5)
 
 # %% [markdown]
 # ## The map
 
 # %%
-over = ({"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0,
-         "integration.batch_size": 8} if TINY else None)
+over = (
+    {"axes.v.num": 3, "axes.beta0.num": 3, "integration.t_end": 2.0, "integration.batch_size": 8}
+    if TINY
+    else None
+)
 cfg = load_config(REPO / "sweeps" / "quick.toml", over, out=OUT / f"quick_{SIZE}.h5")
 res = run_or_reuse(cfg, fresh=TINY, progress=not TINY)
 
@@ -66,8 +69,11 @@ res = run_or_reuse(cfg, fresh=TINY, progress=not TINY)
 # %%
 params = sj.Params(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, v=V, dt=1e-3, t_end=10.0)
 system = E.SuitcaseSystem(params, "L", classify_time=15.0)
-opts = (dict(eps=1e-6, delta=1e-3, horizon=1.5, t_total=0.5) if TINY else
-        dict(eps=1e-11, delta=1e-3, horizon=10.0, t_total=20.0))
+opts = (
+    dict(eps=1e-6, delta=1e-3, horizon=1.5, t_total=0.5)
+    if TINY
+    else dict(eps=1e-11, delta=1e-3, horizon=10.0, t_total=20.0)
+)
 cache = OUT / f"edge_v{V}_{SIZE}.npz"
 if cache.exists() and not TINY:
     track = E.load_track(cache)
@@ -78,8 +84,10 @@ else:
     track = E.edge_track(system, a, b, **opts, progress=print)
     E.save_track(cache, track, beta_star=beta_star)
 hist, events = E.history_of(system, track.states)
-print(f"beta0* = {beta_star:.15f}; {len(track.segments)} segments, {track.t[-1]:.2f} s on "
-      f"the edge, {track.bisections} bisection rounds ({track.classified} trajectories)")
+print(
+    f"beta0* = {beta_star:.15f}; {len(track.segments)} segments, {track.t[-1]:.2f} s on "
+    f"the edge, {track.bisections} bisection rounds ({track.classified} trajectories)"
+)
 
 # %% [markdown]
 # ## What it converges to
@@ -96,39 +104,59 @@ print(f"beta0* = {beta_star:.15f}; {len(track.segments)} segments, {track.t[-1]:
 
 # %%
 per = E.periodicity(hist["t"], events, event="release", wheel="L", tail=0.6)
-seg = track.segments[-1]      # the last restart's pair, followed beyond delta
-lam, t_pair, d_pair = E.pair_growth(system, seg.states[0], seg.states_b[0],
-                                    1.0 if TINY else 4.0)
+seg = track.segments[-1]  # the last restart's pair, followed beyond delta
+lam, t_pair, d_pair = E.pair_growth(system, seg.states[0], seg.states_b[0], 1.0 if TINY else 4.0)
 periodic = per["n"] >= 2 and per["spread"] < 1e-2
 if periodic:
     mu, M = E.pair_multiplier(t_pair, d_pair, per["period"])
     mu_s, _ = E.section_multiplier(system, track, wheel=0, per_period=per["m"])
-    print(f"period {per['period']:.4f} s ({per['m']} section crossing(s) per period, relative "
-          f"spread {per['spread']:.1e} over {per['n']} periods)")
-    print(f"unstable multiplier: {mu:.2f} (largest pair distance per period, growth in "
-          f"1e-3 .. 5e-2; maxima {np.round(M, 5).tolist()}), {mu_s:.2f} (section, during "
-          "tracking)")
+    print(
+        f"period {per['period']:.4f} s ({per['m']} section crossing(s) per period, relative "
+        f"spread {per['spread']:.1e} over {per['n']} periods)"
+    )
+    print(
+        f"unstable multiplier: {mu:.2f} (largest pair distance per period, growth in "
+        f"1e-3 .. 5e-2; maxima {np.round(M, 5).tolist()}), {mu_s:.2f} (section, during "
+        "tracking)"
+    )
     orbit = E.describe_orbit(hist, events, float(per["times"][-per["m"] - 1]), per["period"])
-    print(f"roll {np.degrees(orbit['roll_range'][0]):.2f} .. "
-          f"{np.degrees(orbit['roll_range'][1]):.2f} deg, heading "
-          f"{np.degrees(orbit['heading_range'][0]):.2f} .. "
-          f"{np.degrees(orbit['heading_range'][1]):.2f} deg")
+    print(
+        f"roll {np.degrees(orbit['roll_range'][0]):.2f} .. "
+        f"{np.degrees(orbit['roll_range'][1]):.2f} deg, heading "
+        f"{np.degrees(orbit['heading_range'][0]):.2f} .. "
+        f"{np.degrees(orbit['heading_range'][1]):.2f} deg"
+    )
     print("states over one period:", orbit["states"])
     print("events over one period:", orbit["events"])
 else:
-    print(f"no periodic orbit found on the section ({per['n']} periods, spread "
-          f"{per['spread']}); lambda = {lam}")
+    print(
+        f"no periodic orbit found on the section ({per['n']} periods, spread "
+        f"{per['spread']}); lambda = {lam}"
+    )
 
 # %%
 fig = plt.figure(figsize=(12, 6.4), layout="constrained")
 left, right = fig.subfigures(1, 2, width_ratios=[1, 1.6])
 ax = left.subplots()
 plot_basin(res.path, ax=ax, abs_y=True)
-star, = ax.plot([V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none",
-                label="edge start")
-ax.legend(handles=[*ax.get_legend().legend_handles, star], loc="lower left", ncol=2,
-          bbox_to_anchor=(0.0, 1.01), fontsize="small", frameon=False, borderaxespad=0.0)
-E.plot_edge(track, hist, fig=right, title=f"edge trajectory, v = {V} m/s",
-            period=per["period"] if periodic else None)
+(star,) = ax.plot(
+    [V], [abs(beta_star)], marker="*", ms=14, color="k", ls="none", label="edge start"
+)
+ax.legend(
+    handles=[*ax.get_legend().legend_handles, star],
+    loc="lower left",
+    ncol=2,
+    bbox_to_anchor=(0.0, 1.01),
+    fontsize="small",
+    frameon=False,
+    borderaxespad=0.0,
+)
+E.plot_edge(
+    track,
+    hist,
+    fig=right,
+    title=f"edge trajectory, v = {V} m/s",
+    period=per["period"] if periodic else None,
+)
 fig.savefig(OUT / "07_edge_state_main.png", dpi=110)
 plt.show()

@@ -10,6 +10,7 @@ first, before any JAX computation::
 (`suitcase_jax.runtime`).  The CLI, the Dask worker set-up, the notebooks and the benchmarks
 call it; the library's entry points refuse to run without float64, in one error naming it.
 """
+
 from __future__ import annotations
 
 from ._version import __version__
@@ -19,5 +20,15 @@ from .outcomes import OUTCOMES, STATES
 from .runtime import ConfigError, configure, settings
 from .simulation import simulate
 
-__all__ = ["Params", "ParamError", "OUTCOMES", "STATES", "simulate", "run_batch", "configure",
-           "settings", "ConfigError", "__version__"]
+__all__ = [
+    "Params",
+    "ParamError",
+    "OUTCOMES",
+    "STATES",
+    "simulate",
+    "run_batch",
+    "configure",
+    "settings",
+    "ConfigError",
+    "__version__",
+]

@@ -1,2 +1,3 @@
 """The package version (a leaf module: the files' provenance and the CLI read it from here)."""
+
 __version__ = "0.1.0"

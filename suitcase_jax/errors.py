@@ -4,6 +4,7 @@
 line, files) and `ParamError` (a parameter or initial condition the model refuses).  Anything
 else raised inside the package is a bug (the CLI shows its traceback).
 """
+
 from __future__ import annotations
 
 import tomllib
@@ -36,9 +37,10 @@ def parse_assignment(text: str) -> tuple[str, Any]:
         value = tomllib.loads(f"x = {raw}")["x"]
     except tomllib.TOMLDecodeError:
         value = raw
-    except ValueError as exc:       # an integer of more digits than Python converts (4300)
-        raise UserError(f"{name}=<{len(raw)} characters>: {' '.join(str(exc).split()[:12])}"
-                        ) from None
+    except ValueError as exc:  # an integer of more digits than Python converts (4300)
+        raise UserError(
+            f"{name}=<{len(raw)} characters>: {' '.join(str(exc).split()[:12])}"
+        ) from None
     except RecursionError:
         raise UserError(f"{name}=<{len(raw)} characters>: nested too deeply") from None
     check_nesting(value, f"{name}=...")

@@ -1,12 +1,22 @@
 """Outcome and motion-state codes shared by the integrator, the sweeps, the files and the plots."""
+
 from __future__ import annotations
 
 # docs/model.md §6: small integer codes stored in results (flag_values / flag_meanings)
 # (v4 appended `chatter` and `unresolved`: existing codes never change, files stay readable)
-OUTCOMES: tuple[str, ...] = ("stable", "overturned", "jackknifed", "undecided", "nonfinite",
-                             "flight_excluded", "chatter", "unresolved")
-(STABLE, OVERTURNED, JACKKNIFED, UNDECIDED, NONFINITE, FLIGHT_EXCLUDED, CHATTER,
- UNRESOLVED) = range(len(OUTCOMES))
+OUTCOMES: tuple[str, ...] = (
+    "stable",
+    "overturned",
+    "jackknifed",
+    "undecided",
+    "nonfinite",
+    "flight_excluded",
+    "chatter",
+    "unresolved",
+)
+(STABLE, OVERTURNED, JACKKNIFED, UNDECIDED, NONFINITE, FLIGHT_EXCLUDED, CHATTER, UNRESOLVED) = (
+    range(len(OUTCOMES))
+)
 RUNNING = -1  # internal: trajectory not decided yet
 
 # docs/model.md §4: the four motion states, in lax.switch branch order

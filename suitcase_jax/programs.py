@@ -22,6 +22,7 @@ the engine) and JAX's persistent cache serves the executable.
 - Exported or traced, a program computes the same numbers: both are compiled from the
   exported module (tests/test_programs.py).
 """
+
 from __future__ import annotations
 
 import functools
@@ -64,12 +65,26 @@ def _settings() -> dict:
 def _key(name: str, specs) -> str:
     import jaxlib
 
-    shapes = [(tuple(s.shape), str(s.dtype), repr(s.sharding),
-               sorted(d.id for d in s.sharding.device_set) if s.sharding else None)
-              for s in jax.tree_util.tree_leaves(specs)]
+    shapes = [
+        (
+            tuple(s.shape),
+            str(s.dtype),
+            repr(s.sharding),
+            sorted(d.id for d in s.sharding.device_set) if s.sharding else None,
+        )
+        for s in jax.tree_util.tree_leaves(specs)
+    ]
     applied = _settings()
-    parts = [name, repr(shapes), jax.__version__, jaxlib.__version__, applied["xla_flags"],
-             str(jax.config.jax_enable_x64), jax.default_backend(), source_digest()]
+    parts = [
+        name,
+        repr(shapes),
+        jax.__version__,
+        jaxlib.__version__,
+        applied["xla_flags"],
+        str(jax.config.jax_enable_x64),
+        jax.default_backend(),
+        source_digest(),
+    ]
     return f"{name}-{hashlib.sha256(chr(0).join(parts).encode()).hexdigest()[:32]}"
 
 
@@ -92,8 +107,11 @@ def _trusted(path: Path) -> bool:
         st = path.lstat()
     except OSError:
         return False
-    return (stat.S_ISREG(st.st_mode) and st.st_uid == os.getuid()
-            and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+    return (
+        stat.S_ISREG(st.st_mode)
+        and st.st_uid == os.getuid()
+        and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+    )
 
 
 def _read(path: Path | None) -> bytes | None:
@@ -113,13 +131,14 @@ def _write(path: Path, blob: bytes) -> None:
         with os.fdopen(fd, "wb") as fh:
             fh.write(blob)
         os.replace(tmp, path)
-    except OSError:     # read-only cache: run without storing
+    except OSError:  # read-only cache: run without storing
         pass
 
 
 def export(fn, in_tree, leaves):
     """`fn` traced and exported for the argument leaves `leaves` (of structure `in_tree`): the
     export takes the leaves, so that no pytree type needs registering for serialisation."""
+
     def flat(*args):
         return fn(*jax.tree_util.tree_unflatten(in_tree, args))
 
@@ -131,7 +150,7 @@ def _compile(exported, specs):
     return jax.jit(exported.call).lower(*specs).compile()
 
 
-_MEMO: dict[str, object] = {}      # this process's compiled programs, by key
+_MEMO: dict[str, object] = {}  # this process's compiled programs, by key
 _LOCK = threading.Lock()
 
 
@@ -152,8 +171,8 @@ def program(name: str, fn, specs):
     if blob is not None:
         try:
             exported = jax.export.deserialize(bytearray(blob))
-        except Exception:   # noqa: BLE001 - a damaged entry (or another version's format):
-                            # export again
+        except Exception:  # noqa: BLE001 - a damaged entry (or another version's format):
+            # export again
             exported = None
     leaves, in_tree = jax.tree_util.tree_flatten(specs)
     if exported is None:
@@ -184,4 +203,5 @@ def on_default_device(specs):
     """`specs` placed on the default device (for `program`)."""
     sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
     return jax.tree_util.tree_map(
-        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), specs)
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), specs
+    )

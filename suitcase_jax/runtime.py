@@ -16,6 +16,7 @@ its measurement); a flag is written only for the XLA versions it was measured on
 while the CPU backend has not started (XLA reads XLA_FLAGS once, when a backend starts:
 flags written later would never apply, and are then neither written nor recorded).
 """
+
 from __future__ import annotations
 
 import os
@@ -40,9 +41,11 @@ def backend_started() -> bool:
     count can no longer change)."""
     try:
         from jax._src import xla_bridge
+
         return bool(xla_bridge.backends_are_initialized())
-    except (ImportError, AttributeError):   # pragma: no cover - another JAX layout
+    except (ImportError, AttributeError):  # pragma: no cover - another JAX layout
         import jax
+
         return bool(getattr(jax._src.xla_bridge, "_backends", {}))
 
 
@@ -55,12 +58,17 @@ def cpu_cores() -> int:
 
 def _user_chose_devices(environ) -> bool:
     import jax
-    return ("JAX_NUM_CPU_DEVICES" in environ or xla_cpu.device_count_flag_set(environ)
-            or jax.config.jax_num_cpu_devices != -1)
+
+    return (
+        "JAX_NUM_CPU_DEVICES" in environ
+        or xla_cpu.device_count_flag_set(environ)
+        or jax.config.jax_num_cpu_devices != -1
+    )
 
 
-def configure(*, x64: bool = True, cpu_devices: int | str | None = "cores",
-              xla: str = "engine", environ=None) -> dict[str, Any]:
+def configure(
+    *, x64: bool = True, cpu_devices: int | str | None = "cores", xla: str = "engine", environ=None
+) -> dict[str, Any]:
     """Apply the engine's JAX settings to this process and return what was applied.
 
     x64: switch on ``jax_enable_x64`` (the physics is float64; the library refuses to run
@@ -84,11 +92,14 @@ def configure(*, x64: bool = True, cpu_devices: int | str | None = "cores",
 
     if xla not in ("engine", "none"):
         raise ConfigError(f"configure(xla={xla!r}): expected 'engine' or 'none'")
-    if not (cpu_devices is None or cpu_devices == "cores"
-            or (isinstance(cpu_devices, int) and not isinstance(cpu_devices, bool)
-                and cpu_devices >= 1)):
-        raise ConfigError(f"configure(cpu_devices={cpu_devices!r}): expected 'cores', a "
-                          "positive int or None")
+    if not (
+        cpu_devices is None
+        or cpu_devices == "cores"
+        or (isinstance(cpu_devices, int) and not isinstance(cpu_devices, bool) and cpu_devices >= 1)
+    ):
+        raise ConfigError(
+            f"configure(cpu_devices={cpu_devices!r}): expected 'cores', a positive int or None"
+        )
     environ = os.environ if environ is None else environ
     with _LOCK:
         started = backend_started()
@@ -108,8 +119,9 @@ def configure(*, x64: bool = True, cpu_devices: int | str | None = "cores",
             "cpu_devices": devices if devices is not None else prev.get("cpu_devices"),
             "engine_xla_flags": written if not started else prev.get("engine_xla_flags", ()),
             # XLA reads XLA_FLAGS when its backend starts: known only if that is still to come
-            "xla_flags": (environ.get("XLA_FLAGS", "") if not started
-                          else prev.get("xla_flags", UNKNOWN)),
+            "xla_flags": (
+                environ.get("XLA_FLAGS", "") if not started else prev.get("xla_flags", UNKNOWN)
+            ),
             "backend_was_started": started,
             "platform": platform,
         }
@@ -144,4 +156,5 @@ def require_x64(what: str) -> None:
         raise ConfigError(
             f"{what} needs float64, which is off in this process: call "
             "suitcase_jax.configure() first (or set jax.config.update('jax_enable_x64', True) "
-            "yourself before any JAX computation)")
+            "yourself before any JAX computation)"
+        )

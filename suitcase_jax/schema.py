@@ -21,6 +21,7 @@ Adding a result variable is one `Variable(...)` line in `RESULTS` and its source
 batch/lane.py `RESULT_FIELDS` (and rerunning ``python -m suitcase_jax.schema`` to refresh the
 docs table).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,7 +32,7 @@ import numpy as np
 from .model.params import FIELDS
 from .outcomes import OUTCOMES, STATES
 
-INT8_FILL = np.int8(-127)              # the netCDF default fills: xarray keeps integers integer
+INT8_FILL = np.int8(-127)  # the netCDF default fills: xarray keeps integers integer
 INT32_FILL = np.int32(-2147483647)
 
 
@@ -53,12 +54,12 @@ class Variable:
 
     name: str
     dtype: Any
-    units: str | None               # None: a flag variable (no units attribute)
+    units: str | None  # None: a flag variable (no units attribute)
     long_name: str
-    index: int | None = None        # component of the stacked result `result`
-    result: str | None = None       # key in the engine's results if not `name` (stacked there)
-    flags: tuple[tuple[int, ...], str] | None = None   # (flag_values, flag_meanings)
-    notes: str = ""                 # extra words for the docs table
+    index: int | None = None  # component of the stacked result `result`
+    result: str | None = None  # key in the engine's results if not `name` (stacked there)
+    flags: tuple[tuple[int, ...], str] | None = None  # (flag_values, flag_meanings)
+    notes: str = ""  # extra words for the docs table
 
     @property
     def fill(self) -> Any:
@@ -80,35 +81,73 @@ class Variable:
 
 
 RESULTS: tuple[Variable, ...] = (
-    Variable(name="outcome", dtype=np.int8, units=None, long_name="outcome of the trajectory",
-             flags=(tuple(range(len(OUTCOMES))), " ".join(OUTCOMES)),
-             notes="`undecided`: reached t_end; `unresolved`: stopped by the step cap before "
-                   "t_end"),
-    Variable(name="overturn_side", dtype=np.int8, units=None,
-             long_name="side of overturning (+1 left wheel up, -1 right wheel up)",
-             flags=((-1, 0, 1), "right_up none left_up")),
-    Variable(name="t_outcome", dtype=np.float64, units="s",
-             long_name="time of the outcome (NaN if undecided)",
-             notes="for `unresolved` the time the lane had reached"),
-    Variable(name="impacts_L", dtype=np.int32, units="1",
-             long_name="number of impacts of the left wheel"),
-    Variable(name="impacts_R", dtype=np.int32, units="1",
-             long_name="number of impacts of the right wheel"),
+    Variable(
+        name="outcome",
+        dtype=np.int8,
+        units=None,
+        long_name="outcome of the trajectory",
+        flags=(tuple(range(len(OUTCOMES))), " ".join(OUTCOMES)),
+        notes="`undecided`: reached t_end; `unresolved`: stopped by the step cap before t_end",
+    ),
+    Variable(
+        name="overturn_side",
+        dtype=np.int8,
+        units=None,
+        long_name="side of overturning (+1 left wheel up, -1 right wheel up)",
+        flags=((-1, 0, 1), "right_up none left_up"),
+    ),
+    Variable(
+        name="t_outcome",
+        dtype=np.float64,
+        units="s",
+        long_name="time of the outcome (NaN if undecided)",
+        notes="for `unresolved` the time the lane had reached",
+    ),
+    Variable(
+        name="impacts_L", dtype=np.int32, units="1", long_name="number of impacts of the left wheel"
+    ),
+    Variable(
+        name="impacts_R",
+        dtype=np.int32,
+        units="1",
+        long_name="number of impacts of the right wheel",
+    ),
     Variable(name="liftoffs", dtype=np.int32, units="1", long_name="number of wheel lift-offs"),
     Variable(name="captures", dtype=np.int32, units="1", long_name="number of wheel captures"),
-    Variable(name="energy_jumps", dtype=np.float64, units="J",
-             long_name="energy changed by captures and instant switches"),
-    Variable(name="max_roll", dtype=np.float64, units="rad",
-             long_name="maximum absolute roll angle"),
-    Variable(name="max_heading", dtype=np.float64, units="rad",
-             long_name="maximum absolute heading angle"),
-    *(Variable(name=f"time_in_{s}", dtype=np.float64, units="s",
-               long_name=f"time spent in motion state {s}", index=i, result="time_in_state",
-               notes="the engine's `time_in_state` (n, 4), split by state")
-      for i, s in enumerate(STATES)),
-    Variable(name="final_state", dtype=np.int8, units=None,
-             long_name="motion state at the end of the trajectory",
-             flags=(tuple(range(len(STATES))), " ".join(STATES))),
+    Variable(
+        name="energy_jumps",
+        dtype=np.float64,
+        units="J",
+        long_name="energy changed by captures and instant switches",
+    ),
+    Variable(
+        name="max_roll", dtype=np.float64, units="rad", long_name="maximum absolute roll angle"
+    ),
+    Variable(
+        name="max_heading",
+        dtype=np.float64,
+        units="rad",
+        long_name="maximum absolute heading angle",
+    ),
+    *(
+        Variable(
+            name=f"time_in_{s}",
+            dtype=np.float64,
+            units="s",
+            long_name=f"time spent in motion state {s}",
+            index=i,
+            result="time_in_state",
+            notes="the engine's `time_in_state` (n, 4), split by state",
+        )
+        for i, s in enumerate(STATES)
+    ),
+    Variable(
+        name="final_state",
+        dtype=np.int8,
+        units=None,
+        long_name="motion state at the end of the trajectory",
+        flags=(tuple(range(len(STATES))), " ".join(STATES)),
+    ),
 )
 VARIABLES: dict[str, Variable] = {v.name: v for v in RESULTS}
 DATA_VARS: tuple[str, ...] = tuple(VARIABLES)
@@ -127,8 +166,9 @@ def file_columns(result: dict[str, Any], n: int) -> dict[str, np.ndarray]:
         if v.result is not None:
             want = (n, sum(1 for w in RESULTS if w.result == v.result))
             if a.shape != want:
-                raise RuntimeError(f"run_batch returned {v.result} of shape {a.shape}, "
-                                   f"expected {want}")
+                raise RuntimeError(
+                    f"run_batch returned {v.result} of shape {a.shape}, expected {want}"
+                )
             a = a[:, v.index]
         elif a.shape != (n,):
             raise RuntimeError(f"run_batch returned {v.name} of shape {a.shape}, expected {(n,)}")
@@ -150,14 +190,21 @@ class DerivedField:
 DERIVED: tuple[DerivedField, ...] = (
     # damping from zeta and the effective wheel mass (docs/model.md §3), inertia by the box
     # formula (docs/model.md §2)
-    DerivedField("c", "N s/m", "contact damping coefficient (derived from zeta)",
-                 ("k", "zeta", "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal")),
-    DerivedField("J_axle", "kg m2", "moment of inertia about C, axle axis (box formula)",
-                 ("l", "f", "m")),
-    DerivedField("J_length", "kg m2", "moment of inertia about C, length axis (box formula)",
-                 ("b", "f", "m")),
-    DerivedField("J_normal", "kg m2", "moment of inertia about C, normal axis (box formula)",
-                 ("l", "b", "m")),
+    DerivedField(
+        "c",
+        "N s/m",
+        "contact damping coefficient (derived from zeta)",
+        ("k", "zeta", "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal"),
+    ),
+    DerivedField(
+        "J_axle", "kg m2", "moment of inertia about C, axle axis (box formula)", ("l", "f", "m")
+    ),
+    DerivedField(
+        "J_length", "kg m2", "moment of inertia about C, length axis (box formula)", ("b", "f", "m")
+    ),
+    DerivedField(
+        "J_normal", "kg m2", "moment of inertia about C, normal axis (box formula)", ("l", "b", "m")
+    ),
 )
 DERIVED_FIELDS: dict[str, DerivedField] = {d.name: d for d in DERIVED}
 DERIVED_NAMES: tuple[str, ...] = tuple(DERIVED_FIELDS)
@@ -169,21 +216,44 @@ class InitialCondition:
     name: str
     units: str
     long_name: str
-    default: float | None   # None: must be given (beta0) or is an alternative (chi0)
-    symbol: str             # for figure labels
-    short_name: str         # for figure labels (long_name is a full sentence)
+    default: float | None  # None: must be given (beta0) or is an alternative (chi0)
+    symbol: str  # for figure labels
+    short_name: str  # for figure labels (long_name is a full sentence)
 
 
 INITIAL: tuple[InitialCondition, ...] = (
-    InitialCondition(name="beta0", units="rad", long_name="initial tilt angle beta0",
-                     default=None, symbol="β₀", short_name="initial tilt"),
-    InitialCondition(name="omega0", units="rad/s", long_name="initial tilt rate Omega0",
-                     default=0.0, symbol="Ω₀", short_name="initial tilt rate"),
-    InitialCondition(name="psi0", units="rad",
-                     long_name="initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
-                     default=0.0, symbol="ψ₀", short_name="initial L/R coordinate"),
-    InitialCondition(name="chi0", units="rad", long_name="initial heading chi0", default=None,
-                     symbol="χ₀", short_name="initial heading"),
+    InitialCondition(
+        name="beta0",
+        units="rad",
+        long_name="initial tilt angle beta0",
+        default=None,
+        symbol="β₀",
+        short_name="initial tilt",
+    ),
+    InitialCondition(
+        name="omega0",
+        units="rad/s",
+        long_name="initial tilt rate Omega0",
+        default=0.0,
+        symbol="Ω₀",
+        short_name="initial tilt rate",
+    ),
+    InitialCondition(
+        name="psi0",
+        units="rad",
+        long_name="initial L/R coordinate psi0 (Q = Rz(psi0) Rot(a, beta0))",
+        default=0.0,
+        symbol="ψ₀",
+        short_name="initial L/R coordinate",
+    ),
+    InitialCondition(
+        name="chi0",
+        units="rad",
+        long_name="initial heading chi0",
+        default=None,
+        symbol="χ₀",
+        short_name="initial heading",
+    ),
 )
 INITIAL_CONDITIONS: dict[str, InitialCondition] = {c.name: c for c in INITIAL}
 INITIAL_NAMES: tuple[str, ...] = tuple(INITIAL_CONDITIONS)
@@ -221,14 +291,16 @@ class HistoryField:
     recorded instant (``shape`` is what each row holds: () a number, (3,) a vector)."""
 
     name: str
-    units: str | None               # None: a flag or a state code (no units)
+    units: str | None  # None: a flag or a state code (no units)
     long_name: str
     shape: tuple[int, ...] = ()
 
 
 HISTORY: tuple[HistoryField, ...] = (
     HistoryField("t", "s", "time"),
-    HistoryField("state", None, f"motion state ({', '.join(f'{i} {s}' for i, s in enumerate(STATES))})"),
+    HistoryField(
+        "state", None, f"motion state ({', '.join(f'{i} {s}' for i, s in enumerate(STATES))})"
+    ),
     HistoryField("beta", "rad", "tilt beta, the L/R coordinate (NaN outside L and R)"),
     HistoryField("omega", "rad/s", "tilt rate Omega (NaN outside L and R)"),
     HistoryField("psi", "rad", "the coordinate psi of states B, L and R (NaN in N)"),
@@ -240,8 +312,12 @@ HISTORY: tuple[HistoryField, ...] = (
     HistoryField("alpha", "rad", "roll angle alpha (positive: left wheel higher)"),
     HistoryField("contact_L", None, "contact element of the free left wheel engaged"),
     HistoryField("contact_R", None, "contact element of the free right wheel engaged"),
-    HistoryField("beta_flight", "rad", "tilt in flight, in the coordinates of the one-wheel "
-                 "state the flight started from (NaN outside N)"),
+    HistoryField(
+        "beta_flight",
+        "rad",
+        "tilt in flight, in the coordinates of the one-wheel "
+        "state the flight started from (NaN outside N)",
+    ),
     HistoryField("omega_flight", "rad/s", "tilt rate in flight (as beta_flight)"),
     # the markers of the paper's Figs. 7-8, ground frame (X towing direction, Y left, Z up)
     HistoryField("r_A", "m", "position (x, y, z) of the towing point A", (3,)),
@@ -251,7 +327,7 @@ HISTORY: tuple[HistoryField, ...] = (
 )
 HISTORY_FIELDS: dict[str, HistoryField] = {h.name: h for h in HISTORY}
 HISTORY_NAMES: tuple[str, ...] = tuple(HISTORY_FIELDS)
-MARKERS = ("A", "C", "L", "R")     # the body points whose paths the history records (r_<name>)
+MARKERS = ("A", "C", "L", "R")  # the body points whose paths the history records (r_<name>)
 
 
 # --------------------------------------------------------------------------- any axis
@@ -283,7 +359,7 @@ DOCS_TABLE = ("docs/sweeps.md", "<!-- schema:results -->", "<!-- /schema:results
 def _flags_note(v: Variable) -> str:
     assert v.flags is not None, f"{v.name} has no flag values"
     vals, meanings = v.flags
-    return f"`flag_values` {', '.join(map(str, vals))}, `flag_meanings` \"{meanings}\""
+    return f'`flag_values` {", ".join(map(str, vals))}, `flag_meanings` "{meanings}"'
 
 
 def results_table() -> str:
@@ -291,14 +367,16 @@ def results_table() -> str:
     DOCS_TABLE markers), generated from the declarations."""
     rows = ["| variable | dims | type | units | long_name; notes |", "|---|---|---|---|---|"]
     for v in RESULTS:
-        notes = "; ".join(x for x in (v.long_name, _flags_note(v) if v.flags else "", v.notes)
-                          if x)
-        rows.append(f"| `{v.name}` | axes | {np.dtype(v.dtype).name} | {v.units or '–'} "
-                    f"| {notes} |")
+        notes = "; ".join(x for x in (v.long_name, _flags_note(v) if v.flags else "", v.notes) if x)
+        rows.append(
+            f"| `{v.name}` | axes | {np.dtype(v.dtype).name} | {v.units or '–'} | {notes} |"
+        )
     for d in DERIVED:
-        rows.append(f"| `{d.name}` | the axes it depends on | float64 | {d.units} | "
-                    f"{d.long_name}; only when it varies along an axis (depends on "
-                    f"{', '.join(d.depends_on)}) |")
+        rows.append(
+            f"| `{d.name}` | the axes it depends on | float64 | {d.units} | "
+            f"{d.long_name}; only when it varies along an axis (depends on "
+            f"{', '.join(d.depends_on)}) |"
+        )
     return "\n".join(rows)
 
 
@@ -307,8 +385,12 @@ def with_results_table(text: str) -> str:
     import re
 
     start, end = map(re.escape, DOCS_TABLE[1:])
-    new, n = re.subn(f"{start}\n(?:.*?\n)?{end}", lambda _: f"{DOCS_TABLE[1]}\n{results_table()}\n"
-                     f"{DOCS_TABLE[2]}", text, flags=re.S)
+    new, n = re.subn(
+        f"{start}\n(?:.*?\n)?{end}",
+        lambda _: f"{DOCS_TABLE[1]}\n{results_table()}\n{DOCS_TABLE[2]}",
+        text,
+        flags=re.S,
+    )
     if n != 1:
         raise ValueError(f"markers {DOCS_TABLE[1]} ... {DOCS_TABLE[2]} not found (or repeated)")
     return new

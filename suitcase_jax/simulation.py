@@ -1,4 +1,5 @@
 """One trajectory, with its time histories — the engine's step on one lane, not vmapped."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,12 +10,12 @@ import numpy as np
 
 from .batch import MIN_BATCH, LaneState
 from .integrate.initial import resolve_angle
-from .model.params import FIELD_NAMES, Params, ParamError
+from .model.params import FIELD_NAMES, ParamError, Params
 from .outcomes import OUTCOMES, SIDES, STATES
 from .runtime import require_x64
 from .schema import HISTORY_NAMES
 
-HISTORY_KEYS = HISTORY_NAMES    # declared, with units, in schema.HISTORY
+HISTORY_KEYS = HISTORY_NAMES  # declared, with units, in schema.HISTORY
 
 
 @dataclasses.dataclass
@@ -42,8 +43,9 @@ class SimResult:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (everything but the history)."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-               if f.name != "history"}
+        out = {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "history"
+        }
         out["overturn_side_name"] = SIDES[self.overturn_side]
         out["t_outcome"] = None if math.isnan(self.t_outcome) else self.t_outcome
         return out
@@ -52,18 +54,28 @@ class SimResult:
         t = "-" if math.isnan(self.t_outcome) else f"{self.t_outcome:.4f} s"
         side = f" ({SIDES[self.overturn_side]})" if self.outcome == "overturned" else ""
         tis = ", ".join(f"{k} {v:.3f} s" for k, v in self.time_in_state.items())
-        return (f"outcome: {self.outcome}{side} at {t}\n"
-                f"impacts: L {self.impacts_L}, R {self.impacts_R}; lift-offs: {self.liftoffs}; "
-                f"captures: {self.captures} (energy change {self.energy_jumps:+.4f} J)\n"
-                f"max |roll| {math.degrees(self.max_roll):.2f} deg, "
-                f"max |heading| {math.degrees(self.max_heading):.2f} deg\n"
-                f"time in state: {tis}; final state {self.final_state}")
+        return (
+            f"outcome: {self.outcome}{side} at {t}\n"
+            f"impacts: L {self.impacts_L}, R {self.impacts_R}; lift-offs: {self.liftoffs}; "
+            f"captures: {self.captures} (energy change {self.energy_jumps:+.4f} J)\n"
+            f"max |roll| {math.degrees(self.max_roll):.2f} deg, "
+            f"max |heading| {math.degrees(self.max_heading):.2f} deg\n"
+            f"time in state: {tis}; final state {self.final_state}"
+        )
 
 
-def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
-             omega0: float = 0.0, psi0: float | None = None, record: bool = True,
-             chunk_steps: int = 500, *, chi0: float | None = None,
-             **overrides: Any) -> SimResult:
+def simulate(
+    params: Params | None = None,
+    mode: str = "L",
+    beta0: float = 0.0,
+    omega0: float = 0.0,
+    psi0: float | None = None,
+    record: bool = True,
+    chunk_steps: int = 500,
+    *,
+    chi0: float | None = None,
+    **overrides: Any,
+) -> SimResult:
     """Simulate one trajectory from (beta0, omega0, psi0) in state `mode`.
 
     psi0 is the paper's L/R coordinate (Q = Rz(psi0) Rot(a, beta0), docs/model.md §4 (v4); 0 if
@@ -83,11 +95,15 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     given, angle0 = resolve_angle(psi0, chi0)
     for name, val in (("beta0", beta0), ("omega0", omega0), (given, angle0)):
         if np.ndim(val) != 0:
-            raise ParamError(f"initial condition {name} must be a scalar, got shape {np.shape(val)}")
+            raise ParamError(
+                f"initial condition {name} must be a scalar, got shape {np.shape(val)}"
+            )
     for name in FIELD_NAMES:
         if np.ndim(getattr(params, name)) != 0:
-            raise ParamError(f"simulate takes scalar parameters; {name} has shape "
-                             f"{np.shape(getattr(params, name))} (use run_batch for batches)")
+            raise ParamError(
+                f"simulate takes scalar parameters; {name} has shape "
+                f"{np.shape(getattr(params, name))} (use run_batch for batches)"
+            )
     if isinstance(chunk_steps, bool) or int(chunk_steps) != chunk_steps or int(chunk_steps) < 1:
         raise ParamError(f"invalid chunk_steps={chunk_steps!r}: must be a positive integer")
     start = LaneState.start(params, mode, beta0, omega0, batch_size=MIN_BATCH, **{given: angle0})
@@ -96,13 +112,26 @@ def simulate(params: Params | None = None, mode: str = "L", beta0: float = 0.0,
     history, events = steps.history() if steps is not None else (None, None)
     code = int(res["outcome"][0])
     return SimResult(
-        outcome=OUTCOMES[code], overturn_side=int(res["overturn_side"][0]),
-        t_outcome=float(res["t_outcome"][0]), impacts_L=int(res["impacts_L"][0]),
-        impacts_R=int(res["impacts_R"][0]), liftoffs=int(res["liftoffs"][0]),
-        max_roll=float(res["max_roll"][0]), max_heading=float(res["max_heading"][0]),
-        captures=int(res["captures"][0]), energy_jumps=float(res["energy_jumps"][0]),
+        outcome=OUTCOMES[code],
+        overturn_side=int(res["overturn_side"][0]),
+        t_outcome=float(res["t_outcome"][0]),
+        impacts_L=int(res["impacts_L"][0]),
+        impacts_R=int(res["impacts_R"][0]),
+        liftoffs=int(res["liftoffs"][0]),
+        max_roll=float(res["max_roll"][0]),
+        max_heading=float(res["max_heading"][0]),
+        captures=int(res["captures"][0]),
+        energy_jumps=float(res["energy_jumps"][0]),
         time_in_state={s: float(v) for s, v in zip(STATES, res["time_in_state"][0])},
-        final_state=STATES[int(res["final_state"][0])], params=params.resolved(),
-        initial={"mode": mode, "beta0": float(beta0), "omega0": float(omega0),
-                 given: float(angle0), "angle_given": given},
-        history=history, events=events)
+        final_state=STATES[int(res["final_state"][0])],
+        params=params.resolved(),
+        initial={
+            "mode": mode,
+            "beta0": float(beta0),
+            "omega0": float(omega0),
+            given: float(angle0),
+            "angle_given": given,
+        },
+        history=history,
+        events=events,
+    )

@@ -12,8 +12,9 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="suit
 # (importing suitcase_jax changes nothing: tests/test_runtime.py checks that in fresh processes)
 import suitcase_jax
 
-suitcase_jax.configure(xla="none" if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS") == "0"
-                       else "engine")
+suitcase_jax.configure(
+    xla="none" if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS") == "0" else "engine"
+)
 
 
 @pytest.fixture(autouse=True)

@@ -7,6 +7,7 @@ for (up to 5 minutes) before it goes on; FAKE_FSIZE limits the size of files thi
 writes (RLIMIT_FSIZE, with SIGXFSZ ignored so that a write fails with EFBIG) once the config is
 read (when `run_sweep` starts): the limit hits the results file, not the interpreter's start-up.
 """
+
 from __future__ import annotations
 
 import os
@@ -40,7 +41,7 @@ def slow(*a, **k):
     return fake_run_batch(*a, **k)
 
 
-def no_start_check(*a):     # the fake engine accepts every start; no compiled program needed
+def no_start_check(*a):  # the fake engine accepts every start; no compiled program needed
     return None
 
 

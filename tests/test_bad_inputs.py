@@ -5,6 +5,7 @@ offending value (the API: an `InputError` whose one-line message names it), writ
 leave every existing file untouched.  Each case is refused before anything is compiled: the
 engine's program builders are replaced by a tripwire, so the table runs in seconds.
 """
+
 from __future__ import annotations
 
 import os
@@ -60,7 +61,7 @@ def write_results(path: Path) -> None:
         for t in range(cfg.n_tiles):
             a, b = t * cfg.tile_size, min((t + 1) * cfg.tile_size, cfg.n_points)
             hdf5.write_tile(f, t, a, b, _fake_results(b - a))
-    hdf5.rename_into_place(hdf5.partial_path(path), path, seal=True)   # as a run completes it
+    hdf5.rename_into_place(hdf5.partial_path(path), path, seal=True)  # as a run completes it
 
 
 @pytest.fixture
@@ -91,9 +92,12 @@ def snapshot(root: Path) -> dict:
     out = {}
     for p in sorted(root.rglob("*")):
         st = p.stat()
-        regular = stat.S_ISREG(st.st_mode)          # a FIFO is listed, never read
-        out[str(p.relative_to(root))] = (p.is_dir(), p.read_bytes() if regular else None,
-                                         st.st_mtime_ns)
+        regular = stat.S_ISREG(st.st_mode)  # a FIFO is listed, never read
+        out[str(p.relative_to(root))] = (
+            p.is_dir(),
+            p.read_bytes() if regular else None,
+            st.st_mtime_ns,
+        )
     return out
 
 
@@ -106,7 +110,7 @@ def fifo(name: str) -> str:
 
 DIGITS_5000 = "1" * 5000
 DIGITS_400 = "9" * 400
-DEEP_ARRAY = "[" * 3000 + "]" * 3000        # tomllib recurses: RecursionError
+DEEP_ARRAY = "[" * 3000 + "]" * 3000  # tomllib recurses: RecursionError
 DEEP_TABLE = "{a = " * 40 + "1" + "}" * 40  # parsed, then refused by depth
 
 
@@ -143,91 +147,177 @@ CLI_CASES = [
     ("sim-animate-type", ["simulate", "--animate", "run.avi"], ["'avi'", ".gif"]),
     ("sim-animate-fps", ["simulate", "--animate", "run.gif", "--fps", "0"], ["--fps 0"]),
     ("sim-snapshots-dir", ["simulate", "--snapshots", "adir"], ["'adir'", "directory"]),
-    ("sim-cell-outside", ["simulate", "--from", "results.h5", "--cell", "v=5,beta0=-0.2",
-                          "--animate", "a.gif"], ["v=5", "0.5 .. 2 m/s"]),
+    (
+        "sim-cell-outside",
+        ["simulate", "--from", "results.h5", "--cell", "v=5,beta0=-0.2", "--animate", "a.gif"],
+        ["v=5", "0.5 .. 2 m/s"],
+    ),
     ("sim-cell-no-from", ["simulate", "--cell", "v=1"], ["--from"]),
     ("sim-from-not-a-sweep", ["simulate", "--from", "other.h5", "--cell", "v=1"], ["'other.h5'"]),
     # ---- run
     ("run-missing-config", ["run", "nope.toml"], ["'nope.toml'"]),
     ("run-not-toml", ["run", "notes.txt"], ["'notes.txt'", "TOML"]),
-    ("run-unknown-section", lambda: ["run", cfg_file(BASE_AXES + "[axs.v]\nvalues=[1]\n")],
-     ["'axs'"]),
-    ("run-num-float", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
-                                               "num=1e10\n")],
-     ["axes.v.num", "10000000000.0", "integer"]),
-    ("run-num-huge", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\n"
-                                              "num=10000000000\n")],
-     ["10000000000", "limit", "10000000"]),
-    ("run-grid-huge", lambda: ["run", cfg_file(
-        BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\nnum=1000000\n"
-        "[axes.e]\nstart=0.1\nstop=0.3\nnum=1000000\n")], ["1000000000000", "limit"]),
+    (
+        "run-unknown-section",
+        lambda: ["run", cfg_file(BASE_AXES + "[axs.v]\nvalues=[1]\n")],
+        ["'axs'"],
+    ),
+    (
+        "run-num-float",
+        lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\nnum=1e10\n")],
+        ["axes.v.num", "10000000000.0", "integer"],
+    ),
+    (
+        "run-num-huge",
+        lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\nnum=10000000000\n")],
+        ["10000000000", "limit", "10000000"],
+    ),
+    (
+        "run-grid-huge",
+        lambda: [
+            "run",
+            cfg_file(
+                BASE_AXES + "[axes.v]\nstart=0.5\nstop=1\nnum=1000000\n"
+                "[axes.e]\nstart=0.1\nstop=0.3\nnum=1000000\n"
+            ),
+        ],
+        ["1000000000000", "limit"],
+    ),
     ("run-max-points", ["run", "good.toml", "--max-points", "5"], ["6 points", "5"]),
     ("run-max-points-zero", ["run", "good.toml", "--max-points", "0"], ["--max-points 0"]),
-    ("run-duplicate-values", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\n"
-                                                      "values=[1.0, 2.0, 1.0]\n")],
-     ["axes.v", "value 1 2 times"]),
-    ("run-duplicate-linspace", lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=1\nstop=1\n"
-                                                        "num=3\n")], ["axes.v", "3 times"]),
+    (
+        "run-duplicate-values",
+        lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nvalues=[1.0, 2.0, 1.0]\n")],
+        ["axes.v", "value 1 2 times"],
+    ),
+    (
+        "run-duplicate-linspace",
+        lambda: ["run", cfg_file(BASE_AXES + "[axes.v]\nstart=1\nstop=1\nnum=3\n")],
+        ["axes.v", "3 times"],
+    ),
     ("run-out-dir", ["run", "good.toml", "--out", "adir", "--force"], ["'adir'", "directory"]),
     ("run-out-empty", ["run", "good.toml", "--out", ""], ["''", "empty"]),
     ("run-out-under-file", ["run", "good.toml", "--out", "afile/r.h5"], ["'afile'", "a file"]),
     ("run-out-unwritable", ["run", "good.toml", "--out", "/proc/r.h5"], ["'/proc'"]),
     ("run-out-partial-name", ["run", "good.toml", "--out", "r.h5.partial"], ["'r.h5.partial'"]),
     ("run-exists", ["run", "good.toml"], ["'existing.h5'", "--force"]),
-    ("run-resume-half-created", ["run", "good.toml", "--out", "half.h5", "--resume"],
-     ["'half.h5.partial'", "--force"]),
+    (
+        "run-resume-half-created",
+        ["run", "good.toml", "--out", "half.h5", "--resume"],
+        ["'half.h5.partial'", "--force"],
+    ),
     ("run-resume-and-force", ["run", "good.toml", "--resume", "--force"], ["--resume", "--force"]),
-    ("run-bad-grid-point", lambda: ["run", cfg_file(BASE_AXES + "[params]\nh = 0.553\n"
-                                                    "[axes.l]\nvalues = [0.6, 0.5]\n")],
-     ["h=0.553", "axes.l = 0.5"]),
-    ("run-tile-size-zero", ["run", "good.toml", "--set", "sweep.tile_size=0"],
-     ["sweep.tile_size", "0"]),
+    (
+        "run-bad-grid-point",
+        lambda: [
+            "run",
+            cfg_file(BASE_AXES + "[params]\nh = 0.553\n[axes.l]\nvalues = [0.6, 0.5]\n"),
+        ],
+        ["h=0.553", "axes.l = 0.5"],
+    ),
+    (
+        "run-tile-size-zero",
+        ["run", "good.toml", "--set", "sweep.tile_size=0"],
+        ["sweep.tile_size", "0"],
+    ),
     ("run-mode-N", ["run", "good.toml", "--set", "sweep.mode='N'"], ["'N'"]),
-    ("run-stiff-contact", ["run", "good.toml", "--out", "new.h5", "--set", "k=1e10"],
-     ["k=1e+10", "m_eff="]),
+    (
+        "run-stiff-contact",
+        ["run", "good.toml", "--out", "new.h5", "--set", "k=1e10"],
+        ["k=1e+10", "m_eff="],
+    ),
     ("run-huge-step", ["run", "good.toml", "--out", "new.h5", "--set", "dt=1.0"], ["dt=1"]),
     ("run-unknown-override", ["run", "good.toml", "--set", "vee=1"], ["'vee'"]),
     ("run-text-param", ["run", "good.toml", "--set", "params.m='heavy'"], ["params.m", "heavy"]),
     # ---- issue 25: inputs that ended in tracebacks
-    ("run-int-5000-digits", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DIGITS_5000}\n"
-                                                     "[axes.v]\nvalues = [1.0]\n")],
-     ["'bad.toml'", "4300 digits"]),
-    ("run-set-int-5000-digits", ["run", "good.toml", "--set", f"v={DIGITS_5000}"],
-     ["v=", "4300 digits"]),
-    ("run-int-too-big-for-float", lambda: ["run", cfg_file(
-        BASE_AXES + f"[params]\nm = {DIGITS_400}\n[axes.v]\nvalues = [1.0]\n")],
-     ["params.m", "400 digits", "float64"]),
-    ("run-set-int-too-big-for-float", ["run", "good.toml", "--set", f"m={DIGITS_400}"],
-     ["params.m", "400 digits", "float64"]),
-    ("sim-int-too-big-for-float", ["simulate", "--set", f"v={DIGITS_400}"],
-     ["v=", "400 digits", "float64"]),
-    ("run-deep-toml", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_ARRAY}\n")],
-     ["'bad.toml'", "nested too deeply"]),
-    ("run-deep-toml-table", lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_TABLE}\n")],
-     ["'bad.toml'", "nested too deeply"]),
+    (
+        "run-int-5000-digits",
+        lambda: [
+            "run",
+            cfg_file(BASE_AXES + f"[params]\nm = {DIGITS_5000}\n[axes.v]\nvalues = [1.0]\n"),
+        ],
+        ["'bad.toml'", "4300 digits"],
+    ),
+    (
+        "run-set-int-5000-digits",
+        ["run", "good.toml", "--set", f"v={DIGITS_5000}"],
+        ["v=", "4300 digits"],
+    ),
+    (
+        "run-int-too-big-for-float",
+        lambda: [
+            "run",
+            cfg_file(BASE_AXES + f"[params]\nm = {DIGITS_400}\n[axes.v]\nvalues = [1.0]\n"),
+        ],
+        ["params.m", "400 digits", "float64"],
+    ),
+    (
+        "run-set-int-too-big-for-float",
+        ["run", "good.toml", "--set", f"m={DIGITS_400}"],
+        ["params.m", "400 digits", "float64"],
+    ),
+    (
+        "sim-int-too-big-for-float",
+        ["simulate", "--set", f"v={DIGITS_400}"],
+        ["v=", "400 digits", "float64"],
+    ),
+    (
+        "run-deep-toml",
+        lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_ARRAY}\n")],
+        ["'bad.toml'", "nested too deeply"],
+    ),
+    (
+        "run-deep-toml-table",
+        lambda: ["run", cfg_file(BASE_AXES + f"[params]\nm = {DEEP_TABLE}\n")],
+        ["'bad.toml'", "nested too deeply"],
+    ),
     ("run-set-deep", ["run", "good.toml", "--set", f"m={DEEP_ARRAY}"], ["m=", "nested too deeply"]),
-    ("run-tile-size-1e30", ["run", "good.toml", "--set", "sweep.tile_size=" + "1" + "0" * 30],
-     ["sweep.tile_size", "31 digits", "limit of 1048576"]),
-    ("run-tile-size-1e30-float", ["run", "good.toml", "--set", "sweep.tile_size=1e30"],
-     ["sweep.tile_size", "1e+30", "integer"]),
-    ("run-batch-size-1e30", ["run", "good.toml", "--set",
-                             "integration.batch_size=" + "1" + "0" * 30],
-     ["integration.batch_size", "limit of 65536"]),
-    ("run-batch-size-1e8", ["run", "good.toml", "--set", "integration.batch_size=100000000"],
-     ["integration.batch_size = 100000000", "limit of 65536"]),
-    ("run-chunk-steps-1e30", ["run", "good.toml", "--set",
-                              "integration.chunk_steps=" + "1" + "0" * 30],
-     ["integration.chunk_steps", "limit of 1048576"]),
-    ("run-name-nul", lambda: ["run", cfg_file(GOOD.replace('name = "good"', 'name = "a\\u0000b"'))],
-     ["sweep.name", "control characters"]),
-    ("run-out-nul", lambda: ["run", cfg_file(GOOD.replace('out = "existing.h5"',
-                                                          'out = "x\\u0000y.h5"'))],
-     ["output path", "NUL"]),
+    (
+        "run-tile-size-1e30",
+        ["run", "good.toml", "--set", "sweep.tile_size=" + "1" + "0" * 30],
+        ["sweep.tile_size", "31 digits", "limit of 1048576"],
+    ),
+    (
+        "run-tile-size-1e30-float",
+        ["run", "good.toml", "--set", "sweep.tile_size=1e30"],
+        ["sweep.tile_size", "1e+30", "integer"],
+    ),
+    (
+        "run-batch-size-1e30",
+        ["run", "good.toml", "--set", "integration.batch_size=" + "1" + "0" * 30],
+        ["integration.batch_size", "limit of 65536"],
+    ),
+    (
+        "run-batch-size-1e8",
+        ["run", "good.toml", "--set", "integration.batch_size=100000000"],
+        ["integration.batch_size = 100000000", "limit of 65536"],
+    ),
+    (
+        "run-chunk-steps-1e30",
+        ["run", "good.toml", "--set", "integration.chunk_steps=" + "1" + "0" * 30],
+        ["integration.chunk_steps", "limit of 1048576"],
+    ),
+    (
+        "run-name-nul",
+        lambda: ["run", cfg_file(GOOD.replace('name = "good"', 'name = "a\\u0000b"'))],
+        ["sweep.name", "control characters"],
+    ),
+    (
+        "run-out-nul",
+        lambda: ["run", cfg_file(GOOD.replace('out = "existing.h5"', 'out = "x\\u0000y.h5"'))],
+        ["output path", "NUL"],
+    ),
     ("run-config-fifo", lambda: ["run", fifo("pipe.toml")], ["'pipe.toml'", "FIFO"]),
-    ("run-max-points-huge", ["run", "good.toml", "--max-points", "1" + "0" * 13],
-     ["max_points 10000000000000", "1000000000000"]),
-    ("run-dashboard-without-workers", ["run", "good.toml", "--dashboard"],
-     ["--dashboard", "--workers"]),
+    (
+        "run-max-points-huge",
+        ["run", "good.toml", "--max-points", "1" + "0" * 13],
+        ["max_points 10000000000000", "1000000000000"],
+    ),
+    (
+        "run-dashboard-without-workers",
+        ["run", "good.toml", "--dashboard"],
+        ["--dashboard", "--workers"],
+    ),
     # ---- info
     ("info-missing", ["info", "nope.h5"], ["'nope.h5'"]),
     ("info-not-hdf5", ["info", "notes.txt"], ["'notes.txt'"]),
@@ -242,8 +332,11 @@ CLI_CASES = [
     ("plot-out-under-file", ["plot", "results.h5", "-o", "afile/f.png"], ["'afile'"]),
     ("plot-out-type", ["plot", "results.h5", "-o", "f.xyz"], ["'xyz'"]),
     ("plot-bad-axis", ["plot", "results.h5", "--x", "nope", "-o", "f.png"], ["'nope'"]),
-    ("plot-value-not-on-axis", ["plot", "results.h5", "--x", "v", "--y", "beta0",
-                                "--sel", "e=0.2", "-o", "f.png"], ["'e'"]),
+    (
+        "plot-value-not-on-axis",
+        ["plot", "results.h5", "--x", "v", "--y", "beta0", "--sel", "e=0.2", "-o", "f.png"],
+        ["'e'"],
+    ),
     ("plot-dpi", ["plot", "results.h5", "--dpi", "0", "-o", "f.png"], ["--dpi 0"]),
     ("plot-bad-var", ["plot", "results.h5", "--var", "nope", "-o", "f.png"], ["'nope'"]),
     ("plot-fifo", lambda: ["plot", fifo("pipe.h5"), "-o", "f.png"], ["'pipe.h5'", "FIFO"]),
@@ -269,35 +362,62 @@ def test_cli_bad_input(work, capsys, argv, words):
 API_CASES = [
     ("params-text", lambda: sj.Params(v="abc"), ["v='abc'"]),
     ("params-array-index", lambda: sj.Params(m=np.array([1.0, -2.0, 3.0])), ["m=-2", "element 1"]),
-    ("params-dt-resolution", lambda: sj.Params(k=np.array([2e4, 1e10])),
-     ["dt=0.001", "element 1", "k=1e+10", "m_eff="]),
+    (
+        "params-dt-resolution",
+        lambda: sj.Params(k=np.array([2e4, 1e10])),
+        ["dt=0.001", "element 1", "k=1e+10", "m_eff="],
+    ),
     ("params-unknown-replace", lambda: sj.Params().replace(vee=1), ["'vee'"]),
-    ("run-batch-nan-index", lambda: sj.run_batch(sj.Params(), np.array([-0.2, np.nan]), 0.0, 0.0),
-     ["beta0=nan", "index 1"]),
+    (
+        "run-batch-nan-index",
+        lambda: sj.run_batch(sj.Params(), np.array([-0.2, np.nan]), 0.0, 0.0),
+        ["beta0=nan", "index 1"],
+    ),
     ("run-batch-mode", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0, mode="N"), ["'N'"]),
     ("simulate-mode", lambda: sj.simulate(sj.Params(), mode="X"), ["'X'"]),
     ("simulate-array", lambda: sj.simulate(sj.Params(v=np.array([1.0, 2.0]))), ["v"]),
     ("resolve-config", lambda: resolve_config({"axes": {"v": {"values": []}}}), ["axes.v"]),
-    ("run-sweep-out-dir", lambda: run_sweep(resolve_config(
-        __import__("tomllib").loads(GOOD), out="adir"), progress=False), ["'adir'", "directory"]),
+    (
+        "run-sweep-out-dir",
+        lambda: run_sweep(
+            resolve_config(__import__("tomllib").loads(GOOD), out="adir"), progress=False
+        ),
+        ["'adir'", "directory"],
+    ),
     # ---- issue 25
-    ("run-batch-batch-size-1e8", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
-                                                      batch_size=10 ** 8),
-     ["batch_size=100000000", "limit of 65536"]),
-    ("run-batch-batch-size-inf", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
-                                                      batch_size=float("inf")),
-     ["batch_size=inf"]),
-    ("run-batch-chunk-steps-1e30", lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0,
-                                                        chunk_steps=10 ** 30),
-     ["chunk_steps=", "1048576"]),
-    ("params-int-too-big-for-float", lambda: sj.Params(v=10 ** 400), ["v=", "float64"]),
-    ("resolve-config-out-nul", lambda: resolve_config(__import__("tomllib").loads(GOOD),
-                                                      out="x\0y.h5"), ["NUL"]),
-    ("resolve-config-deep", lambda: resolve_config(
-        {"params": __import__("functools").reduce(lambda d, _: {"a": d}, range(5000), {})}),
-     ["nested too deeply"]),
-    ("check-output-nul", lambda: __import__("suitcase_jax.io.paths", fromlist=["x"])
-     .check_output_path("a\0b.h5"), ["NUL"]),
+    (
+        "run-batch-batch-size-1e8",
+        lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0, batch_size=10**8),
+        ["batch_size=100000000", "limit of 65536"],
+    ),
+    (
+        "run-batch-batch-size-inf",
+        lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0, batch_size=float("inf")),
+        ["batch_size=inf"],
+    ),
+    (
+        "run-batch-chunk-steps-1e30",
+        lambda: sj.run_batch(sj.Params(), -0.2, 0.0, 0.0, chunk_steps=10**30),
+        ["chunk_steps=", "1048576"],
+    ),
+    ("params-int-too-big-for-float", lambda: sj.Params(v=10**400), ["v=", "float64"]),
+    (
+        "resolve-config-out-nul",
+        lambda: resolve_config(__import__("tomllib").loads(GOOD), out="x\0y.h5"),
+        ["NUL"],
+    ),
+    (
+        "resolve-config-deep",
+        lambda: resolve_config(
+            {"params": __import__("functools").reduce(lambda d, _: {"a": d}, range(5000), {})}
+        ),
+        ["nested too deeply"],
+    ),
+    (
+        "check-output-nul",
+        lambda: __import__("suitcase_jax.io.paths", fromlist=["x"]).check_output_path("a\0b.h5"),
+        ["NUL"],
+    ),
 ]
 
 
@@ -337,6 +457,7 @@ def test_bug_is_a_traceback_not_an_input_error(work, monkeypatch, capsys):
 
 def test_ctrl_c_and_broken_pipe(work, monkeypatch, capsys):
     """Ctrl-C outside the sweep loop: one line, 130.  A closed stdout: quiet, 141."""
+
     def interrupted(path):
         raise KeyboardInterrupt
 
@@ -359,8 +480,13 @@ def test_closed_stdout_is_a_quiet_exit(work):
     import sys
 
     env = {**os.environ, "SUITCASE_JAX_NO_CACHE": "1"}
-    p = subprocess.Popen([sys.executable, "-m", "suitcase_jax.cli", "info", "results.h5"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=work, env=env)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "suitcase_jax.cli", "info", "results.h5"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=work,
+        env=env,
+    )
     p.stdout.close()  # before the child has written anything (it is still importing)
     err = p.stderr.read()
     assert p.wait() == 141 and err == b"", err.decode()

@@ -5,6 +5,7 @@ Real engine, a tiny map at the suite's batch shape (batch_size 8, compiled once 
 session and loaded by the workers from the persistent compilation cache): 32 trajectories in
 8 tiles of 4, t_end 2 s.  One LocalCluster of 2 worker processes serves the module.
 """
+
 from __future__ import annotations
 
 import os
@@ -98,20 +99,22 @@ def cluster():
 def test_cluster_run_identical(reference, cluster, tmp_path, monkeypatch):
     written = []
     write_tile = hdf5.write_tile
-    monkeypatch.setattr(hdf5, "write_tile", lambda f, t, *a: (written.append(t),
-                                                              write_tile(f, t, *a)))
+    monkeypatch.setattr(
+        hdf5, "write_tile", lambda f, t, *a: (written.append(t), write_tile(f, t, *a))
+    )
     stats = {}
     import dask
 
     before = dask.config.get("scheduler", None)
-    res = sweep_in(setup_dir(tmp_path / "c"), scheduler=cluster.scheduler_address, devices=1,
-                   stats=stats)
+    res = sweep_in(
+        setup_dir(tmp_path / "c"), scheduler=cluster.scheduler_address, devices=1, stats=stats
+    )
     # the library's client is never the process's default Dask scheduler (xarray asked a
     # closed default client for its scheduler when writing a file afterwards)
     assert dask.config.get("scheduler", None) == before
     assert res.status == "complete" and res.n_computed == 32
     assert sorted(written) == list(range(N_TILES)) and stats["tiles"] == N_TILES
-    assert os.getpid() not in stats["pids"]          # computed by the workers
+    assert os.getpid() not in stats["pids"]  # computed by the workers
     assert_same_file(reference, tmp_path / "c" / "dk.h5")
 
 
@@ -121,8 +124,9 @@ def test_worker_killed_mid_tile(reference, cluster, tmp_path, monkeypatch):
     distributed = dist.import_distributed()
     written = []
     write_tile = hdf5.write_tile
-    monkeypatch.setattr(hdf5, "write_tile", lambda f, t, *a: (written.append(t),
-                                                              write_tile(f, t, *a)))
+    monkeypatch.setattr(
+        hdf5, "write_tile", lambda f, t, *a: (written.append(t), write_tile(f, t, *a))
+    )
     killed = {}
 
     def killer():
@@ -133,7 +137,7 @@ def test_worker_killed_mid_tile(reference, cluster, tmp_path, monkeypatch):
                 for addr, keys in c.processing().items():
                     tiles = [k for k in keys if str(k).startswith("suitcase-dk-tile-")]
                     if tiles:
-                        time.sleep(0.2)              # into the tile's integration
+                        time.sleep(0.2)  # into the tile's integration
                         os.kill(pids[addr], signal.SIGKILL)
                         killed[addr] = tiles[0]
                         break
@@ -145,7 +149,7 @@ def test_worker_killed_mid_tile(reference, cluster, tmp_path, monkeypatch):
     th.join(5)
     assert killed, "no worker was killed (the sweep ended first?)"
     assert res.status == "complete"
-    assert sorted(written) == list(range(N_TILES))   # each tile written once
+    assert sorted(written) == list(range(N_TILES))  # each tile written once
     assert_same_file(reference, tmp_path / "k" / "dk.h5")
 
 
@@ -154,11 +158,19 @@ def test_client_killed_then_resume(reference, cluster, tmp_path, capsys):
     go with it, the partial file keeps the tiles done, and --resume (here on the module's
     cluster) completes the in-process file."""
     d = setup_dir(tmp_path / "s")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-m", "suitcase_jax.cli", "run", "cfg.toml",
-                             "--workers", "2"], cwd=d, env=env, stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL)
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]
+        ),
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "suitcase_jax.cli", "run", "cfg.toml", "--workers", "2"],
+        cwd=d,
+        env=env,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+    )
     seen, text = threading.Event(), []
 
     def read():
@@ -198,8 +210,12 @@ def test_client_killed_then_resume(reference, cluster, tmp_path, capsys):
     cwd = os.getcwd()
     os.chdir(d)
     try:
-        assert main(["run", "cfg.toml", "--resume", "--quiet",
-                     "--scheduler", cluster.scheduler_address]) == 0
+        assert (
+            main(
+                ["run", "cfg.toml", "--resume", "--quiet", "--scheduler", cluster.scheduler_address]
+            )
+            == 0
+        )
     finally:
         os.chdir(cwd)
     assert_same_file(reference, d / "dk.h5")
@@ -213,11 +229,11 @@ def test_local_cluster_opens_no_http_server(cluster):
     assert cluster.scheduler.http_server is None and "dashboard" not in cluster.scheduler.services
     assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
     with distributed.Client(cluster.scheduler_address, timeout=30) as c:
-        servers = c.run(lambda dask_worker: (dask_worker.http_server is None,
-                                             dask_worker.address))
+        servers = c.run(lambda dask_worker: (dask_worker.http_server is None, dask_worker.address))
         pids = list(c.run(os.getpid).values())
-    assert servers and all(none and addr.startswith("tcp://127.0.0.1:")
-                           for none, addr in servers.values()), servers
+    assert servers and all(
+        none and addr.startswith("tcp://127.0.0.1:") for none, addr in servers.values()
+    ), servers
     listening = []
     for pid in [os.getpid(), *pids]:
         for conn in psutil.Process(pid).net_connections(kind="inet"):
@@ -228,13 +244,16 @@ def test_local_cluster_opens_no_http_server(cluster):
 
 
 # --------------------------------------------------------------------------- options
-@pytest.mark.parametrize("args, msg", [
-    (["--workers", "0"], "--workers '0': must be a positive integer"),
-    (["--workers", "two"], "--workers 'two': must be a positive integer"),
-    (["--workers", "1.5"], "--workers '1.5': must be a positive integer"),
-    (["--scheduler", " "], "--scheduler"),
-    (["--workers", "2", "--devices", "x"], "--devices 'x'"),
-])
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--workers", "0"], "--workers '0': must be a positive integer"),
+        (["--workers", "two"], "--workers 'two': must be a positive integer"),
+        (["--workers", "1.5"], "--workers '1.5': must be a positive integer"),
+        (["--scheduler", " "], "--scheduler"),
+        (["--workers", "2", "--devices", "x"], "--devices 'x'"),
+    ],
+)
 def test_bad_options(tmp_path, monkeypatch, capsys, args, msg):
     monkeypatch.chdir(setup_dir(tmp_path / "o"))
     assert main(["run", "cfg.toml", "--quiet", *args]) == 2
@@ -253,8 +272,8 @@ def test_workers_and_scheduler_exclude_each_other(tmp_path, monkeypatch, capsys)
 
 def test_missing_dask_names_the_extra(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(setup_dir(tmp_path / "o"))
-    monkeypatch.setitem(sys.modules, "distributed", None)      # import fails
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails
     assert main(["run", "cfg.toml", "--quiet", "--workers", "2"]) == 2
     err = capsys.readouterr().err
-    assert 'suitcase_jax[dask]' in err and err.count("\n") == 1
+    assert "suitcase_jax[dask]" in err and err.count("\n") == 1
     assert not list(Path().glob("dk.h5*"))

@@ -1,5 +1,6 @@
 """Edge tracking (suitcase_jax.basins.edge): converges to a known saddle of a smooth system,
 bisection keeps a bracket, and the suitcase system's row interpolation is sound."""
+
 from __future__ import annotations
 
 import math
@@ -24,8 +25,15 @@ class CountingSystem(E.PolarSaddleSystem):
 @pytest.fixture(scope="module")
 def track():
     s = CountingSystem(omega=2 * np.pi, k=1.0, dt=0.01)
-    tr = E.edge_track(s, np.array([0.5, 0.0]), np.array([1.5, 0.0]), eps=1e-8, delta=1e-3,
-                      horizon=15.0, t_total=20.0)
+    tr = E.edge_track(
+        s,
+        np.array([0.5, 0.0]),
+        np.array([1.5, 0.0]),
+        eps=1e-8,
+        delta=1e-3,
+        horizon=15.0,
+        t_total=20.0,
+    )
     return s, tr
 
 
@@ -33,7 +41,7 @@ def test_converges_to_the_unstable_cycle(track):
     """r = 1 (the saddle cycle between the origin and r = 2), period 2 pi / omega = 1."""
     _, tr = track
     x, t = np.array(tr.states), tr.t
-    assert t[-1] >= 20.0 and len(tr.segments) >= 2       # it restarted and went on
+    assert t[-1] >= 20.0 and len(tr.segments) >= 2  # it restarted and went on
     assert np.all(np.diff(t) > 0)
     r = np.hypot(x[:, 0], x[:, 1])
     late = t > 3.0
@@ -97,15 +105,14 @@ def test_suitcase_rows_interpolate_only_within_a_motion_state():
     m = S.interp(a, b, 0.5)
     col = lane_columns()
     np.testing.assert_allclose(m.x, mid.x, atol=1e-12)
-    np.testing.assert_allclose(m.rows[:, col["f0"]], mid.rows[:, col["f0"]], rtol=1e-6,
-                               atol=1e-9)
+    np.testing.assert_allclose(m.rows[:, col["f0"]], mid.rows[:, col["f0"]], rtol=1e-6, atol=1e-9)
     assert S.distance(a, b) == pytest.approx(2e-6, rel=1e-6)
     other = a.rows.copy()
     other[:, col["mode"]] = 0
     other = LaneState(a.consts, other)
     assert S.interp(a, other, 0.5) is None
     assert S.distance(a, other) == math.inf
-    labels = S.classify([a, b])          # both small tilts at v = 1.5: straight rolling
+    labels = S.classify([a, b])  # both small tilts at v = 1.5: straight rolling
     assert labels.tolist() == [0, 0]
 
 
@@ -153,22 +160,36 @@ class _BreaksAfter(E.PolarSaddleSystem):
 
 
 def test_a_failed_restart_keeps_the_track_so_far():
-    s = _BreaksAfter(2, dt=0.01)      # the first pair is followed, the first restart fails
+    s = _BreaksAfter(2, dt=0.01)  # the first pair is followed, the first restart fails
     with pytest.raises(E.EdgeError, match="separated") as info:
-        E.edge_track(s, np.array([0.5, 0.0]), np.array([1.5, 0.0]), eps=1e-8, delta=1e-3,
-                     horizon=15.0, t_total=20.0)
+        E.edge_track(
+            s,
+            np.array([0.5, 0.0]),
+            np.array([1.5, 0.0]),
+            eps=1e-8,
+            delta=1e-3,
+            horizon=15.0,
+            t_total=20.0,
+        )
     tr = info.value.track
     assert tr is not None and len(tr.segments) == 1
     assert 1.0 < tr.t[-1] < 15.0
     r = np.hypot(*np.array(tr.states).T)
-    assert np.abs(r - 1.0).max() < 1e-2          # what was tracked lies on the edge
+    assert np.abs(r - 1.0).max() < 1e-2  # what was tracked lies on the edge
 
 
 def test_a_failure_before_any_segment_has_no_track():
     s = _BreaksAfter(0, dt=0.01)
     with pytest.raises(E.EdgeError, match="separated") as info:
-        E.edge_track(s, np.array([0.5, 0.0]), np.array([1.5, 0.0]), eps=1e-8, delta=1e-3,
-                     horizon=15.0, t_total=20.0)
+        E.edge_track(
+            s,
+            np.array([0.5, 0.0]),
+            np.array([1.5, 0.0]),
+            eps=1e-8,
+            delta=1e-3,
+            horizon=15.0,
+            t_total=20.0,
+        )
     assert info.value.track is None
 
 
@@ -182,11 +203,14 @@ def test_the_edge_plot_keys_its_state_strip():
     from suitcase_jax.plot.colors import STATE_NAMES
 
     t = np.linspace(0.0, 1.0, 200)
-    hist = dict(t=t, alpha=0.1 * np.sin(20 * t), chi=0.05 * np.cos(7 * t),
-                state=np.where(t < 0.5, 1, 3))
-    track = EdgeTrack(segments=[Segment(t=t, states=[None] * t.size,
-                                        separation=1e-8 * np.exp(10 * t), eps=1e-8)],
-                      bisections=1, classified=1)
+    hist = dict(
+        t=t, alpha=0.1 * np.sin(20 * t), chi=0.05 * np.cos(7 * t), state=np.where(t < 0.5, 1, 3)
+    )
+    track = EdgeTrack(
+        segments=[Segment(t=t, states=[None] * t.size, separation=1e-8 * np.exp(10 * t), eps=1e-8)],
+        bisections=1,
+        classified=1,
+    )
     fig = plot_edge(track, hist)
     strip = fig.axes[2]
     labels = [x.get_text() for x in strip.get_legend().get_texts()]

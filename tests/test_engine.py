@@ -1,5 +1,7 @@
 """The batch engine's scheduling (schedule.py, fast.py, batch.py): same numbers as the complete
 step, one batch shape, no recompilation, lanes independent of their neighbours."""
+
+import helpers
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,7 +13,6 @@ from suitcase_jax.integrate.fast import fast_step
 from suitcase_jax.integrate.lanes import Lane, pack, unpack_const, unpack_lane
 from suitcase_jax.integrate.stepper import lane_cache, step
 from suitcase_jax.outcomes import RUNNING, STATE_B, STATE_N
-import helpers
 
 FIG9 = dict(helpers.FIG9, zeta=0.5)
 
@@ -19,18 +20,19 @@ FIG9 = dict(helpers.FIG9, zeta=0.5)
 def _rows(n=16, t_end=2.0, batch_size=16):
     v = np.linspace(0.5, 3.0, n)
     b0 = np.linspace(-0.4, -0.1, n)
-    return batch.prepare_rows(sj.Params(v=v, t_end=t_end, **FIG9), "L", b0, 0.0, 0.0,
-                              batch_size)
+    return batch.prepare_rows(sj.Params(v=v, t_end=t_end, **FIG9), "L", b0, 0.0, 0.0, batch_size)
 
 
 def _advance(consts, rows, n_steps):
     """Rows after n_steps complete steps (the reference route: stepper.step, vmapped)."""
+
     def one(crow, row):
         p, der = unpack_const(crow)
         c = unpack_lane(row).c
         for _ in range(n_steps):
             c = step(p, der, c)
         return pack(Lane(c, *lane_cache(p, der, c)))
+
     return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(consts), jnp.asarray(rows)))
 
 
@@ -48,16 +50,19 @@ def both_routes():
             fast_n, slow_n = fast_step(p, der, lane, True)
             flying = lane.c.d.mode == STATE_N
             slow = jnp.where(flying, slow_n, slow)
-            fast = pack(jax.tree_util.tree_map(lambda a, b: jnp.where(flying, b, a), fast,
-                                               fast_n))
+            fast = pack(jax.tree_util.tree_map(lambda a, b: jnp.where(flying, b, a), fast, fast_n))
             c = step(p, der, lane.c)
             new = Lane(c, *lane_cache(p, der, c))
             c0 = lane.c
             d0, d1, n0, n1 = c0.d, c.d, c0.tally, c.tally
-            changed = ((d0.mode != d1.mode) | jnp.any(d0.flags != d1.flags)
-                       | jnp.any(n0.impacts != n1.impacts) | (n0.liftoffs != n1.liftoffs)
-                       | (n0.captures != n1.captures)
-                       | (c0.outcome.status != c.outcome.status))
+            changed = (
+                (d0.mode != d1.mode)
+                | jnp.any(d0.flags != d1.flags)
+                | jnp.any(n0.impacts != n1.impacts)
+                | (n0.liftoffs != n1.liftoffs)
+                | (n0.captures != n1.captures)
+                | (c0.outcome.status != c.outcome.status)
+            )
             applies = (c0.outcome.status == RUNNING) & (d0.mode != STATE_B)
             return new, (applies, changed, slow, flying, fast, pack(new))
 
@@ -99,11 +104,11 @@ def test_lane_layout_equals_a_traced_start_and_its_cache():
         return Lane(c, *lane_cache(p, der, c))
 
     for mode in (0, 1, 2):
-        traced = jax.eval_shape(lambda: start(mode))
-        assert (jax.tree_util.tree_structure(traced)
-                == jax.tree_util.tree_structure(lane_shapes()))
-        for a, b in zip(jax.tree_util.tree_leaves(traced),
-                        jax.tree_util.tree_leaves(lane_shapes())):
+        traced = jax.eval_shape(lambda mode=mode: start(mode))
+        assert jax.tree_util.tree_structure(traced) == jax.tree_util.tree_structure(lane_shapes())
+        for a, b in zip(
+            jax.tree_util.tree_leaves(traced), jax.tree_util.tree_leaves(lane_shapes())
+        ):
             assert (a.shape, a.dtype) == (b.shape, b.dtype)
 
 
@@ -117,6 +122,7 @@ def test_one_batch_shape_whatever_the_number_of_trajectories(monkeypatch):
         def wrapped(c, r, n):
             shapes.append(r.shape)
             return fn(c, r, n)
+
         return wrapped, shardings
 
     monkeypatch.setattr(batch.programs, "mesh_program", spy)
@@ -142,8 +148,9 @@ def test_second_call_compiles_nothing():
         params = sj.Params(v=np.linspace(1, 2, 5), t_end=0.3, **FIG9)
         sj.run_batch(params, np.full(5, -0.2), 0.0, 0.0, **args)
         compiles.clear()
-        sj.run_batch(params.replace(v=np.linspace(0.6, 2.5, 11)), np.full(11, -0.3), 0.1, 0.0,
-                     **args)
+        sj.run_batch(
+            params.replace(v=np.linspace(0.6, 2.5, 11)), np.full(11, -0.3), 0.1, 0.0, **args
+        )
         assert compiles == []
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
@@ -156,8 +163,7 @@ def test_a_lane_does_not_depend_on_its_neighbours():
     params = sj.Params(v=v, t_end=2.0, **FIG9)
     allr = sj.run_batch(params, b0, 0.0, 0.0, batch_size=16, chunk_steps=64)
     sub = [3, 17, 22]
-    some = sj.run_batch(params.replace(v=v[sub]), b0[sub], 0.0, 0.0, batch_size=16,
-                        chunk_steps=64)
+    some = sj.run_batch(params.replace(v=v[sub]), b0[sub], 0.0, 0.0, batch_size=16, chunk_steps=64)
     for k in batch.RESULT_KEYS:
         np.testing.assert_array_equal(np.asarray(allr[k])[sub], some[k], err_msg=k)
 
@@ -172,7 +178,7 @@ def test_one_lane_program_equals_the_batch_bit_for_bit():
     assert (res["liftoffs"] > 0).any() and (res["captures"] > 0).any()
     assert len(set(res["outcome"].tolist())) >= 2
     for i in range(len(rows)):
-        one, recs = batch.LaneState(consts[i:i + 1], rows[i:i + 1]).record(500)
+        one, recs = batch.LaneState(consts[i : i + 1], rows[i : i + 1]).record(500)
         np.testing.assert_array_equal(one.rows[0], final[i], err_msg=f"lane {i}")
         np.testing.assert_array_equal(recs.rows[-1], final[i], err_msg=f"lane {i}, last record")
 
@@ -194,8 +200,7 @@ def test_results_do_not_depend_on_the_number_of_devices():
     assert stats["fast_used"] > 0
 
 
-def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkeypatch,
-                                                                          tmp_path):
+def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkeypatch, tmp_path):
     """The chunk program spans the devices (one compilation, one load): exported, stored, and
     loaded by a fresh process without tracing, each device's lanes give the numbers of the
     one-device run, and stay on their device."""
@@ -209,16 +214,19 @@ def test_one_program_for_all_devices_loaded_warm_runs_each_device_s_lanes(monkey
     monkeypatch.setattr(programs, "cache_dir", lambda: str(tmp_path))
     devs = tuple(jax.local_devices()[:2])
     key = (8, lane_width(), const_width(), 8, batch.SLOW_BLOCK, batch.INNER, devs)
-    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})                # a fresh process: nothing loaded
+    monkeypatch.setattr(batch.programs, "_PROGRAMS", {})  # a fresh process: nothing loaded
     monkeypatch.setattr(programs, "_MEMO", {})
-    batch.mesh_program(*key)                                   # traced, exported and stored
+    batch.mesh_program(*key)  # traced, exported and stored
     monkeypatch.setattr(batch.programs, "_PROGRAMS", {})
     monkeypatch.setattr(programs, "_MEMO", {})
-    monkeypatch.setattr(programs, "export", None)              # a warm start traces nothing
+    monkeypatch.setattr(programs, "export", None)  # a warm start traces nothing
     prog, (rows_at, _, rounds_at) = batch.mesh_program(*key)
-    both = np.concatenate([rows, rows[::-1]])                  # device 1 gets them reversed
-    out, counts = prog(jax.device_put(np.concatenate([consts, consts[::-1]]), rows_at),
-                       jax.device_put(both, rows_at), jax.device_put(np.int32(10**4), rounds_at))
+    both = np.concatenate([rows, rows[::-1]])  # device 1 gets them reversed
+    out, counts = prog(
+        jax.device_put(np.concatenate([consts, consts[::-1]]), rows_at),
+        jax.device_put(both, rows_at),
+        jax.device_put(np.int32(10**4), rounds_at),
+    )
     assert {s.device for s in out.addressable_shards} == set(devs)
     assert np.asarray(counts).shape == (2, 4)
     out = np.asarray(out)
@@ -238,7 +246,7 @@ def test_tiles_streamed_through_the_batches_give_each_tile_its_rows():
     consts, rows = _rows(n=40, t_end=0.5)
     whole = batch.run_rows(consts, rows, batch_size=16, chunk_steps=64)
     starts = list(range(0, 40, 7))
-    tiles = [(k, consts[a:a + 7], rows[a:a + 7]) for k, a in enumerate(starts)]
+    tiles = [(k, consts[a : a + 7], rows[a : a + 7]) for k, a in enumerate(starts)]
     tiles.insert(2, ("empty", consts[:0], rows[:0]))
     got = dict(batch.run_stream(iter(tiles), batch_size=16, chunk_steps=64))
     assert sorted(got, key=str) == sorted([k for k, _, _ in tiles], key=str)
@@ -252,10 +260,10 @@ def test_closing_the_stream_stops_the_devices():
 
     consts, rows = _rows(n=40, t_end=0.5)
     before = threading.active_count()
-    tiles = [(k, consts[a:a + 4], rows[a:a + 4]) for k, a in enumerate(range(0, 40, 4))]
+    tiles = [(k, consts[a : a + 4], rows[a : a + 4]) for k, a in enumerate(range(0, 40, 4))]
     gen = batch.run_stream(iter(tiles), batch_size=16, chunk_steps=64)
     next(gen)
-    gen.close()                     # what a Ctrl-C in the consumer does
+    gen.close()  # what a Ctrl-C in the consumer does
     deadline = time.time() + 30
     while threading.active_count() > before and time.time() < deadline:
         time.sleep(0.1)
@@ -270,8 +278,7 @@ def test_step_cap_gives_unresolved_not_undecided():
     from suitcase_jax.outcomes import OUTCOMES
 
     P = sj.Params(**FIG9, t_end=0.05)
-    consts, rows = batch.prepare_rows(P, "L", np.array([-0.2, -0.1]), 0.0, psi0=0.0,
-                                      batch_size=8)
+    consts, rows = batch.prepare_rows(P, "L", np.array([-0.2, -0.1]), 0.0, psi0=0.0, batch_size=8)
     col = batch.lane_columns()
     cap = STEP_CAP * float(P.t_end) / float(P.dt)
     rows[0, col["n_steps"]] = cap - 2

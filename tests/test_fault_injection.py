@@ -11,6 +11,7 @@ A kill while the partial file is made (``OUT.partial.creating``, renamed once co
 no partial file: ``--resume`` starts over, and removes the leftover.  A refusal (one line,
 naming --force, then ``--force``) is counted, and must not happen.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,7 +31,7 @@ from suitcase_jax.io import hdf5
 from suitcase_jax.io.lock import lock_path
 from suitcase_jax.sweep import config as sweep_config
 
-TWO_TILES = CFG.replace("tile_size = 4", "tile_size = 8")        # 15 points: 2 tiles
+TWO_TILES = CFG.replace("tile_size = 4", "tile_size = 8")  # 15 points: 2 tiles
 
 
 class _Killed(BaseException):
@@ -38,17 +39,28 @@ class _Killed(BaseException):
 
 
 BOUNDARIES = [
-    (h5py.Dataset, "__setitem__"), (h5py.AttributeManager, "__setitem__"),
-    (h5py.AttributeManager, "__delitem__"), (h5py.Group, "create_dataset"),
-    (h5py.Dataset, "make_scale"), (h5py.File, "flush"), (h5py.File, "close"),
+    (h5py.Dataset, "__setitem__"),
+    (h5py.AttributeManager, "__setitem__"),
+    (h5py.AttributeManager, "__delitem__"),
+    (h5py.Group, "create_dataset"),
+    (h5py.Dataset, "make_scale"),
+    (h5py.File, "flush"),
+    (h5py.File, "close"),
 ]
-MODULE_BOUNDARIES = [(hdf5, "seal"), (hdf5, "seal_file"), (hdf5, "trim_to_eoa"),
-                     (hdf5, "sync_file"), (os, "replace"), (os, "rename"),
-                     (os, "posix_fallocate")]
+MODULE_BOUNDARIES = [
+    (hdf5, "seal"),
+    (hdf5, "seal_file"),
+    (hdf5, "trim_to_eoa"),
+    (hdf5, "sync_file"),
+    (os, "replace"),
+    (os, "rename"),
+    (os, "posix_fallocate"),
+]
 
 
 def _dims_boundary():
     from h5py._hl.dims import DimensionProxy
+
     return [(DimensionProxy, "attach_scale")]
 
 
@@ -65,8 +77,7 @@ class Injector:
     def install(self, mp: pytest.MonkeyPatch) -> None:
         for owner, name in BOUNDARIES + MODULE_BOUNDARIES + _dims_boundary():
             real = getattr(owner, name)
-            mp.setattr(owner, name, self._wrap(real, f"{getattr(owner, '__name__', owner)}."
-                                                     f"{name}"))
+            mp.setattr(owner, name, self._wrap(real, f"{getattr(owner, '__name__', owner)}.{name}"))
 
     def _wrap(self, real, label):
         def spy(*a, **k):
@@ -75,10 +86,11 @@ class Injector:
                 if self.count == self.kill_at:
                     self.active = False
                     if self.part.exists():
-                        shutil.copyfile(self.part, self.snap)   # the file as on disk now
+                        shutil.copyfile(self.part, self.snap)  # the file as on disk now
                     self.killed_before = label
                     raise _Killed
             return real(*a, **k)
+
         return spy
 
 
@@ -100,7 +112,7 @@ def test_kill_at_every_write_boundary(tmp_path, monkeypatch, capsys):
     part, snap, out = d / "res.h5.partial", d / "snapshot", d / "res.h5"
     inj = Injector(part, snap)
     inj.install(monkeypatch)
-    inj.active = True                                    # count the boundaries of one run
+    inj.active = True  # count the boundaries of one run
     assert main(["run", "cfg.toml", "--quiet"]) == 0
     inj.active = False
     n_boundaries = inj.count
@@ -121,10 +133,10 @@ def test_kill_at_every_write_boundary(tmp_path, monkeypatch, capsys):
         if part.exists():
             part.unlink()
         if snap.exists():
-            os.replace(snap, part)                       # what the disk held at the kill
-        lock_path(out).write_text("12345\n")             # a dead run's lock file, unlocked
+            os.replace(snap, part)  # what the disk held at the kill
+        lock_path(out).write_text("12345\n")  # a dead run's lock file, unlocked
         capsys.readouterr()
-        if out.exists():                                 # killed after the rename: done
+        if out.exists():  # killed after the rename: done
             tally["complete before the kill"] += 1
             assert file_content(out) == reference, k
             continue
@@ -132,8 +144,11 @@ def test_kill_at_every_write_boundary(tmp_path, monkeypatch, capsys):
         err = capsys.readouterr().err
         if rc == 2:
             lines = err.strip().splitlines()
-            assert len(lines) == 1 and lines[0].startswith("error: ") and "--force" in lines[0], \
-                (k, inj.killed_before, err)
+            assert len(lines) == 1 and lines[0].startswith("error: ") and "--force" in lines[0], (
+                k,
+                inj.killed_before,
+                err,
+            )
             tally["refused in one line, then --force"] += 1
             assert main(["run", "cfg.toml", "--quiet", "--force"]) == 0, k
         else:

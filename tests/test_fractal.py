@@ -7,6 +7,7 @@
   the graph give alpha = H;
 * the pair counts against a direct double loop; the CLI on a synthetic results file.
 """
+
 from __future__ import annotations
 
 import json
@@ -30,13 +31,13 @@ def _grid(n, m=None):
 def test_checkerboard_at_the_box_size_has_basin_entropy_ln2():
     X, Y = _grid(60)
     cb = ((X + Y) % 2).astype(np.int8)
-    for box in (2, 4, 6):          # every box: half and half
+    for box in (2, 4, 6):  # every box: half and half
         be = fr.basin_entropy(cb, box, n_boot=200)
         assert be.S_b == pytest.approx(LN2, abs=1e-15) and be.S_bb == pytest.approx(LN2)
         assert be.n_boundary == be.n_boxes == (60 // box) ** 2
-        assert not be.fractal                      # S_bb > ln 2 is strict
-    for box in (3, 5):             # odd boxes: (n^2 + 1)/2 and (n^2 - 1)/2 cells
-        a = (box * box + 1) / 2 / box ** 2
+        assert not be.fractal  # S_bb > ln 2 is strict
+    for box in (3, 5):  # odd boxes: (n^2 + 1)/2 and (n^2 - 1)/2 cells
+        a = (box * box + 1) / 2 / box**2
         s = -(a * math.log(a) + (1 - a) * math.log(1 - a))
         be = fr.basin_entropy(cb, box, n_boot=200)
         assert be.S_b == pytest.approx(s, abs=1e-12)
@@ -51,14 +52,14 @@ def test_checkerboard_at_the_box_size_has_basin_entropy_ln2():
 
 
 def test_left_out_cells_do_not_count_and_boxes_beyond_the_map_are_dropped():
-    X, Y = _grid(40, 42)                         # 42 = 8 boxes of 5 + 2 cells left over
+    X, Y = _grid(40, 42)  # 42 = 8 boxes of 5 + 2 cells left over
     lab = (Y < 20).astype(np.int8)
     be = fr.basin_entropy(lab, 5, n_boot=200)
-    assert be.n_boxes == 8 * 8 and be.n_boundary == 0    # the boundary lies on box edges
+    assert be.n_boxes == 8 * 8 and be.n_boundary == 0  # the boundary lies on box edges
     masked = lab.copy()
-    masked[:, 20:] = -1                          # the other class left out: no boundary
+    masked[:, 20:] = -1  # the other class left out: no boundary
     assert fr.basin_entropy(masked, 5, n_boot=200).S_b == 0
-    masked[X < 10] = -1                           # whole boxes left out are not counted
+    masked[X < 10] = -1  # whole boxes left out are not counted
     assert fr.basin_entropy(masked, 5, n_boot=200).n_boxes == 6 * 4
 
 
@@ -82,7 +83,7 @@ def cantor_labels(stages: int, seed: int) -> np.ndarray:
     ternary digit is 1; each removed interval (and each cell left at the end) gets a random
     class.  The class changes accumulate on the middle-thirds Cantor set (dimension
     ln 2 / ln 3), so f(eps) ~ eps^(1 - ln 2 / ln 3)."""
-    n = 3 ** stages
+    n = 3**stages
     x = np.arange(n)
     stage = np.full(n, stages + 1)
     for s in range(1, stages + 1):
@@ -95,9 +96,9 @@ def cantor_labels(stages: int, seed: int) -> np.ndarray:
 
 
 def test_cantor_boundary_gives_alpha_one_minus_its_dimension():
-    truth = 1 - math.log(2) / math.log(3)                 # d - D along the line: 0.369
+    truth = 1 - math.log(2) / math.log(3)  # d - D along the line: 0.369
     lab = cantor_labels(10, seed=0)
-    u = fr.uncertainty_exponent(lab, [3 ** k for k in range(8)], axes=0, n_boot=1000)
+    u = fr.uncertainty_exponent(lab, [3**k for k in range(8)], axes=0, n_boot=1000)
     assert abs(u.alpha - truth) < 0.03, (u.alpha, truth)
     assert u.ci_bootstrap[0] < truth < u.ci_bootstrap[1] and u.fractal
 
@@ -108,7 +109,7 @@ def test_weierstrass_graph_gives_alpha_its_hoelder_exponent(H):
     dimension D = 2 - H, and pairs across it along x give alpha = d - D = H."""
     n = 2048
     x = np.arange(n) / n
-    w = sum(2.0 ** (-k * H) * np.cos(2 * np.pi * 2 ** k * x + k) for k in range(12))
+    w = sum(2.0 ** (-k * H) * np.cos(2 * np.pi * 2**k * x + k) for k in range(12))
     w = 0.1 + 0.8 * (w - w.min()) / (w.max() - w.min())
     lab = (np.arange(n)[None, :] / n < w[:, None]).astype(np.int8)
     u = fr.uncertainty_exponent(lab, fr.default_eps(lab.shape, 10, 64), axes=0, n_boot=500)
@@ -129,7 +130,7 @@ def test_pair_counts_match_a_direct_count():
         dd = tt = 0
         for i in range(13):
             for j in range(9):
-                for (a, b) in ((i + e, j), (i, j + e)):
+                for a, b in ((i + e, j), (i, j + e)):
                     if a < 13 and b < 9 and lab[i, j] >= 0 and lab[a, b] >= 0:
                         tt += 1
                         dd += lab[i, j] != lab[a, b]
@@ -146,10 +147,17 @@ def test_classes_and_bad_input():
     assert c.codes == ((JACKKNIFED,), (OVERTURNED, UNDECIDED))
     lab = fr.labels_from_codes(np.array([STABLE, JACKKNIFED, UNDECIDED, -127]), c)
     assert lab.tolist() == [-1, 0, 1, -1]
-    assert fr.parse_classes("all", present=[0, 2, 1]).names == ("stable", "overturned",
-                                                               "jackknifed")
-    for bad, msg in (("stable", "two classes"), ("stable,flying", "unknown outcome"),
-                     ("stable,unstable,overturned", "in two classes"), ("stable,", "comma")):
+    assert fr.parse_classes("all", present=[0, 2, 1]).names == (
+        "stable",
+        "overturned",
+        "jackknifed",
+    )
+    for bad, msg in (
+        ("stable", "two classes"),
+        ("stable,flying", "unknown outcome"),
+        ("stable,unstable,overturned", "in two classes"),
+        ("stable,", "comma"),
+    ):
         with pytest.raises(UserError, match=msg):
             fr.parse_classes(bad)
     X, Y = _grid(8)
@@ -178,8 +186,9 @@ def banded_results(tmp_path):
         out[0, -1] = UNDECIDED
         return out
 
-    ds = synthetic_results({"v": np.linspace(0.5, 2.5, 96), "beta0": -np.linspace(0.01, 0.4,
-                                                                                  80)}, rule)
+    ds = synthetic_results(
+        {"v": np.linspace(0.5, 2.5, 96), "beta0": -np.linspace(0.01, 0.4, 80)}, rule
+    )
     ds.attrs["config_sha256"] = "0" * 64
     path = tmp_path / "banded.h5"
     ds.to_netcdf(path, engine="h5netcdf")
@@ -188,15 +197,16 @@ def banded_results(tmp_path):
 
 def _cli(*args):
     from suitcase_jax.cli import main
+
     return main([str(a) for a in args])
 
 
-def test_cli_entropy_reports_both_measures_and_writes_plot_and_json(banded_results, tmp_path,
-                                                                    capsys):
+def test_cli_entropy_reports_both_measures_and_writes_plot_and_json(
+    banded_results, tmp_path, capsys
+):
     path, ds = banded_results
     png, js = tmp_path / "f.png", tmp_path / "e.json"
-    assert _cli("entropy", path, "--box", "4,8", "--plot", png, "--json", js, "--boot",
-                "300") == 0
+    assert _cli("entropy", path, "--box", "4,8", "--plot", png, "--json", js, "--boot", "300") == 0
     out = capsys.readouterr().out
     assert "boxes of 4 x 4 cells" in out and "boxes of 8 x 8 cells" in out
     assert "alpha =" in out and png.stat().st_size > 10000
@@ -210,9 +220,23 @@ def test_cli_entropy_reports_both_measures_and_writes_plot_and_json(banded_resul
     assert rep["entropy"][1]["S_b"] == pytest.approx(be.S_b)
     assert rep["entropy"][1]["box_size"]["v"] == pytest.approx(8 * 2.0 / 95)
     # a window and other classes: only jackknifed/overturned cells count
-    assert _cli("entropy", path, "--classes", "jackknifed,overturned", "--window",
-                "v=1.0:2.0", "--window", "beta0=-0.4:-0.05", "--json", js, "--boot",
-                "300") == 0
+    assert (
+        _cli(
+            "entropy",
+            path,
+            "--classes",
+            "jackknifed,overturned",
+            "--window",
+            "v=1.0:2.0",
+            "--window",
+            "beta0=-0.4:-0.05",
+            "--json",
+            js,
+            "--boot",
+            "300",
+        )
+        == 0
+    )
     rep = json.loads(js.read_text())
     v = ds["v"].values
     assert rep["shape"][0] == int(((v >= 1) & (v <= 2)).sum())
@@ -221,15 +245,17 @@ def test_cli_entropy_reports_both_measures_and_writes_plot_and_json(banded_resul
 
 def test_cli_entropy_refuses_bad_input(banded_results, tmp_path, capsys):
     path, _ = banded_results
-    cases = [(["--classes", "stable,flying"], "unknown outcome"),
-             (["--window", "q=1:2"], "'q' is not an axis"),
-             (["--window", "v=5:6"], "holds 0 value"),
-             (["--box", "0"], "--box"),
-             (["--box", "500"], "larger than the map"),
-             (["--eps", "1,x"], "--eps"),
-             (["--along", "psi0"], "--along"),
-             (["--confidence", "1.5"], "--confidence"),
-             (["--plot", tmp_path / "f.xyz"], "unknown image type")]
+    cases = [
+        (["--classes", "stable,flying"], "unknown outcome"),
+        (["--window", "q=1:2"], "'q' is not an axis"),
+        (["--window", "v=5:6"], "holds 0 value"),
+        (["--box", "0"], "--box"),
+        (["--box", "500"], "larger than the map"),
+        (["--eps", "1,x"], "--eps"),
+        (["--along", "psi0"], "--along"),
+        (["--confidence", "1.5"], "--confidence"),
+        (["--plot", tmp_path / "f.xyz"], "unknown image type"),
+    ]
     for extra, msg in cases:
         assert _cli("entropy", path, *extra) == 2, extra
         err = capsys.readouterr().err

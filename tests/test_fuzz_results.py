@@ -9,6 +9,7 @@ file (sealed: its user block holds the SHA-256 of the rest, checked before HDF5 
 HDF5's checksums, the layout digest and the range checks must catch what matters; a child
 process reads it first, so that a crash of the library is a message).
 """
+
 from __future__ import annotations
 
 import os
@@ -63,8 +64,9 @@ def answers(path: Path, png: Path, capsys, plot: bool = True) -> tuple:
     """(info's answer, plot's answer) for `path`: ("ok", text or image bytes) or ("error",
     the line); a traceback propagates (and fails the test)."""
     out = []
-    for argv in (["info", str(path)],
-                 ["plot", str(path), "-o", str(png), "--dpi", "30"])[:2 if plot else 1]:
+    for argv in (["info", str(path)], ["plot", str(path), "-o", str(png), "--dpi", "30"])[
+        : 2 if plot else 1
+    ]:
         if png.exists():
             png.unlink()
         capsys.readouterr()
@@ -79,8 +81,7 @@ def answers(path: Path, png: Path, capsys, plot: bool = True) -> tuple:
     return tuple(out)
 
 
-def fuzz(data: bytes, n: int, seed: int, tmp_path: Path, capsys, plot_every: int = 1
-         ) -> Counter:
+def fuzz(data: bytes, n: int, seed: int, tmp_path: Path, capsys, plot_every: int = 1) -> Counter:
     path, png = tmp_path / "flip.h5", tmp_path / "flip.png"
     path.write_bytes(data)
     intact = answers(path, png, capsys)
@@ -133,12 +134,12 @@ def test_damage_in_the_user_block_reads_as_unsealed(files, tmp_path, capsys):
     data = bytearray(files[0])
     assert data.startswith(hdf5.SEAL_MAGIC)
     p = tmp_path / "x.h5"
-    data[len(hdf5.SEAL_MAGIC) + 10] ^= 1                 # in the hex digest
+    data[len(hdf5.SEAL_MAGIC) + 10] ^= 1  # in the hex digest
     p.write_bytes(bytes(data))
     with pytest.raises(InputError, match="SHA-256"):
         hdf5.describe(p)
     data = bytearray(files[0])
-    data[0] ^= 1                                         # the magic line: no longer sealed
+    data[0] ^= 1  # the magic line: no longer sealed
     p.write_bytes(bytes(data))
     assert hdf5.check_whole_file(p) is False
     assert "status: complete" in hdf5.describe(p)

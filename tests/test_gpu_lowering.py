@@ -5,6 +5,7 @@ Lowering is the platform-independent part of building a program (tracing, the St
 module); what XLA's CUDA compiler then does is checked by benchmarks/gpu_check.py on a machine
 with a GPU.
 """
+
 from __future__ import annotations
 
 import functools
@@ -29,8 +30,9 @@ def _export(fn, specs, platform):
 
 
 def _programs():
-    chunk, specs, _ = batch._chunk_spec((64, lane_width(), const_width(), batch.BLOCK,
-                                         batch.SLOW_BLOCK, batch.INNER))
+    chunk, specs, _ = batch._chunk_spec(
+        (64, lane_width(), const_width(), batch.BLOCK, batch.SLOW_BLOCK, batch.INNER)
+    )
     return {
         "init": (batch.init_function(1, "psi0"), batch.init_specs(64)),
         "chunk": (chunk, specs),

@@ -8,6 +8,7 @@ chunk as one function took ~75 s to compile.  These tests read the compiled chun
 check that hoisting changes no number.  Where the table does not apply the flag (another
 jaxlib, or the process's settings off) they are skipped, and say why.
 """
+
 import os
 import re
 import subprocess
@@ -29,7 +30,8 @@ HOIST = [f for f in xla_cpu.engine_flags(jaxlib.__version__) if FLAG in f.flag]
 needs_defaults = pytest.mark.skipif(
     not HOIST or FLAG not in runtime.settings()["engine_xla_flags"],
     reason=f"the hoisting flag is not applied here (jaxlib {jaxlib.__version__}, or the "
-           "engine's XLA flags are off in this process)")
+    "engine's XLA flags are off in this process)",
+)
 
 
 def _computations(text):
@@ -40,8 +42,15 @@ def _chunk_text(n_lanes=128):
     """The compiled chunk program the engine runs (one device)."""
     import jax
 
-    prog, _ = batch.mesh_program(n_lanes, lane_width(), const_width(), batch.BLOCK,
-                                 batch.SLOW_BLOCK, batch.INNER, (jax.devices()[0],))
+    prog, _ = batch.mesh_program(
+        n_lanes,
+        lane_width(),
+        const_width(),
+        batch.BLOCK,
+        batch.SLOW_BLOCK,
+        batch.INNER,
+        (jax.devices()[0],),
+    )
     return prog.as_text()
 
 
@@ -85,12 +94,16 @@ np.save({str(out)!r}, batch.run_rows(c, r, batch_size=64))
 """
     others = [o for o in xla_cpu.BACKEND_OPTIONS if not o.startswith(FLAG)]  # the rest as here
     rest = [f.flag for f in xla_cpu.engine_flags(jaxlib.__version__) if FLAG not in f.flag]
-    env = dict(os.environ, XLA_FLAGS=" ".join(rest + ["--xla_backend_extra_options=" + ",".join(
-        [f"{FLAG}=0", *others])]))
+    env = dict(
+        os.environ,
+        XLA_FLAGS=" ".join(
+            rest + ["--xla_backend_extra_options=" + ",".join([f"{FLAG}=0", *others])]
+        ),
+    )
     subprocess.run([sys.executable, "-c", script], env=env, check=True)
     p = sj.Params(v=np.linspace(0.8, 2.5, 24), t_end=3.0, **FIG9)
     c, r = batch.prepare_rows(p, "L", np.linspace(-0.4, -0.1, 24), 0.0, chi0=0.0, batch_size=64)
     here = batch.run_rows(c, r, batch_size=64)
     there = np.load(out)
     assert np.array_equal(here, there, equal_nan=True)
-    assert len(np.unique(batch.results_from_rows(here)["outcome"])) >= 2   # events happened
+    assert len(np.unique(batch.results_from_rows(here)["outcome"])) >= 2  # events happened

@@ -9,6 +9,7 @@ guards `mask` are violated at its step's start, which `trial_end` hands on as an
 (tau = 0), then the step's end at the same instant (dwell clocks, captures due, the outcome
 rules) and the result.  One compiled program serves every case (same shapes).
 """
+
 from __future__ import annotations
 
 import re
@@ -18,20 +19,38 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import FIG9
 
 from suitcase_jax import Params
 from suitcase_jax.integrate.carry import Outcome
 from suitcase_jax.integrate.events import EPS_F, EPS_V, EPS_Z, N_GUARDS, Observed, guards, observe
 from suitcase_jax.integrate.initial import NEVER, fresh_discrete, initial_carry, state_carry
 from suitcase_jax.integrate.outcome import MAX_SWITCHES, PRIORITY, Rules, decide
-from suitcase_jax.integrate.stepper import (LOCATE_ITERATIONS, STAGES, _locate, dwell,
-                                            lane_cache, run_stages, start_work)
+from suitcase_jax.integrate.stepper import (
+    LOCATE_ITERATIONS,
+    STAGES,
+    _locate,
+    dwell,
+    lane_cache,
+    run_stages,
+    start_work,
+)
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.states import evaluate as _evaluate
 from suitcase_jax.model.transitions import to_N
-from suitcase_jax.outcomes import (CHATTER, FLIGHT_EXCLUDED, JACKKNIFED, OUTCOMES, OVERTURNED,
-                                   RUNNING, STABLE, STATE_B, STATE_L, STATE_N, STATE_R)
-from helpers import FIG9
+from suitcase_jax.outcomes import (
+    CHATTER,
+    FLIGHT_EXCLUDED,
+    JACKKNIFED,
+    OUTCOMES,
+    OVERTURNED,
+    RUNNING,
+    STABLE,
+    STATE_B,
+    STATE_L,
+    STATE_N,
+    STATE_R,
+)
 
 P = Params(**FIG9)
 DER = derive(P)
@@ -56,8 +75,9 @@ def _lane(mode, x, flags=NO, t=0.0, tally=None, **discrete):
     """A state_carry start in `mode` at `x` at time t, with these Discrete (and Tally)
     fields."""
     c = state_carry(jnp.asarray(x, float), mode, flags)
-    c = c._replace(t=jnp.asarray(t, float),
-                   d=c.d._replace(**{k: jnp.asarray(v) for k, v in discrete.items()}))
+    c = c._replace(
+        t=jnp.asarray(t, float), d=c.d._replace(**{k: jnp.asarray(v) for k, v in discrete.items()})
+    )
     if tally:
         c = c._replace(tally=c.tally._replace(**{k: jnp.asarray(v) for k, v in tally.items()}))
     return c
@@ -77,19 +97,23 @@ def _obs(z=(0.0, 0.0), zdot=(0.0, 0.0), F=(0.0, 0.0), chi=0.0, alpha=0.0):
 
 # --------------------------------------------------------------------------- guards
 def test_guards_of_state_B_are_the_normal_forces_roll_and_heading():
-    g = np.asarray(guards(P, STATE_B, NO, jnp.array([20.0, 30.0]), _obs(chi=0.5, alpha=-0.1),
-                          NO))
-    assert g[0] == g[1] == 1.0                       # no free wheel: no contact guard
-    assert (g[2], g[3]) == (20.0, 30.0)              # lift-off when N <= 0
+    g = np.asarray(guards(P, STATE_B, NO, jnp.array([20.0, 30.0]), _obs(chi=0.5, alpha=-0.1), NO))
+    assert g[0] == g[1] == 1.0  # no free wheel: no contact guard
+    assert (g[2], g[3]) == (20.0, 30.0)  # lift-off when N <= 0
     assert g[4] == pytest.approx(P.alpha_over - 0.1)
     assert g[5] == pytest.approx(P.psi_max - 0.5)
-    assert g[6] == g[7] == 1.0                       # no free wheel: no rest guard
+    assert g[6] == g[7] == 1.0  # no free wheel: no rest guard
 
 
-@pytest.mark.parametrize("z,F,fires", [(-1e-3, 5.0, True),    # below ground, pushing: touch-down
-                                       (1e-3, 5.0, False),    # above ground
-                                       (-1e-3, 0.0, False),   # below, but no force (leaving)
-                                       (0.0, 1.0, False)])    # just lifted: z = 0 is not contact
+@pytest.mark.parametrize(
+    "z,F,fires",
+    [
+        (-1e-3, 5.0, True),  # below ground, pushing: touch-down
+        (1e-3, 5.0, False),  # above ground
+        (-1e-3, 0.0, False),  # below, but no force (leaving)
+        (0.0, 1.0, False),
+    ],
+)  # just lifted: z = 0 is not contact
 def test_touch_down_guard_of_a_free_wheel(z, F, fires):
     g = guards(P, STATE_L, NO, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)), NO)
     assert float(g[0]) == 1.0 and float(g[3]) == 1.0  # L rolls: no contact guard, R has no N
@@ -97,12 +121,10 @@ def test_touch_down_guard_of_a_free_wheel(z, F, fires):
     assert float(g[1]) == pytest.approx(max(P.k * (z + EPS_Z), EPS_F - F))
 
 
-@pytest.mark.parametrize("z,F,fires", [(-1e-3, 5.0, False), (-1e-3, -0.1, True),
-                                       (1e-4, 5.0, True)])
+@pytest.mark.parametrize("z,F,fires", [(-1e-3, 5.0, False), (-1e-3, -0.1, True), (1e-4, 5.0, True)])
 def test_release_guard_of_an_engaged_wheel(z, F, fires):
     flags = np.array([False, True])
-    g = guards(P, STATE_L, flags, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)),
-               NO)
+    g = guards(P, STATE_L, flags, jnp.array([10.0, 0.0]), _obs(z=(0.0, z), F=(0.0, F)), NO)
     assert (float(g[1]) <= 0) == fires
 
 
@@ -114,8 +136,8 @@ def test_no_guard_of_a_rolling_wheel_in_flight():
 # --------------------------------------------------------------------------- transitions
 # state L with beta > 0 puts the free wheel R below the ground, pushing (F > 0); Omega > 0 moves
 # it down
-DOWN = [0.05, 0.0, 0, 0.5, 0, 0]     # |zdot| ~ 0.05 m/s > v_capture: an impact
-SLOW = [0.05, 0.0, 0, 0.002, 0, 0]   # |zdot| below v_capture
+DOWN = [0.05, 0.0, 0, 0.5, 0, 0]  # |zdot| ~ 0.05 m/s > v_capture: an impact
+SLOW = [0.05, 0.0, 0, 0.002, 0, 0]  # |zdot| below v_capture
 
 
 @pytest.mark.parametrize("x", [DOWN, SLOW])
@@ -125,15 +147,14 @@ def test_touch_down_engages_the_element_counts_a_fast_impact_and_sets_the_rest_f
     assert float(ob.z[1]) < 0 and float(ob.F_raw[1]) > 0 and (zdot > P.v_capture) == (x is DOWN)
     assert int(out.d.mode) == STATE_L and np.asarray(out.d.flags).tolist() == [False, True]
     assert np.asarray(out.tally.impacts).tolist() == [0, int(x is DOWN)]
-    assert np.asarray(out.d.resting).tolist() == [False, x is SLOW]    # from |zdot|
+    assert np.asarray(out.d.resting).tolist() == [False, x is SLOW]  # from |zdot|
     np.testing.assert_array_equal(np.asarray(out.x), np.asarray(x, float))  # no jump
     assert int(out.outcome.status) == RUNNING
 
 
 def test_release_switches_the_element_off():
-    out, _, ob = _events(_lane(STATE_L, [-0.05, 0.0, 0, 0, 0, 0], flags=np.array([False, True])),
-                         1)
-    assert float(ob.z[1]) > 0            # the wheel is above the ground: its guard is crossed
+    out, _, ob = _events(_lane(STATE_L, [-0.05, 0.0, 0, 0, 0, 0], flags=np.array([False, True])), 1)
+    assert float(ob.z[1]) > 0  # the wheel is above the ground: its guard is crossed
     assert np.asarray(out.d.flags).tolist() == [False, False]
     assert int(out.tally.impacts.sum()) == 0
 
@@ -192,9 +213,11 @@ def test_capture_of_the_free_wheel_brings_B_and_records_the_energy_change():
 def test_no_capture_without_a_rest_of_t_dwell_after_the_wheel_s_lift_off(since_lo):
     """The clocks of the rolling wheel L do not count, nor a rest of R that began less than
     t_dwell after R's lift-off: nothing is captured, nothing moves."""
-    c, _ = _resting_L(clock=np.array([P.t_dwell, P.t_dwell if since_lo < NEVER else 0.0]),
-                      resting=np.array([True, since_lo < NEVER]),
-                      since_lo=np.array([NEVER, since_lo]))
+    c, _ = _resting_L(
+        clock=np.array([P.t_dwell, P.t_dwell if since_lo < NEVER else 0.0]),
+        resting=np.array([True, since_lo < NEVER]),
+        since_lo=np.array([NEVER, since_lo]),
+    )
     out, _, _ = _events(c)
     assert int(out.d.mode) == STATE_L and int(out.tally.captures) == 0
     np.testing.assert_array_equal(np.asarray(out.x), np.asarray(c.x))
@@ -210,7 +233,7 @@ def test_three_state_variant_switches_to_the_other_wheel_or_excludes_flight():
     assert int(out.outcome.status) == (RUNNING if int(out.d.mode) == STATE_R else STABLE)
     out, _, _ = _events(_lane(STATE_L, [-0.1, 0.0, 0, 0, 0, 0], t=0.4), 2, p=p3)  # R in the air
     assert int(out.outcome.status) == FLIGHT_EXCLUDED and float(out.outcome.t_out) == 0.4
-    assert int(out.d.mode) == STATE_L      # an excluded lane keeps its state
+    assert int(out.d.mode) == STATE_L  # an excluded lane keeps its state
 
 
 def test_the_switch_after_the_last_allowed_one_is_chatter():
@@ -226,11 +249,17 @@ def test_overturn_and_jackknife_decide_the_outcome_once(alpha, side):
     c = _lane(STATE_N, [0, 0, alpha, 0, 0, 0], t=1.5)
     out, _, ob = _events(c, 4)
     assert float(ob.alpha) * alpha > 0 and abs(float(ob.alpha)) > P.alpha_over
-    assert (int(out.outcome.status), int(out.outcome.overturn_side),
-            float(out.outcome.t_out)) == (OVERTURNED, side, 1.5)
+    assert (int(out.outcome.status), int(out.outcome.overturn_side), float(out.outcome.t_out)) == (
+        OVERTURNED,
+        side,
+        1.5,
+    )
     later, _, _ = _events(out._replace(t=jnp.asarray(2.0)), 5)  # decided: the lane is frozen
     assert (int(later.outcome.status), float(later.outcome.t_out), float(later.t)) == (
-        OVERTURNED, 1.5, 2.0)
+        OVERTURNED,
+        1.5,
+        2.0,
+    )
     jack, _, _ = _events(c, 5)
     assert int(jack.outcome.status) == JACKKNIFED and int(jack.outcome.overturn_side) == 0
 
@@ -239,8 +268,12 @@ def test_overturn_and_jackknife_decide_the_outcome_once(alpha, side):
 def _documented_priority():
     """The order docs/model.md §6 states: "the first of `a`, `b`, ... decides"."""
     text = (Path(__file__).resolve().parents[1] / "docs" / "model.md").read_text()
-    sentence = re.search(r"Where\s+several\s+hold\s+in\s+one\s+step,\s+the\s+first\s+of\s+(.*?)"
-                         r"\s+decides", text, re.DOTALL)
+    sentence = re.search(
+        r"Where\s+several\s+hold\s+in\s+one\s+step,\s+the\s+first\s+of\s+(.*?)"
+        r"\s+decides",
+        text,
+        re.DOTALL,
+    )
     assert sentence, "docs/model.md §6 must state the outcome priority"
     return re.findall(r"`(\w+)`", sentence.group(1))
 
@@ -248,12 +281,13 @@ def _documented_priority():
 def test_the_outcome_priority_is_the_documented_one():
     assert _documented_priority() == list(Rules._fields)
     assert [OUTCOMES[code] for code in PRIORITY] == list(Rules._fields)
-    assert sorted(PRIORITY) == list(range(len(OUTCOMES)))   # every outcome has its rule
+    assert sorted(PRIORITY) == list(range(len(OUTCOMES)))  # every outcome has its rule
 
 
 def test_decide_takes_the_first_rule_that_holds_and_never_changes_a_decision():
-    running = Outcome(status=jnp.int32(RUNNING), t_out=jnp.asarray(np.nan),
-                      overturn_side=jnp.int32(0))
+    running = Outcome(
+        status=jnp.int32(RUNNING), t_out=jnp.asarray(np.nan), overturn_side=jnp.int32(0)
+    )
     names = _documented_priority()
     for i, a in enumerate(names):
         for b in names[i:]:
@@ -263,7 +297,7 @@ def test_decide_takes_the_first_rule_that_holds_and_never_changes_a_decision():
             assert np.isnan(float(out.t_out)) if a == "undecided" else float(out.t_out) == 2.5
             assert int(out.overturn_side) == (-1 if a == "overturned" else 0)
             again = decide(out, Rules(**{n: jnp.asarray(True) for n in Rules._fields}), 3.0, 1.0)
-            for f, g in zip(again, out):      # decided: nothing changes
+            for f, g in zip(again, out):  # decided: nothing changes
                 np.testing.assert_array_equal(np.asarray(f), np.asarray(g))
     none = decide(running, Rules(**{n: jnp.asarray(False) for n in Rules._fields}), 2.5, 0.3)
     assert int(none.status) == RUNNING and np.isnan(float(none.t_out))
@@ -282,24 +316,36 @@ def test_dwell_clock_runs_only_while_resting_and_not_right_after_lift_off():
     free, on, rest = jnp.array([True, True]), jnp.array([True, True]), jnp.array([True, True])
     F, zd = jnp.array([5.0, 5.0]), jnp.array([0.0, 0.0])
     half = P.t_dwell / 2
-    clock, _, due, rest2 = dwell(P, free, on, F, zd, rest, jnp.full(2, half),
-                                 jnp.array([1.0, 0.0]), half)
+    clock, _, due, rest2 = dwell(
+        P, free, on, F, zd, rest, jnp.full(2, half), jnp.array([1.0, 0.0]), half
+    )
     assert np.asarray(clock).tolist() == pytest.approx([P.t_dwell, P.t_dwell])
-    assert np.asarray(due).tolist() == [True, False]   # R lifted off only t_dwell / 2 ago
+    assert np.asarray(due).tolist() == [True, False]  # R lifted off only t_dwell / 2 ago
     assert np.asarray(rest2).tolist() == [True, True]
     # a wheel faster than v_capture at the step's end has stopped resting: its clock restarts
     # and its rest flag is cleared; a capture that fell due inside the step is still reported
     # `due` (the complete step then lands on its instant and checks the rest there)
-    clock, _, due, rest3 = dwell(P, free, on, F, jnp.array([0.0, 1.0]), rest, clock,
-                                 jnp.ones(2), 0.01)
+    clock, _, due, rest3 = dwell(
+        P, free, on, F, jnp.array([0.0, 1.0]), rest, clock, jnp.ones(2), 0.01
+    )
     assert float(clock[1]) == 0.0 and float(clock[0]) == pytest.approx(P.t_dwell + 0.01)
     assert np.asarray(rest3).tolist() == [True, False] and np.asarray(due).tolist() == [True, True]
     # a wheel whose rest has not begun (flag off), with no force, or not engaged: not resting
-    clock, _, due, _ = dwell(P, free, on, F, zd, jnp.array([True, False]), jnp.ones(2),
-                             jnp.ones(2), 0.01)
+    clock, _, due, _ = dwell(
+        P, free, on, F, zd, jnp.array([True, False]), jnp.ones(2), jnp.ones(2), 0.01
+    )
     assert float(clock[1]) == 0.0 and np.asarray(due).tolist() == [True, False]
-    _, _, due, _ = dwell(P, free, jnp.array([True, False]), jnp.array([0.0, 5.0]), zd, rest,
-                         jnp.ones(2), jnp.ones(2), 0.01)
+    _, _, due, _ = dwell(
+        P,
+        free,
+        jnp.array([True, False]),
+        jnp.array([0.0, 5.0]),
+        zd,
+        rest,
+        jnp.ones(2),
+        jnp.ones(2),
+        0.01,
+    )
     assert np.asarray(due).tolist() == [False, False]
 
 
@@ -309,30 +355,56 @@ def test_dwell_clock_starts_at_the_event_that_ends_a_sub_step():
     whatever the sub-step's length: the clock measures the rest from its located start."""
     free, on, F = jnp.array([True, True]), jnp.array([True, True]), jnp.array([5.0, 5.0])
     zd, rest = jnp.zeros(2), jnp.array([True, True])
-    clock, _, due, _ = dwell(P, free, on, F, zd, rest, jnp.full(2, P.t_dwell), jnp.ones(2),
-                             7e-4, jnp.array([False, True]))
+    clock, _, due, _ = dwell(
+        P,
+        free,
+        on,
+        F,
+        zd,
+        rest,
+        jnp.full(2, P.t_dwell),
+        jnp.ones(2),
+        7e-4,
+        jnp.array([False, True]),
+    )
     assert np.asarray(clock).tolist() == [0.0, P.t_dwell + 7e-4]
     assert np.asarray(due).tolist() == [False, True]
 
 
-@pytest.mark.parametrize("resting,zdot,fires", [(True, 0.005, False), (True, -0.0101, False),
-                                                (False, 0.02, False), (False, -0.0099, True),
-                                                (False, 0.01, False),
-                                                (False, 0.01 - EPS_V / 2, False)])
+@pytest.mark.parametrize(
+    "resting,zdot,fires",
+    [
+        (True, 0.005, False),
+        (True, -0.0101, False),
+        (False, 0.02, False),
+        (False, -0.0099, True),
+        (False, 0.01, False),
+        (False, 0.01 - EPS_V / 2, False),
+    ],
+)
 def test_rest_guard_of_an_engaged_free_wheel(resting, zdot, fires):
     """Guards 6, 7: the engaged free wheel's |zdot| falls to v_capture - EPS_V while its rest
     flag is off (a rest begins); while it is on the guard is 1 (a rest's end is not located:
     `dwell` clears the flag at the first step end faster than v_capture)."""
     flags, rest = np.array([False, True]), np.array([False, resting])
-    g = np.asarray(guards(P, STATE_L, flags, jnp.array([10.0, 0.0]),
-                          _obs(z=(0.0, -1e-3), zdot=(0.0, zdot), F=(0.0, 5.0)), rest))
-    assert g[6] == 1.0                       # L rolls: no rest guard
+    g = np.asarray(
+        guards(
+            P,
+            STATE_L,
+            flags,
+            jnp.array([10.0, 0.0]),
+            _obs(z=(0.0, -1e-3), zdot=(0.0, zdot), F=(0.0, 5.0)),
+            rest,
+        )
+    )
+    assert g[6] == 1.0  # L rolls: no rest guard
     assert (g[7] <= 0) == fires
     expected = 1.0 if resting and abs(zdot) < P.v_capture else abs(zdot) - P.v_capture + EPS_V
     assert g[7] == pytest.approx(expected, abs=1e-15)
     # not engaged: no rest guard
-    g = np.asarray(guards(P, STATE_L, NO, jnp.array([10.0, 0.0]),
-                          _obs(z=(0.0, 1e-3), zdot=(0.0, zdot)), rest))
+    g = np.asarray(
+        guards(P, STATE_L, NO, jnp.array([10.0, 0.0]), _obs(z=(0.0, 1e-3), zdot=(0.0, zdot)), rest)
+    )
     assert g[7] == 1.0
 
 

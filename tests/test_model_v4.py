@@ -1,4 +1,5 @@
 """Model v4 (docs/model.md §3-§6): psi0 vs chi0, the default damping, beta_tip, chatter."""
+
 from __future__ import annotations
 
 import math
@@ -43,10 +44,12 @@ def test_psi0_chi0_round_trip(geo):
             assert float(heading(Q)) == pytest.approx(float(chi), abs=1e-12)
             # ... and solving for psi from it gives psi back
             assert float(one_wheel_psi_from_heading(der, side, beta, chi)) == pytest.approx(
-                psi, abs=1e-12)
+                psi, abs=1e-12
+            )
             x = one_wheel_start_heading(P, der, side, beta, 0.3, chi)
-            np.testing.assert_allclose(np.asarray(x), np.asarray(
-                one_wheel_start(P, der, side, beta, 0.3, psi)), atol=1e-12)
+            np.testing.assert_allclose(
+                np.asarray(x), np.asarray(one_wheel_start(P, der, side, beta, 0.3, psi)), atol=1e-12
+            )
 
 
 @pytest.mark.parametrize("geo", [{}, FIG9, {**FIG4, "f": 0.2}], ids=["fig3", "fig9", "fig4"])
@@ -123,8 +126,13 @@ def test_sweep_angle_given_recorded():
     from suitcase_jax.sweep.config import resolve_config
     from suitcase_jax.sweep.grid import tile_inputs
 
-    cfg = resolve_config(tomllib.loads(SWEEP.format(angle="", axes="").replace(
-        "[axes.v]", "[axes.psi0]\nvalues = [0.0, 0.1]\n[axes.v]")))
+    cfg = resolve_config(
+        tomllib.loads(
+            SWEEP.format(angle="", axes="").replace(
+                "[axes.v]", "[axes.psi0]\nvalues = [0.0, 0.1]\n[axes.v]"
+            )
+        )
+    )
     assert cfg.angle_given == "psi0" and cfg.resolved["initial_angle"] == "psi0"
     assert tile_inputs(cfg, 0)[1].psi0.tolist() == [0.0, 0.0, 0.1, 0.1]
     cfg = resolve_config(tomllib.loads(SWEEP.format(angle="chi0 = 0.05", axes="")))
@@ -138,10 +146,13 @@ def test_sweep_angle_given_recorded():
     assert cfg.angle_given == "chi0" and "psi0" not in cfg.resolved["initial"]
 
 
-@pytest.mark.parametrize("angle,axes", [
-    ("psi0 = 0.0\nchi0 = 0.1", ""),
-    ("psi0 = 0.0", "[axes.chi0]\nvalues = [0.0, 0.1]"),
-])
+@pytest.mark.parametrize(
+    "angle,axes",
+    [
+        ("psi0 = 0.0\nchi0 = 0.1", ""),
+        ("psi0 = 0.0", "[axes.chi0]\nvalues = [0.0, 0.1]"),
+    ],
+)
 def test_sweep_both_angles_refused(angle, axes):
     import tomllib
 
@@ -169,13 +180,21 @@ def _brute_tip(P, side=LEFT, n=200001):
     betas = np.linspace(-math.pi, math.pi, n)
     import jax
 
-    z = jax.vmap(lambda bb: (one_wheel_pose(der, side, bb, 0.0) @ der.rho_C)[2])(
-        jnp.asarray(betas))
+    z = jax.vmap(lambda bb: (one_wheel_pose(der, side, bb, 0.0) @ der.rho_C)[2])(jnp.asarray(betas))
     return betas[int(np.argmax(np.asarray(z)))], betas[1] - betas[0]
 
 
-@pytest.mark.parametrize("geo", [{}, FIG9, {**FIG4, "f": 0.1}, {**FIG4, "f": 0.3},
-                                 dict(e=0.1, f=0.0), dict(e=0.4, f=0.2, h=0.4)])
+@pytest.mark.parametrize(
+    "geo",
+    [
+        {},
+        FIG9,
+        {**FIG4, "f": 0.1},
+        {**FIG4, "f": 0.3},
+        dict(e=0.1, f=0.0),
+        dict(e=0.4, f=0.2, h=0.4),
+    ],
+)
 def test_beta_tip_is_where_C_is_highest(geo):
     P = sj.Params(**geo)
     tip = beta_tip(float(P.l), float(P.h), float(P.b), float(P.e), float(P.f))
@@ -218,7 +237,7 @@ def test_info_reports_beta_tip(tmp_path):
 
     raw = tomllib.loads(SWEEP.format(angle="", axes=""))
     raw["params"].update(FIG9)
-    raw["integration"]["batch_size"] = 8        # a shape the suite has compiled already
+    raw["integration"]["batch_size"] = 8  # a shape the suite has compiled already
     cfg = resolve_config(raw, out=tmp_path / "t.h5")
     result = run_sweep(cfg, progress=False, log=lambda _m: None)
     text = describe(result.path)
@@ -229,8 +248,14 @@ def test_info_reports_beta_tip(tmp_path):
 
 # ----------------------------------------------------------------------------- chatter
 def test_chatter_is_the_last_but_one_outcome():
-    assert sj.OUTCOMES[:6] == ("stable", "overturned", "jackknifed", "undecided", "nonfinite",
-                               "flight_excluded")
+    assert sj.OUTCOMES[:6] == (
+        "stable",
+        "overturned",
+        "jackknifed",
+        "undecided",
+        "nonfinite",
+        "flight_excluded",
+    )
     assert sj.OUTCOMES[6:] == ("chatter", "unresolved")
 
 
@@ -238,8 +263,9 @@ def test_chatter_is_the_last_but_one_outcome():
 # at rest (v = 0).  Without the energy rule this run switches L <-> R about 12 times a second
 # with a net energy gain (70 switches and +2.9 J in 6 s, undecided: measured once with the
 # rule switched off and no bound)
-CHATTER_CASE = dict(params=dict(**FIG4, f=0.3, zeta=0.1, v=0.0, flight=False, t_end=6.0),
-                    beta0=-0.1)
+CHATTER_CASE = dict(
+    params=dict(**FIG4, f=0.3, zeta=0.1, v=0.0, flight=False, t_end=6.0), beta0=-0.1
+)
 
 
 def _run_three_state(old_rule=False):
@@ -255,15 +281,21 @@ def _run_three_state(old_rule=False):
     P = sj.Params(**CHATTER_CASE["params"])
     consts, rows = prepare_rows(P, "L", CHATTER_CASE["beta0"], 0.0, psi0=0.0, batch_size=8)
     if old_rule:
+
         def run(crow, row):
             p, der = unpack_const(crow)
-            c = jax.lax.scan(lambda c, _: (step(p, der, c), None), unpack_lane(row).c,
-                             None, length=6200)[0]
+            c = jax.lax.scan(
+                lambda c, _: (step(p, der, c), None), unpack_lane(row).c, None, length=6200
+            )[0]
             return c
+
         c = jax.jit(run)(jnp.asarray(consts[0]), jnp.asarray(rows[0]))
-        return {"status": float(c.outcome.status), "t_out": float(c.outcome.t_out),
-                "switches": float(c.tally.switches),
-                "energy_jumps": float(c.tally.energy_jumps)}
+        return {
+            "status": float(c.outcome.status),
+            "t_out": float(c.outcome.t_out),
+            "switches": float(c.tally.switches),
+            "energy_jumps": float(c.tally.energy_jumps),
+        }
     final = run_rows(consts, rows, batch_size=8, chunk_steps=256)[0]
     col = lane_columns()
     return {k: float(final[col[k]]) for k in ("status", "t_out", "switches", "energy_jumps")}
@@ -319,5 +351,6 @@ def test_tilt_through_flight_is_continuous_and_drawn_dashed():
     assert np.all(solid[h["state"] == 0] == 0.0)
     fig = plot_history(r)
     ax = history_axes(fig)["beta"]
-    assert any(line.get_gid() == "beta_flight" and line.get_linestyle() == "--"
-               for line in ax.get_lines())
+    assert any(
+        line.get_gid() == "beta_flight" and line.get_linestyle() == "--" for line in ax.get_lines()
+    )

@@ -2,6 +2,7 @@
 animation draws exactly them, its frames follow duration x fps, the GIF decodes, the snapshot
 strip and the paths figure show the run's events and markers, and a map cell reopens as its
 trajectory (`--from RESULTS.h5 --cell ...`), refused outside the file's axes."""
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,7 @@ from suitcase_jax.plot import motion as M
 # the paper's Fig. 9 suitcase at v = 2.46 m/s, beta0 = -0.177: rocks, flies, overturns in 0.52 s
 OVERTURN = dict(params=sj.Params(v=2.46, t_end=2.0, **FIG9), mode="L", beta0=-0.177, psi0=0.0)
 # the README's Fig. 3 case: stable in 0.76 s, through L, N, L, B
-FIG3 = dict(params=sj.Params(e=0.3, f=0.1, m=5, v=1.0, t_end=2.0), mode="L", beta0=-0.2,
-            psi0=0.1)
+FIG3 = dict(params=sj.Params(e=0.3, f=0.1, m=5, v=1.0, t_end=2.0), mode="L", beta0=-0.2, psi0=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -62,14 +62,16 @@ def test_markers_are_the_models_pose(overturn):
     h = r.history
     p = OVERTURN["params"]
     t = h["t"]
-    np.testing.assert_allclose(h["r_A"], np.stack([p.v * t, 0 * t, p.h + 0 * t], axis=1),
-                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        h["r_A"], np.stack([p.v * t, 0 * t, p.h + 0 * t], axis=1), rtol=0, atol=1e-15
+    )
     np.testing.assert_allclose(h["r_L"][:, 2], h["z_L"], rtol=0, atol=1e-15)
     np.testing.assert_allclose(h["r_R"][:, 2], h["z_R"], rtol=0, atol=1e-15)
     der = derive(p)
     for key, rho in (("r_L", der.rho_L), ("r_R", der.rho_R), ("r_C", der.rho_C)):
-        np.testing.assert_allclose(np.linalg.norm(h[key] - h["r_A"], axis=1),
-                                   np.linalg.norm(np.asarray(rho)), rtol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(h[key] - h["r_A"], axis=1), np.linalg.norm(np.asarray(rho)), rtol=1e-12
+        )
     axle = h["r_L"] - h["r_R"]
     np.testing.assert_allclose(np.linalg.norm(axle, axis=1), 2 * p.b, rtol=1e-12)
     np.testing.assert_allclose(np.arctan2(-axle[:, 0], axle[:, 1]), h["chi"], atol=1e-12)
@@ -78,12 +80,13 @@ def test_markers_are_the_models_pose(overturn):
     consts, rows = prepare_rows(p, "L", -0.177, 0.0, batch_size=MIN_BATCH, psi0=0.0)
     _, steps = batch.LaneState(consts[:1], rows[:1]).record()
     recs = steps.rows
-    recs = recs[:t.size]
+    recs = recs[: t.size]
     col = lane_columns()
     assert np.array_equal(recs[:, col["t"]], t)
     pc, dc = unpack_const(consts[0])
     Q = jax.jit(jax.vmap(lambda m, x: pose(m, pc, dc, x)[0]))(
-        recs[:, col["mode"]].astype(np.int32), recs[:, col["x"]])
+        recs[:, col["mode"]].astype(np.int32), recs[:, col["x"]]
+    )
     Q = np.asarray(Q)
     for key, rho in (("r_L", dc.rho_L), ("r_R", dc.rho_R), ("r_C", dc.rho_C)):
         want = h["r_A"] + Q @ np.asarray(rho)
@@ -101,8 +104,10 @@ def test_rolling_wheels_are_on_the_ground(fig3):
 
 
 # --------------------------------------------------------------------------- the animation
-@pytest.mark.parametrize("span,fps,speed", [(5.0, 25, 1.0), (0.518, 25, 1.0), (0.518, 25, 0.2),
-                                            (2.0, 10, 2.0), (0.0, 25, 1.0)])
+@pytest.mark.parametrize(
+    "span,fps,speed",
+    [(5.0, 25, 1.0), (0.518, 25, 1.0), (0.518, 25, 0.2), (2.0, 10, 2.0), (0.0, 25, 1.0)],
+)
 def test_frame_count_is_duration_times_fps(span, fps, speed):
     t = np.linspace(0.0, span, max(2, int(span / 1e-3) + 1)) if span else np.zeros(1)
     times, samples = M.frame_schedule(t, fps, speed)
@@ -159,8 +164,9 @@ def test_gif_decodes_with_its_frames_and_provenance(overturn, tmp_path):
     out = tmp_path / "run.gif"
     anim = M.animate(overturn, out, fps=10, dpi=30)
     with Image.open(out) as im:
-        assert im.n_frames == anim.n_frames == math.ceil(round(overturn.history["t"][-1] * 10,
-                                                               9)) + 1
+        assert (
+            im.n_frames == anim.n_frames == math.ceil(round(overturn.history["t"][-1] * 10, 9)) + 1
+        )
         assert im.info["duration"] == 100
         assert im.size == (round(6.4 * 30), round(4.8 * 30))
         info = json.loads(im.info["comment"].decode())
@@ -197,12 +203,13 @@ def test_follow_camera_moves_with_A(fig3):
         anim.draw_frame(k)
         i = anim.frame_samples[k]
         assert anim.ax.get_xlim() == lim
-        np.testing.assert_allclose(M._get3d(anim.art.point_A)[0], [0.0, 0.0, h["r_A"][i, 2]],
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            M._get3d(anim.art.point_A)[0], [0.0, 0.0, h["r_A"][i, 2]], atol=1e-12
+        )
         drawn = anim.art.drawn()
         for name in "CLR":
             np.testing.assert_allclose(drawn[name], h[f"r_{name}"][i], rtol=0, atol=1e-12)
-    assert M.choose_camera(fig3, "auto") == "fixed"    # 0.76 m of travel: one view holds it
+    assert M.choose_camera(fig3, "auto") == "fixed"  # 0.76 m of travel: one view holds it
     with pytest.raises(UserError, match="camera"):
         M.choose_camera(fig3, "orbit")
 
@@ -251,7 +258,7 @@ def test_paths_figure_draws_the_recorded_markers(fig3):
     np.testing.assert_array_equal(plan.get_xydata(), fig3.history["r_L"][:, :2])
     zl = axes["z_L"].lines[0]
     np.testing.assert_allclose(zl.get_ydata(), fig3.history["z_L"] * 1e3)
-    assert axes["rear"].xaxis_inverted()     # seen from behind: the left wheel on the left
+    assert axes["rear"].xaxis_inverted()  # seen from behind: the left wheel on the left
 
 
 # --------------------------------------------------------------------------- CLI and cells
@@ -286,17 +293,19 @@ def test_mp4_without_ffmpeg_is_one_error_naming_gif(no_engine, monkeypatch, tmp_
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv,words", [
-    (["--animate", "run.avi"], ["'avi'", ".gif", ".mp4"]),
-    (["--animate", "run"], ["(no extension)"]),
-    (["--animate", "run.gif", "--fps", "0"], ["--fps 0"]),
-    (["--animate", "run.gif", "--speed", "-1"], ["--speed -1"]),
-    (["--snapshots", "strip.xyz"], ["'xyz'"]),
-    (["--paths", "nowhere/p.png"], ["'nowhere'"]),
-    (["--cell", "v=1"], ["--cell", "--from"]),
-])
-def test_bad_animation_options_are_one_error(no_engine, tmp_path, monkeypatch, capsys, argv,
-                                             words):
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--animate", "run.avi"], ["'avi'", ".gif", ".mp4"]),
+        (["--animate", "run"], ["(no extension)"]),
+        (["--animate", "run.gif", "--fps", "0"], ["--fps 0"]),
+        (["--animate", "run.gif", "--speed", "-1"], ["--speed -1"]),
+        (["--snapshots", "strip.xyz"], ["'xyz'"]),
+        (["--paths", "nowhere/p.png"], ["'nowhere'"]),
+        (["--cell", "v=1"], ["--cell", "--from"]),
+    ],
+)
+def test_bad_animation_options_are_one_error(no_engine, tmp_path, monkeypatch, capsys, argv, words):
     monkeypatch.chdir(tmp_path)
     line = _one_error(capsys, main(["simulate", *argv]))
     for w in words:
@@ -341,7 +350,7 @@ def _results(path: Path, text: str = GRID) -> object:
     with f:
         for t in range(cfg.n_tiles):
             a, b = t * cfg.tile_size, min((t + 1) * cfg.tile_size, cfg.n_points)
-            codes = (np.arange(a, b) % 2).astype(np.int8)     # stable, overturned, ...
+            codes = (np.arange(a, b) % 2).astype(np.int8)  # stable, overturned, ...
             hdf5.write_tile(f, t, a, b, fake_results(b - a, outcome=codes))
     os.replace(hdf5.partial_path(path), path)
     return cfg
@@ -355,7 +364,7 @@ def test_cell_is_the_sweeps_grid_point(tmp_path):
     from suitcase_jax.sweep.grid import tile_inputs
 
     cfg = _results(tmp_path / "r.h5")
-    assert cfg.resolved["params"]["c"] is None           # derived per cell
+    assert cfg.resolved["params"]["c"] is None  # derived per cell
     cell = cell_of(cfg.resolved, v=2.3, beta0=-0.2, m=7.0)
     assert cell.coords == {"v": 2.46, "beta0": -0.177, "m": 7.2}
     flat = int(np.ravel_multi_index(cell.index, cfg.shape))
@@ -363,8 +372,9 @@ def test_cell_is_the_sweeps_grid_point(tmp_path):
     j = flat % cfg.tile_size
     from suitcase_jax.model.params import FIELD_NAMES
 
-    point = sj.Params(**{k: np.broadcast_to(getattr(params, k), (cfg.tile_size,))[j].item()
-                         for k in FIELD_NAMES})
+    point = sj.Params(
+        **{k: np.broadcast_to(getattr(params, k), (cfg.tile_size,))[j].item() for k in FIELD_NAMES}
+    )
     want = {k: float(v) for k, v in point.resolved().items() if k != "flight"}
     got = {k: float(v) for k, v in cell.params.resolved().items() if k != "flight"}
     assert got == pytest.approx(want, rel=1e-15)
@@ -373,13 +383,16 @@ def test_cell_is_the_sweeps_grid_point(tmp_path):
     assert float(ic.beta0[j]) == cell.initial["beta0"]
 
 
-@pytest.mark.parametrize("coords,words", [
-    ({"v": 3.5, "beta0": -0.2, "m": 5}, ["v=3.5", "0.5 .. 2.46 m/s"]),
-    ({"v": 1.0, "beta0": 0.1, "m": 5}, ["beta0=0.1", "-0.3 .. -0.177 rad"]),
-    ({"v": 1.0, "beta0": -0.2}, ["axis m", "5 .. 7.2"]),
-    ({"v": 1.0, "beta0": -0.2, "m": 5, "e": 0.1}, ["'e'", "not an axis"]),
-    ({"v": "fast", "beta0": -0.2, "m": 5}, ["v='fast'"]),
-])
+@pytest.mark.parametrize(
+    "coords,words",
+    [
+        ({"v": 3.5, "beta0": -0.2, "m": 5}, ["v=3.5", "0.5 .. 2.46 m/s"]),
+        ({"v": 1.0, "beta0": 0.1, "m": 5}, ["beta0=0.1", "-0.3 .. -0.177 rad"]),
+        ({"v": 1.0, "beta0": -0.2}, ["axis m", "5 .. 7.2"]),
+        ({"v": 1.0, "beta0": -0.2, "m": 5, "e": 0.1}, ["'e'", "not an axis"]),
+        ({"v": "fast", "beta0": -0.2, "m": 5}, ["v='fast'"]),
+    ],
+)
 def test_cell_outside_the_axes_is_refused_naming_the_range(tmp_path, coords, words):
     from suitcase_jax.sweep.cell import cell_of
 
@@ -392,16 +405,21 @@ def test_cell_outside_the_axes_is_refused_naming_the_range(tmp_path, coords, wor
     assert cell_of(cfg.resolved, v=2.46 + 0.7, beta0=-0.2, m=5).coords["v"] == 2.46
 
 
-@pytest.mark.parametrize("cell,words", [
-    ("v=9,beta0=-0.2,m=5", ["v=9", "0.5 .. 2.46 m/s"]),
-    ("v=1,beta0=-0.2", ["axis m"]),
-    ("v=1,,m=5", ["empty item"]),
-])
+@pytest.mark.parametrize(
+    "cell,words",
+    [
+        ("v=9,beta0=-0.2,m=5", ["v=9", "0.5 .. 2.46 m/s"]),
+        ("v=1,beta0=-0.2", ["axis m"]),
+        ("v=1,,m=5", ["empty item"]),
+    ],
+)
 def test_from_with_a_bad_cell_is_one_error(no_engine, tmp_path, capsys, cell, words):
     _results(tmp_path / "r.h5")
     out = tmp_path / "a.gif"
-    line = _one_error(capsys, main(["simulate", "--from", str(tmp_path / "r.h5"), "--cell", cell,
-                                    "--animate", str(out)]))
+    line = _one_error(
+        capsys,
+        main(["simulate", "--from", str(tmp_path / "r.h5"), "--cell", cell, "--animate", str(out)]),
+    )
     for w in words:
         assert w in line, (w, line)
     assert not out.exists()
@@ -409,13 +427,26 @@ def test_from_with_a_bad_cell_is_one_error(no_engine, tmp_path, capsys, cell, wo
 
 def test_from_refuses_set_and_needs_cell(no_engine, tmp_path, capsys):
     _results(tmp_path / "r.h5")
-    line = _one_error(capsys, main(["simulate", "--from", str(tmp_path / "r.h5"), "--cell",
-                                    "v=1,beta0=-0.2,m=5", "--set", "v=2"]))
+    line = _one_error(
+        capsys,
+        main(
+            [
+                "simulate",
+                "--from",
+                str(tmp_path / "r.h5"),
+                "--cell",
+                "v=1,beta0=-0.2,m=5",
+                "--set",
+                "v=2",
+            ]
+        ),
+    )
     assert "--set" in line and "--from" in line
     line = _one_error(capsys, main(["simulate", "--from", str(tmp_path / "r.h5")]))
     assert "--cell" in line
-    line = _one_error(capsys, main(["simulate", "--from", str(tmp_path / "nope.h5"), "--cell",
-                                    "v=1"]))
+    line = _one_error(
+        capsys, main(["simulate", "--from", str(tmp_path / "nope.h5"), "--cell", "v=1"])
+    )
     assert "nope.h5" in line
 
 
@@ -424,8 +455,19 @@ def test_from_cell_simulates_the_files_point(tmp_path, capsys, overturn):
     Fig. 9 run), writes the snapshots, and says what the (fake) file holds there."""
     _results(tmp_path / "r.h5")
     js, snap = tmp_path / "c.json", tmp_path / "s.png"
-    rc = main(["simulate", "--from", str(tmp_path / "r.h5"), "--cell", "v=2.4,beta0=-0.18,m=7",
-               "--json", str(js), "--snapshots", str(snap)])
+    rc = main(
+        [
+            "simulate",
+            "--from",
+            str(tmp_path / "r.h5"),
+            "--cell",
+            "v=2.4,beta0=-0.18,m=7",
+            "--json",
+            str(js),
+            "--snapshots",
+            str(snap),
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0
     assert "v = 2.46, beta0 = -0.177, m = 7.2" in out and "the file's outcome there:" in out
@@ -435,7 +477,7 @@ def test_from_cell_simulates_the_files_point(tmp_path, capsys, overturn):
     assert data["provenance"]["suitcase_jax_version"] == sj.__version__
     assert data["params"]["v"] == 2.46 and data["params"]["m"] == 7.2
     assert data["initial"]["beta0"] == -0.177
-    assert data["outcome"] == overturn.outcome == "overturned"     # the same trajectory
+    assert data["outcome"] == overturn.outcome == "overturned"  # the same trajectory
     assert data["t_outcome"] == overturn.t_outcome
     assert snap.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -444,8 +486,9 @@ def test_explore_reopens_a_cell(tmp_path, overturn):
     from suitcase_jax.plot import explore
 
     _results(tmp_path / "r.h5")
-    got = explore(tmp_path / "r.h5", v=2.46, beta0=-0.177, m=7.2, show="snapshots",
-                  out=tmp_path / "e.png")
+    got = explore(
+        tmp_path / "r.h5", v=2.46, beta0=-0.177, m=7.2, show="snapshots", out=tmp_path / "e.png"
+    )
     assert got.result.outcome == overturn.outcome and got.result.t_outcome == overturn.t_outcome
     flat = int(np.ravel_multi_index(got.cell.index, (3, 2, 2)))
     assert got.file_outcome == ("stable", "overturned")[flat % 2]
@@ -467,19 +510,22 @@ def test_a_click_on_the_map_opens_the_clicked_cell(tmp_path, overturn):
     _results(tmp_path / "r.h5")
     fig, ax = plt.subplots()
     ax.set_xlim(0.3, 3.0)
-    ax.set_ylim(0.0, 0.4)                 # drawn as |beta0|
-    assert not clicks_supported(fig)      # Agg (the tests' backend) draws images only
+    ax.set_ylim(0.0, 0.4)  # drawn as |beta0|
+    assert not clicks_supported(fig)  # Agg (the tests' backend) draws images only
     opened = []
-    explore_on_click(ax, tmp_path / "r.h5", abs_y=True, sel={"m": 7.2}, show="paths",
-                     on_open=opened.append)
+    explore_on_click(
+        ax, tmp_path / "r.h5", abs_y=True, sel={"m": 7.2}, show="paths", on_open=opened.append
+    )
     x, y = ax.transData.transform((2.4, 0.18))
-    fig.canvas.callbacks.process("button_press_event",
-                                 MouseEvent("button_press_event", fig.canvas, x, y, button=1))
+    fig.canvas.callbacks.process(
+        "button_press_event", MouseEvent("button_press_event", fig.canvas, x, y, button=1)
+    )
     assert len(opened) == 1
     assert opened[0].cell.coords == {"v": 2.46, "beta0": -0.177, "m": 7.2}
     assert opened[0].result.t_outcome == overturn.t_outcome
     # a click beyond the axes' cells is refused on the map's title, nothing opened
     x, y = ax.transData.transform((2.95, 0.01))
-    fig.canvas.callbacks.process("button_press_event",
-                                 MouseEvent("button_press_event", fig.canvas, x, y, button=1))
+    fig.canvas.callbacks.process(
+        "button_press_event", MouseEvent("button_press_event", fig.canvas, x, y, button=1)
+    )
     assert len(opened) == 1 and "outside the file's axis beta0" in ax.get_title()

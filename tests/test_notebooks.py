@@ -10,6 +10,7 @@ compiling the engine.  About 1–2 minutes in all on 2 CPU cores.
 A slow-marked test (``-m slow``) runs every notebook the same way at its shipped default size
 (``SUITCASE_NOTEBOOK_SIZE`` unset: ``full``), what a new user gets; about 3 minutes in all.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,9 +27,15 @@ pytest.importorskip("xarray")
 ROOT = Path(__file__).resolve().parents[1]
 NB_DIR = ROOT / "notebooks"
 NOTEBOOKS = sorted(NB_DIR.glob("[0-9][0-9]_*.py"))
-EXPECTED = ["01_fig3_time_histories", "02_fig4_basins", "03_fig9_boundary", "04_design_ef",
-            "05_results_with_xarray", "06_design_charts",
-            "07_edge_state"]
+EXPECTED = [
+    "01_fig3_time_histories",
+    "02_fig4_basins",
+    "03_fig9_boundary",
+    "04_design_ef",
+    "05_results_with_xarray",
+    "06_design_charts",
+    "07_edge_state",
+]
 CELL_TIMEOUT = 600  # s per cell; compilation alone can take ~40 s on 2 cores
 FULL_CELL_TIMEOUT = 1800  # s per cell at the shipped size (a whole sweep is one cell)
 
@@ -51,20 +58,25 @@ def _kernel_env(cache: Path, size: str | None) -> dict[str, str]:
     env.pop("SUITCASE_NOTEBOOK_SIZE", None)
     if size is not None:
         env["SUITCASE_NOTEBOOK_SIZE"] = size
-    env.update({
-        "JAX_COMPILATION_CACHE_DIR": str(cache),
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-        # the tests' conftest selects Agg; the kernels need the inline backend to show figures
-        "MPLBACKEND": "module://matplotlib_inline.backend_inline",
-        "PYTHONWARNINGS": "ignore::DeprecationWarning",
-    })
+    env.update(
+        {
+            "JAX_COMPILATION_CACHE_DIR": str(cache),
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+            # the tests' conftest selects Agg; the kernels need the inline backend to show figures
+            "MPLBACKEND": "module://matplotlib_inline.backend_inline",
+            "PYTHONWARNINGS": "ignore::DeprecationWarning",
+        }
+    )
     return env
 
 
 def _repo_files(where: Path) -> set[str]:
-    return {str(p.relative_to(where)) for p in where.rglob("*")
-            if "__pycache__" not in p.parts and ".ipynb_checkpoints" not in p.parts}
+    return {
+        str(p.relative_to(where))
+        for p in where.rglob("*")
+        if "__pycache__" not in p.parts and ".ipynb_checkpoints" not in p.parts
+    }
 
 
 def _run_notebook(path: Path, env: dict[str, str], where: Path, timeout: int | None) -> None:
@@ -74,21 +86,35 @@ def _run_notebook(path: Path, env: dict[str, str], where: Path, timeout: int | N
     repository's notebooks/."""
     nb = jupytext.read(path)
     before = _repo_files(NB_DIR)
-    client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                                     allow_errors=False,
-                                     resources={"metadata": {"path": str(where)}})
+    client = nbclient.NotebookClient(
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        allow_errors=False,
+        resources={"metadata": {"path": str(where)}},
+    )
     try:
         # raises CellExecutionError (with the traceback) if a cell fails
         client.execute(env={**env, "SUITCASE_NOTEBOOK_OUT": str(where)})
     finally:
         nbformat.write(nb, where / f"{path.stem}.executed.ipynb")
 
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-              if o.get("output_type") == "error"]
+    errors = [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "error"
+    ]
     assert not errors, errors
-    images = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-              if o.get("output_type") in ("display_data", "execute_result")
-              and "image/png" in o.get("data", {})]
+    images = [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.get("output_type") in ("display_data", "execute_result")
+        and "image/png" in o.get("data", {})
+    ]
     assert images, f"{path.name} displayed no figure"
     main = where / f"{path.stem}_main.png"  # each notebook saves its main figure there
     assert main.is_file() and main.stat().st_size > 5000, f"{path.name}: no {main.name}"
@@ -116,11 +142,13 @@ def test_ipynb_in_sync_with_py(path):
     assert ipynb.is_file(), f"{ipynb.name} missing: run `jupytext --to ipynb {path.name}`"
     from_py = jupytext.read(path)
     stored = nbformat.read(ipynb, as_version=4)
+
     def cells(nb):
         return [(c.cell_type, c.source.strip()) for c in nb.cells]
 
     assert cells(stored) == cells(from_py), (
-        f"{ipynb.name} differs from {path.name}: edit the .py, then `jupytext --sync {path.name}`")
+        f"{ipynb.name} differs from {path.name}: edit the .py, then `jupytext --sync {path.name}`"
+    )
     for c in stored.cells:
         if c.cell_type == "code":
             assert not c.outputs and c.execution_count is None, f"{ipynb.name} has outputs"

@@ -2,6 +2,7 @@
 
 The full study with its tables is `benchmarks/step_size_study.py` (docs/numerics.md).
 """
+
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
 """Parameter validation: every refusal names the field and the offending value."""
+
 import math
 
 import jax
@@ -10,21 +11,24 @@ from suitcase_jax.model.derived import derive
 from suitcase_jax.model.params import FIELD_NAMES
 
 
-@pytest.mark.parametrize("field,value,words", [
-    ("h", 0.6, "h=0.6"),            # h >= l (l = 0.58)
-    ("l", -1.0, "l=-1"),
-    ("b", 0.0, "b=0"),
-    ("m", -5.0, "m=-5"),
-    ("k", 0.0, "k=0"),
-    ("c", -1.0, "c=-1"),
-    ("zeta", -0.1, "zeta=-0.1"),
-    ("dt", 0.0, "dt=0"),
-    ("dt", 30.0, "dt=30"),           # dt > t_end
-    ("J_axle", -0.1, "J_axle=-0.1"),
-    ("J_length", 0.0, "J_length=0"),
-    ("v", math.inf, "v=inf"),
-    ("alpha_over", 2.0, "alpha_over=2"),
-])
+@pytest.mark.parametrize(
+    "field,value,words",
+    [
+        ("h", 0.6, "h=0.6"),  # h >= l (l = 0.58)
+        ("l", -1.0, "l=-1"),
+        ("b", 0.0, "b=0"),
+        ("m", -5.0, "m=-5"),
+        ("k", 0.0, "k=0"),
+        ("c", -1.0, "c=-1"),
+        ("zeta", -0.1, "zeta=-0.1"),
+        ("dt", 0.0, "dt=0"),
+        ("dt", 30.0, "dt=30"),  # dt > t_end
+        ("J_axle", -0.1, "J_axle=-0.1"),
+        ("J_length", 0.0, "J_length=0"),
+        ("v", math.inf, "v=inf"),
+        ("alpha_over", 2.0, "alpha_over=2"),
+    ],
+)
 def test_refusals_name_field_and_value(field, value, words):
     with pytest.raises(ParamError, match=words.replace(".", r"\.")):
         Params(**{field: value})
@@ -67,10 +71,12 @@ def test_defaults_and_derived_match_model_md():
     # c = 2 zeta sqrt(k m_eff) unless given; default zeta = 0.2 (docs/model.md §3, v4)
     assert float(fig3.c) == pytest.approx(2 * 0.2 * math.sqrt(2e4 * float(fig3.m_eff)))
     assert float(derive(Params(zeta=0.5)).c) == pytest.approx(
-        2 * 0.5 * math.sqrt(2e4 * float(fig3.m_eff)))
+        2 * 0.5 * math.sqrt(2e4 * float(fig3.m_eff))
+    )
     assert float(derive(Params(c=100.0)).c) == 100.0
     # the wheel load of the Fig. 3 suitcase: slightly more than m g (docs/model.md §1: 50.4 N)
     from suitcase_jax.model.states import b_forces
+
     N = b_forces(Params(), fig3, 0.0)[0]
     assert float(N[0] + N[1]) == pytest.approx(50.4, abs=0.05)
 
@@ -81,18 +87,43 @@ def test_contact_rate_m_eff_is_derives():
 
     rng = np.random.default_rng(3)
     for _ in range(6):
-        p = Params(l=rng.uniform(0.6, 1.2), h=rng.uniform(0.2, 0.55), b=rng.uniform(0.1, 0.3),
-                   e=rng.uniform(0.1, 0.5), f=rng.uniform(0.0, 0.2), m=rng.uniform(2, 10),
-                   k=rng.uniform(1e4, 1e5))
-        m_eff, omega, rate = contact_rate(*(getattr(p, n) for n in (
-            "l", "h", "b", "e", "f", "m", "J_axle", "J_length", "J_normal", "k", "zeta", "c")))
+        p = Params(
+            l=rng.uniform(0.6, 1.2),
+            h=rng.uniform(0.2, 0.55),
+            b=rng.uniform(0.1, 0.3),
+            e=rng.uniform(0.1, 0.5),
+            f=rng.uniform(0.0, 0.2),
+            m=rng.uniform(2, 10),
+            k=rng.uniform(1e4, 1e5),
+        )
+        m_eff, omega, rate = contact_rate(
+            *(
+                getattr(p, n)
+                for n in (
+                    "l",
+                    "h",
+                    "b",
+                    "e",
+                    "f",
+                    "m",
+                    "J_axle",
+                    "J_length",
+                    "J_normal",
+                    "k",
+                    "zeta",
+                    "c",
+                )
+            )
+        )
         assert float(m_eff) == pytest.approx(float(derive(p).m_eff), rel=1e-12)
-        assert float(rate) == pytest.approx(float(omega)) == pytest.approx(
-            np.sqrt(p.k / float(m_eff)))
+        assert (
+            float(rate) == pytest.approx(float(omega)) == pytest.approx(np.sqrt(p.k / float(m_eff)))
+        )
 
 
-@pytest.mark.parametrize("kw", [dict(k=1e10), dict(m=1e-6), dict(dt=1.0), dict(dt=5.0),
-                                dict(k=1e15), dict(c=1e8)])
+@pytest.mark.parametrize(
+    "kw", [dict(k=1e10), dict(m=1e-6), dict(dt=1.0), dict(dt=5.0), dict(k=1e15), dict(c=1e8)]
+)
 def test_step_must_resolve_the_contact(kw):
     """dt * sqrt(k/m_eff) (or the overdamped rate) above 1 is refused, naming k, m_eff, dt."""
     with pytest.raises(ParamError) as info:
@@ -120,8 +151,9 @@ def test_unchecked_builds_the_same_params_without_validation():
     good = dict(v=np.array([0.5, 1.0]), e=0.2, c=None)
     a, b = Params(**good), Params.unchecked(**good)
     for f in dataclasses.fields(Params):
-        np.testing.assert_array_equal(np.asarray(getattr(a, f.name)),
-                                      np.asarray(getattr(b, f.name)))
-    assert Params.unchecked(v=-1.0).v == -1.0        # no check: for values checked before
+        np.testing.assert_array_equal(
+            np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name))
+        )
+    assert Params.unchecked(v=-1.0).v == -1.0  # no check: for values checked before
     with pytest.raises(ParamError, match="vee"):
         Params.unchecked(vee=1.0)

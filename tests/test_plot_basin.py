@@ -1,4 +1,5 @@
 """Basin maps: cell colours, orientation, legends, axis selection and errors."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,13 +24,13 @@ B = -np.linspace(0.0, 0.5, 11)  # signed, as in state L starts (beta0 < 0 lifts 
 
 def _rule(v, beta0):
     out = np.where(np.abs(beta0) < 0.3 - 0.05 * v, 0, 1)
-    out[7, 10] = 2   # jackknifed
-    out[0, 9] = 3    # undecided
-    out[3, 8] = 4    # nonfinite
-    out[5, 7] = 5    # flight_excluded
-    out[4, 5] = 6    # chatter
-    out[6, 4] = 7    # unresolved
-    out[2, 6] = -1   # not computed
+    out[7, 10] = 2  # jackknifed
+    out[0, 9] = 3  # undecided
+    out[3, 8] = 4  # nonfinite
+    out[5, 7] = 5  # flight_excluded
+    out[4, 5] = 6  # chatter
+    out[6, 4] = 7  # unresolved
+    out[2, 6] = -1  # not computed
     return out
 
 
@@ -61,13 +62,16 @@ def test_outcome_colours_are_fixed_and_distinct():
 def test_image_cells_have_their_outcome_colour(ds):
     ax = plot_basin(ds, abs_y=True, boundary=False)
     arr = np.asarray(ax.images[-1].get_array())
-    codes = ds["outcome"].values              # [iv, ib], beta0 descending -> |beta0| ascending
+    codes = ds["outcome"].values  # [iv, ib], beta0 descending -> |beta0| ascending
     assert arr.shape[:2] == (B.size, V.size)
     for iv in range(V.size):
         for ib in range(B.size):
             row = ib  # B is 0, -0.05, ..., -0.5: row ib of the |beta0| image is |B[ib]|
-            np.testing.assert_allclose(arr[row, iv], outcome_color(int(codes[iv, ib])),
-                                       err_msg=f"cell v={V[iv]}, beta0={B[ib]}")
+            np.testing.assert_allclose(
+                arr[row, iv],
+                outcome_color(int(codes[iv, ib])),
+                err_msg=f"cell v={V[iv]}, beta0={B[ib]}",
+            )
 
 
 def test_rendered_pixels_follow_the_axes(ds):
@@ -76,8 +80,12 @@ def test_rendered_pixels_follow_the_axes(ds):
     codes = ds["outcome"].values
     for iv, ib in [(0, 0), (7, 10), (0, 9), (3, 8), (5, 7), (2, 6), (6, 5), (1, 2)]:
         got = _pixel(ax, V[iv], abs(B[ib]))
-        np.testing.assert_allclose(got, outcome_color(int(codes[iv, ib])), atol=2 / 255,
-                                   err_msg=f"pixel at v={V[iv]}, |beta0|={abs(B[ib])}")
+        np.testing.assert_allclose(
+            got,
+            outcome_color(int(codes[iv, ib])),
+            atol=2 / 255,
+            err_msg=f"pixel at v={V[iv]}, |beta0|={abs(B[ib])}",
+        )
     assert ax.get_ylim()[0] < 0.0 < 0.05 and ax.get_ylim()[1] > 0.5
     assert "[m/s]" in ax.get_xlabel() and "v" in ax.get_xlabel()
     assert "|β₀|" in ax.get_ylabel() and "[rad]" in ax.get_ylabel()
@@ -105,7 +113,7 @@ def test_non_uniform_grid(ds):
 def test_colours_follow_flag_meanings_not_codes():
     d = synthetic_results({"v": V, "beta0": B}, lambda v, beta0: np.where(beta0 > -0.2, 1, 0))
     d["outcome"].attrs["flag_values"] = np.array([0, 1], np.int8)
-    d["outcome"].attrs["flag_meanings"] = "overturned stable"   # code 1 means stable here
+    d["outcome"].attrs["flag_meanings"] = "overturned stable"  # code 1 means stable here
     ax = plot_basin(d, abs_y=True, boundary=False)
     arr = np.asarray(ax.images[-1].get_array())
     np.testing.assert_allclose(arr[0, 0], outcome_color("stable"))
@@ -119,10 +127,13 @@ def test_legend_names_present_outcomes_and_boundary(ds):
     assert texts == [*OUTCOMES, "not computed", "stability boundary"]
     d2 = synthetic_results({"v": V, "beta0": B}, lambda v, beta0: np.where(beta0 > -0.2, 0, 1))
     assert [t.get_text() for t in plot_basin(d2).get_legend().get_texts()] == [
-        "stable", "overturned", "stability boundary"]
+        "stable",
+        "overturned",
+        "stability boundary",
+    ]
     ax2 = plot_basin(d2, abs_y=True, legend="all")
     texts2 = [t.get_text() for t in ax2.get_legend().get_texts()]
-    assert texts2[:len(OUTCOMES)] == list(OUTCOMES)
+    assert texts2[: len(OUTCOMES)] == list(OUTCOMES)
     assert "not computed" not in texts2
 
 
@@ -151,8 +162,9 @@ def test_default_axes_prefer_v_and_beta0():
 
 def test_other_axis_must_be_selected():
     f = np.array([0.05, 0.1, 0.15])
-    d = synthetic_results({"v": V, "beta0": B, "f": f},
-                          lambda v, beta0, f: np.where(np.abs(beta0) < 0.3 - f, 0, 1))
+    d = synthetic_results(
+        {"v": V, "beta0": B, "f": f}, lambda v, beta0, f: np.where(np.abs(beta0) < 0.3 - f, 0, 1)
+    )
     with pytest.raises(UserError, match=r"axis 'f' has 3 values"):
         plot_basin(d)
     ax = plot_basin(d, f=0.1, abs_y=True, boundary=False)
@@ -166,13 +178,16 @@ def test_other_axis_must_be_selected():
     np.testing.assert_allclose(arr[3, 0], outcome_color("overturned"))
 
 
-@pytest.mark.parametrize("kw, pattern", [
-    ({"x": "q"}, r"axis 'q' is not in the results"),
-    ({"y": "omega0"}, r"axis 'omega0'"),
-    ({"sel": {"psi0": 0.1}}, r"axis 'psi0'"),
-    ({"sel": {"v": 0.5}}, r"axis 'v' is drawn on the map"),
-    ({"var": "nothing"}, r"variable 'nothing'"),
-])
+@pytest.mark.parametrize(
+    "kw, pattern",
+    [
+        ({"x": "q"}, r"axis 'q' is not in the results"),
+        ({"y": "omega0"}, r"axis 'omega0'"),
+        ({"sel": {"psi0": 0.1}}, r"axis 'psi0'"),
+        ({"sel": {"v": 0.5}}, r"axis 'v' is drawn on the map"),
+        ({"var": "nothing"}, r"variable 'nothing'"),
+    ],
+)
 def test_bad_axis_errors_name_the_value(ds, kw, pattern):
     with pytest.raises(UserError, match=pattern):
         plot_basin(ds, **kw)
@@ -186,8 +201,10 @@ def test_selection_value_must_be_on_the_axis():
 
 def test_two_signed_axis_needs_a_half():
     b = np.linspace(-0.3, 0.3, 13)
-    d = synthetic_results({"v": V, "beta0": b},
-                          lambda v, beta0: np.where(beta0 < -0.1, 1, np.where(beta0 > 0.2, 2, 0)))
+    d = synthetic_results(
+        {"v": V, "beta0": b},
+        lambda v, beta0: np.where(beta0 < -0.1, 1, np.where(beta0 > 0.2, 2, 0)),
+    )
     with pytest.raises(UserError, match=r"both signs"):
         plot_basin(d, abs_y=True)
     arr_neg = np.asarray(plot_basin(d, abs_y="neg", boundary=False).images[-1].get_array())

@@ -1,4 +1,5 @@
 """Boundary extraction and drawing against maps with known analytic boundaries."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,8 +16,8 @@ from suitcase_jax.plot import (
 )
 from suitcase_jax.plot.synthetic import synthetic_results
 
-V = np.linspace(0.2, 3.0, 29)        # dv = 0.1
-B = -np.linspace(0.0, 0.4, 81)       # d|beta0| = 0.005, signed as state-L starts
+V = np.linspace(0.2, 3.0, 29)  # dv = 0.1
+B = -np.linspace(0.0, 0.4, 81)  # d|beta0| = 0.005, signed as state-L starts
 DB = 0.005
 HALF = DB / 2 + 1e-12
 
@@ -41,7 +42,7 @@ def test_analytic_boundary_within_half_a_cell():
     assert b.single_valued and np.all(b.counts == 1)
     ys = np.array([c[0] for c in b.crossings])
     assert np.max(np.abs(ys - edge(V))) <= HALF
-    assert all(k.tolist() == [1] for k in b.kinds)           # stable below, unstable above
+    assert all(k.tolist() == [1] for k in b.kinds)  # stable below, unstable above
     np.testing.assert_allclose(b.edge("lowest"), ys)
     # signed axis: the same boundary at beta0 = -edge, stable now *above* the crossing
     bs = boundary_crossings(ds)
@@ -69,7 +70,7 @@ def test_loop_gives_extra_crossings_at_its_x():
     c, k = b.crossings[i], b.kinds[i]
     assert c.size == 3 and k.tolist() == [1, -1, 1]
     np.testing.assert_allclose(c, [edge(1.5), 0.29, 0.37], atol=HALF)
-    assert b.counts[int(np.argmin(np.abs(V - 0.5)))] == 1          # away from the loop
+    assert b.counts[int(np.argmin(np.abs(V - 0.5)))] == 1  # away from the loop
     assert abs(b.edge("lowest")[i] - edge(1.5)) <= HALF
     assert abs(b.edge("highest")[i] - 0.37) <= HALF
     # the points form: every crossing is a label change in the indicator
@@ -86,7 +87,7 @@ def test_pure_loop_has_two_crossings_and_a_closed_contour():
     assert b.counts[0] == 0 and np.isnan(b.edge()[0])
     cs = plot_boundary(ds, abs_y=True)
     (loop,) = cs.allsegs[0]
-    np.testing.assert_allclose(loop[0], loop[-1])                    # closed
+    np.testing.assert_allclose(loop[0], loop[-1])  # closed
     assert 1.0 < loop[:, 0].min() < 1.1 and 1.9 < loop[:, 0].max() < 2.0
     assert 0.28 < loop[:, 1].min() < 0.3 and 0.36 < loop[:, 1].max() < 0.38
 
@@ -94,7 +95,7 @@ def test_pure_loop_has_two_crossings_and_a_closed_contour():
 def test_uncomputed_cells_are_skipped():
     def rule(v, beta0):
         out = np.where(np.abs(beta0) < 0.2, 0, 1)
-        out[4, 38:44] = -1          # |beta0| 0.19 .. 0.215 missing at v = 0.6
+        out[4, 38:44] = -1  # |beta0| 0.19 .. 0.215 missing at v = 0.6
         return out
 
     ds = _map(rule)
@@ -106,8 +107,9 @@ def test_uncomputed_cells_are_skipped():
 
 
 def test_which_outcomes_count_as_stable():
-    ds = _map(lambda v, beta0: np.where(np.abs(beta0) < 0.1, 0,
-                                        np.where(np.abs(beta0) < 0.2, 3, 1)))
+    ds = _map(
+        lambda v, beta0: np.where(np.abs(beta0) < 0.1, 0, np.where(np.abs(beta0) < 0.2, 3, 1))
+    )
     assert abs(boundary_crossings(ds, abs_y=True).crossings[0][0] - 0.0975) < 1e-9
     b = boundary_crossings(ds, abs_y=True, stable=("stable", "undecided"))
     assert abs(b.crossings[0][0] - 0.1975) < 1e-9

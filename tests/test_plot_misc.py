@@ -1,4 +1,5 @@
 """Time histories, measurement overlays, stable fractions and the ``plot`` CLI."""
+
 from __future__ import annotations
 
 import argparse
@@ -29,21 +30,33 @@ from suitcase_jax.plot.synthetic import synthetic_results
 
 # --- history -------------------------------------------------------------------------------
 
+
 def _history():
     t = np.arange(0.0, 2.0 + 1e-9, 0.01)
-    state = np.full(t.size, 1)                   # L
-    state[(t >= 0.4) & (t < 0.7)] = 2            # R
-    state[(t >= 0.7) & (t < 0.8)] = 3            # N
-    state[(t >= 0.8) & (t < 1.1)] = 1            # L
-    state[t >= 1.1] = 0                          # B
+    state = np.full(t.size, 1)  # L
+    state[(t >= 0.4) & (t < 0.7)] = 2  # R
+    state[(t >= 0.7) & (t < 0.8)] = 3  # N
+    state[(t >= 0.8) & (t < 1.1)] = 1  # L
+    state[t >= 1.1] = 0  # B
     one = np.isin(state, [1, 2])
     beta = np.where(one, -0.2 * np.cos(4 * t), np.nan)
     omega = np.where(one, 0.8 * np.sin(4 * t), np.nan)
     chi = 0.1 * np.exp(-t)
     z_L = np.where(np.isin(state, [0, 1]), -0.0015, 0.004)
     z_R = np.where(np.isin(state, [0, 2]), -0.0012, 0.009)
-    return dict(t=t, state=state, beta=beta, omega=omega, psi=chi, chi=chi, z_L=z_L, z_R=z_R,
-                N_L=np.ones_like(t), N_R=np.ones_like(t), alpha=np.zeros_like(t))
+    return dict(
+        t=t,
+        state=state,
+        beta=beta,
+        omega=omega,
+        psi=chi,
+        chi=chi,
+        z_L=z_L,
+        z_R=z_R,
+        N_L=np.ones_like(t),
+        N_R=np.ones_like(t),
+        alpha=np.zeros_like(t),
+    )
 
 
 def test_state_segments_match_switch_times():
@@ -128,8 +141,9 @@ def test_secondary_axis_maps_d0_to_k_times_beta():
     sec = plot_measurements(ax, CSV_D0, K=K)
     fig.canvas.draw()
     # dots sit at (v, d0/K)
-    np.testing.assert_allclose(ax.collections[-1].get_offsets(),
-                               [[0.5, 26 / K], [1.0, 24 / K], [1.5, 20 / K]])
+    np.testing.assert_allclose(
+        ax.collections[-1].get_offsets(), [[0.5, 26 / K], [1.0, 24 / K], [1.5, 20 / K]]
+    )
     lo, hi = sec.get_ylim()
     np.testing.assert_allclose([lo, hi], [0.0, 0.4 * K])
     for d in sec.get_yticks():
@@ -145,17 +159,20 @@ def test_secondary_axis_maps_d0_to_k_times_beta():
 def test_comparison_figure_has_map_boundary_dots_and_d0_axis():
     v = np.linspace(0.5, 2.0, 16)
     b = -np.linspace(0, 0.4, 41)
-    ds = synthetic_results({"v": v, "beta0": b},
-                           lambda v, beta0: np.where(np.abs(beta0) < 0.3 - 0.05 * v, 0, 1))
+    ds = synthetic_results(
+        {"v": v, "beta0": b}, lambda v, beta0: np.where(np.abs(beta0) < 0.3 - 0.05 * v, 0, 1)
+    )
     ax, sec = plot_comparison(ds, CSV_D0)
     assert ax.images and sec is not None
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels[0].startswith("simulation") and labels[1].startswith("measurement")
-    assert (to_rgba(ax.collections[-1].get_facecolor()[0])[:3]
-            == pytest.approx(to_rgba("#e31a1c")[:3]))
+    assert to_rgba(ax.collections[-1].get_facecolor()[0])[:3] == pytest.approx(
+        to_rgba("#e31a1c")[:3]
+    )
 
 
 # --- stable fraction -----------------------------------------------------------------------
+
 
 def test_stable_fraction_equals_counted_fraction():
     rng = np.random.default_rng(1)
@@ -174,8 +191,9 @@ def test_stable_fraction_equals_counted_fraction():
     assert fx.values[0] == pytest.approx(np.sum(c == 0) / np.sum((c >= 0) & (c != 5)))
     fb = stable_fraction(ds, "v", by="f")
     assert fb.dims == ("v", "f")
-    assert fb.values[2, 1] == pytest.approx(np.sum(codes[2, :, 1] == 0)
-                                            / np.sum(codes[2, :, 1] >= 0))
+    assert fb.values[2, 1] == pytest.approx(
+        np.sum(codes[2, :, 1] == 0) / np.sum(codes[2, :, 1] >= 0)
+    )
     fs = stable_fraction(ds, "f", v=1.0)
     assert fs.values[0] == pytest.approx(np.sum(codes[1, :, 0] == 0) / np.sum(codes[1, :, 0] >= 0))
     ax = plot_stable_fraction(ds, "v", by="f")
@@ -186,6 +204,7 @@ def test_stable_fraction_equals_counted_fraction():
 
 
 # --- CLI -----------------------------------------------------------------------------------
+
 
 def _parser():
     p = argparse.ArgumentParser(prog="suitcase-jax")
@@ -198,8 +217,10 @@ def results_file(tmp_path):
     v = np.linspace(0.2, 2.0, 10)
     b = -np.linspace(0, 0.4, 21)
     f = np.array([0.05, 0.1])
-    ds = synthetic_results({"f": f, "beta0": b, "v": v},
-                           lambda f, beta0, v: np.where(np.abs(beta0) < 0.3 - 0.05 * v - f, 0, 1))
+    ds = synthetic_results(
+        {"f": f, "beta0": b, "v": v},
+        lambda f, beta0, v: np.where(np.abs(beta0) < 0.3 - 0.05 * v - f, 0, 1),
+    )
     path = tmp_path / "results.h5"
     ds.to_netcdf(path, engine="h5netcdf")
     return path
@@ -207,8 +228,9 @@ def results_file(tmp_path):
 
 def test_cli_writes_the_basin_map(tmp_path, results_file, capsys):
     out = tmp_path / "fig.png"
-    args = _parser().parse_args(["plot", str(results_file), "--sel", "f=0.05", "--abs-y",
-                                 "-o", str(out)])
+    args = _parser().parse_args(
+        ["plot", str(results_file), "--sel", "f=0.05", "--abs-y", "-o", str(out)]
+    )
     assert args.func(args) == 0
     assert out.exists() and "wrote" in capsys.readouterr().out
     img = plt.imread(out)
@@ -221,13 +243,16 @@ def test_cli_writes_the_basin_map(tmp_path, results_file, capsys):
     assert np.all(np.abs(flat - np.array(to_rgba("#08306b")[:3])) < 3 / 255, axis=1).sum() > 100
 
 
-@pytest.mark.parametrize("extra, pattern", [
-    (["--x", "q", "--sel", "f=0.05"], r"axis 'q' is not in the results"),
-    ([], r"axis 'f' has 2 values"),
-    (["--sel", "f=0.3"], r"value 0.3 is not on axis 'f'"),
-    (["--sel", "z=1"], r"axis 'z'"),
-    (["--sel", "f"], r"expected NAME=VALUE"),
-])
+@pytest.mark.parametrize(
+    "extra, pattern",
+    [
+        (["--x", "q", "--sel", "f=0.05"], r"axis 'q' is not in the results"),
+        ([], r"axis 'f' has 2 values"),
+        (["--sel", "f=0.3"], r"value 0.3 is not on axis 'f'"),
+        (["--sel", "z=1"], r"axis 'z'"),
+        (["--sel", "f"], r"expected NAME=VALUE"),
+    ],
+)
 def test_cli_bad_input_is_a_user_error(tmp_path, results_file, extra, pattern):
     args = _parser().parse_args(["plot", str(results_file), *extra, "-o", str(tmp_path / "x.png")])
     with pytest.raises(UserError, match=pattern):

@@ -1,6 +1,7 @@
 """The engine's programs kept as `jax.export` artifacts (suitcase_jax/programs.py): exported
 once, deserialised by later processes without tracing, with the same numbers on the same
 devices; never a stale, damaged, foreign or planted entry used, nothing ever unpickled."""
+
 from __future__ import annotations
 
 import os
@@ -53,7 +54,7 @@ def test_no_store_without_cache_dir(monkeypatch, exports):
     assert P.cache_path("poly", SPECS) is None
     prog = P.program("poly", _poly, SPECS)
     np.testing.assert_array_equal(np.asarray(prog(X)), np.asarray(jax.jit(_poly)(X)))
-    assert P.program("poly", _poly, SPECS) is prog and len(exports) == 1   # kept in memory
+    assert P.program("poly", _poly, SPECS) is prog and len(exports) == 1  # kept in memory
 
 
 def test_exported_once_then_loaded_without_tracing(store, exports, monkeypatch):
@@ -64,7 +65,7 @@ def test_exported_once_then_loaded_without_tracing(store, exports, monkeypatch):
     assert jax.export.deserialize(bytearray(path.read_bytes())).fun_name
     _fresh_process(monkeypatch)
     again = np.asarray(P.program("poly", _poly, SPECS)(X))
-    assert len(exports) == 1                      # nothing traced
+    assert len(exports) == 1  # nothing traced
     np.testing.assert_array_equal(first, again)
     np.testing.assert_array_equal(first, np.asarray(jax.jit(_poly)(X)))
 
@@ -81,13 +82,14 @@ def test_damaged_entry_is_exported_again(store, exports, monkeypatch, damage):
     P.program("poly", _poly, SPECS)
     path = P.cache_path("poly", SPECS)
     blob = path.read_bytes()
-    path.write_bytes({"truncated": blob[: len(blob) // 3], "garbage": os.urandom(4096),
-                      "empty": b""}[damage])
+    path.write_bytes(
+        {"truncated": blob[: len(blob) // 3], "garbage": os.urandom(4096), "empty": b""}[damage]
+    )
     _fresh_process(monkeypatch)
     out = np.asarray(P.program("poly", _poly, SPECS)(X))
     assert len(exports) == 2
     np.testing.assert_array_equal(out, np.asarray(jax.jit(_poly)(X)))
-    assert path.read_bytes() != b""               # rewritten whole
+    assert path.read_bytes() != b""  # rewritten whole
 
 
 def test_an_untrusted_entry_is_never_read(store, exports, monkeypatch):
@@ -104,7 +106,7 @@ class _Planted:
     def __init__(self, marker):
         self.marker = marker
 
-    def __reduce__(self):       # what unpickling this would run
+    def __reduce__(self):  # what unpickling this would run
         return (open, (self.marker, "w"))
 
 
@@ -117,14 +119,13 @@ def test_a_planted_pickle_runs_nothing(store, exports, monkeypatch, tmp_path):
     _fresh_process(monkeypatch)
     out = np.asarray(P.program("poly", _poly, SPECS)(X))
     assert not marker.exists()
-    assert len(exports) == 2                      # refused as damaged, exported again
+    assert len(exports) == 2  # refused as damaged, exported again
     np.testing.assert_array_equal(out, np.asarray(jax.jit(_poly)(X)))
 
 
 def test_key_follows_the_applied_settings_and_the_shapes(monkeypatch):
     base = P._key("poly", SPECS)
-    assert P._key("poly", P.on_default_device((jax.ShapeDtypeStruct((16,), jnp.float64),))) \
-        != base
+    assert P._key("poly", P.on_default_device((jax.ShapeDtypeStruct((16,), jnp.float64),))) != base
     real = runtime.settings()
     monkeypatch.setattr(P, "settings", lambda: {**real, "xla_flags": "--xla_cpu_max_isa=SSE4_2"})
     assert P._key("poly", SPECS) != base

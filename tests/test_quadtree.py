@@ -7,6 +7,7 @@ straddles -- which bisection from the coarse brackets misses; the crossings agre
 of the dense truth; the cost is a small share of the fine lattice and one call per sweep; the
 layers of a 3-D map are refined as separate maps; the CLI writes, plots and resumes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,7 +26,7 @@ def filament_rule(x, y):
     main = y > 0.6 + 0.1 * np.sin(6 * x)
     fil = (np.abs(y - 0.52) < 0.002) & (x > 0.3) & (x < 0.5)
     stem = (x > 0.48) & (x < 0.5) & (y > 0.52)
-    island = (x - 0.8) ** 2 + (y - 0.81) ** 2 < 0.05 ** 2
+    island = (x - 0.8) ** 2 + (y - 0.81) ** 2 < 0.05**2
     out = np.where((main | fil | stem) & ~island, OVERTURNED, STABLE)
     return np.where((out != STABLE) & (y > 0.95), JACKKNIFED, out)
 
@@ -59,7 +60,7 @@ def test_quadtree_finds_the_filament_and_the_island_exactly(pad):
     res, calls = run(filament_rule, pad=pad)
     truth = truth_of(res, filament_rule)
     st = truth == STABLE
-    assert np.array_equal(res.painted(0), st.astype(np.int8))          # every fine point
+    assert np.array_equal(res.painted(0), st.astype(np.int8))  # every fine point
     # the loop columns: the filament's (stable, filament, stable, main) and the island's
     dense_loops = np.nonzero(qt.loop_columns_dense(st))[0]
     assert dense_loops.size > 500
@@ -99,7 +100,7 @@ def test_bisection_misses_what_the_quadtree_finds():
 
 
 def test_anisotropic_tolerances_and_uneven_coarse_axes():
-    x = np.array([0.0, 0.1, 0.35, 0.5, 0.62, 1.0])                # uneven
+    x = np.array([0.0, 0.1, 0.35, 0.5, 0.62, 1.0])  # uneven
     res, _ = run(filament_rule, x=x, tol=5e-4, tol_x=0.01)
     assert res.step_y <= 5e-4 and res.step_x <= 0.01
     assert res.levels_y == qt.levels_for(Y0, 5e-4) > res.levels_x == qt.levels_for(x, 0.01)
@@ -139,22 +140,26 @@ def test_layers_are_refined_like_separate_maps_in_shared_calls():
 def test_loop_columns_from_crossings_match_the_dense_rule():
     rng = np.random.default_rng(5)
     st = rng.random((400, 12)) < 0.5
-    st[::3] = np.sort(st[::3], axis=1)[:, ::-1]                    # some plain columns too
+    st[::3] = np.sort(st[::3], axis=1)[:, ::-1]  # some plain columns too
     dense = qt.loop_columns_dense(st)
     col, pos = np.nonzero(st[:, 1:] != st[:, :-1])
     start = np.where(st[col, pos], STABLE, OVERTURNED)
     assert np.array_equal(np.isin(np.arange(400), qt.loop_columns(col, pos, start)), dense)
-    assert qt.loop_columns_dense(np.array([[1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 1, 0]],
-                                          bool)).tolist() == [False, True, True]
+    assert qt.loop_columns_dense(
+        np.array([[1, 1, 0, 0], [0, 1, 1, 0], [1, 0, 1, 0]], bool)
+    ).tolist() == [False, True, True]
 
 
 def test_quadtree_refuses_bad_input():
     X, Y = np.meshgrid(X0, Y0, indexing="ij")
     codes = filament_rule(X, Y)
     ev = lambda layer, i, j: np.zeros(i.size, int)  # noqa: E731
-    for kw, msg in (({"tol_y": 0}, "tol"), ({"tol_y": 1e-3, "pad": -1}, "pad"),
-                    ({"tol_y": 1e-3, "pad": 1.5}, "pad"), ({"tol_y": 1e-3, "tol_x": -1},
-                                                            "tol")):
+    for kw, msg in (
+        ({"tol_y": 0}, "tol"),
+        ({"tol_y": 1e-3, "pad": -1}, "pad"),
+        ({"tol_y": 1e-3, "pad": 1.5}, "pad"),
+        ({"tol_y": 1e-3, "tol_x": -1}, "tol"),
+    ):
         with pytest.raises(UserError, match=msg):
             qt.refine_quadtree(ev, X0, Y0, codes, **kw)
     with pytest.raises(UserError, match="does not match"):
@@ -195,6 +200,7 @@ def fake_engine(monkeypatch):
             state["rows"] += len(points)
             state["points"].append(points.copy())
             return island_rule(points[:, 0], points[:, 1])
+
         return classify
 
     monkeypatch.setattr(bd, "make_classifier", make)
@@ -204,11 +210,13 @@ def fake_engine(monkeypatch):
 
 def _cli(*args):
     from suitcase_jax.cli import main
+
     return main([str(a) for a in args])
 
 
-def test_cli_quadtree_finds_the_filament_writes_every_crossing_and_resumes(fake_engine,
-                                                                          tmp_path, capsys):
+def test_cli_quadtree_finds_the_filament_writes_every_crossing_and_resumes(
+    fake_engine, tmp_path, capsys
+):
     import h5netcdf
 
     from suitcase_jax.basins.boundary import open_boundary
@@ -220,7 +228,8 @@ def test_cli_quadtree_finds_the_filament_writes_every_crossing_and_resumes(fake_
     assert (tmp_path / "full.png").stat().st_size > 5000
     ds = open_boundary(full)
     assert ds.attrs["method"] == "quadtree" and ds.attrs["file_format"].startswith(
-        "suitcase_jax.boundary_quadtree/")
+        "suitcase_jax.boundary_quadtree/"
+    )
     assert "jax_version" in ds.attrs and "config" in ds.attrs
     v, lo, hi = ds["column_v"].values, ds["lower"].values, ds["upper"].values
     # every crossing brackets a change of the rule, one fine step wide
@@ -233,11 +242,15 @@ def test_cli_quadtree_finds_the_filament_writes_every_crossing_and_resumes(fake_
     assert fil.sum() > 0.9 * 0.30 / float(ds.attrs["fine_step_across"])
     assert ds.attrs["columns_with_loops"] == loop_v.size
     # the samples: every trajectory computed, the coarse map first, each once
-    assert ds.sizes["sample"] == fake_engine["rows"] == ds.attrs["n_trajectories_coarse"] + \
-        ds.attrs["n_trajectories_refine"]
+    assert (
+        ds.sizes["sample"]
+        == fake_engine["rows"]
+        == ds.attrs["n_trajectories_coarse"] + ds.attrs["n_trajectories_refine"]
+    )
     assert np.all(ds["sample_call"].values[:144] == 0)
-    assert np.all(island_rule(ds["sample_v"].values, ds["sample_beta0"].values)
-                  == ds["sample_outcome"].values)
+    assert np.all(
+        island_rule(ds["sample_v"].values, ds["sample_beta0"].values) == ds["sample_outcome"].values
+    )
     n_full, samples_full = fake_engine["rows"], ds["sample_beta0"].values.copy()
     ds.close()
 
@@ -250,40 +263,59 @@ def test_cli_quadtree_finds_the_filament_writes_every_crossing_and_resumes(fake_
     with h5netcdf.File(part, "r") as f:
         assert int(f.attrs["calls_done"]) == 2
         n_kept = int(f.dimensions["sample"].size)
-    assert _cli("boundary", QUICK, "--tol", "5e-4", "--out", out, "-q") == 2   # needs --resume
+    assert _cli("boundary", QUICK, "--tol", "5e-4", "--out", out, "-q") == 2  # needs --resume
     assert _cli("boundary", QUICK, "--tol", "1e-3", "--out", out, "-q", "--resume") == 2
     assert "tol" in capsys.readouterr().err
     fake_engine.update(calls=0, interrupt_at=None, rows=0)
-    assert _cli("boundary", QUICK, "--tol", "5e-4", "--out", out, "--resume", "-q",
-                "--no-plot") == 0
+    assert (
+        _cli("boundary", QUICK, "--tol", "5e-4", "--out", out, "--resume", "-q", "--no-plot") == 0
+    )
     assert not part.exists()
     a, b = open_boundary(full), open_boundary(out)
     assert np.array_equal(a["location"].values, b["location"].values)
     assert np.array_equal(b["sample_beta0"].values, samples_full)
-    assert fake_engine["rows"] == n_full - n_kept              # nothing computed twice
+    assert fake_engine["rows"] == n_full - n_kept  # nothing computed twice
     a.close(), b.close()
 
 
-def test_cli_bisect_mode_counts_loop_columns_and_quadtree_refuses_bad_input(fake_engine,
-                                                                           tmp_path, capsys):
+def test_cli_bisect_mode_counts_loop_columns_and_quadtree_refuses_bad_input(
+    fake_engine, tmp_path, capsys
+):
     from suitcase_jax.basins.boundary import open_boundary
 
     out = tmp_path / "b.nc"
-    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", "1e-3", "--out", out,
-                "-q", "--no-plot") == 0
+    assert (
+        _cli(
+            "boundary",
+            QUICK,
+            "--method",
+            "bisect",
+            "--tol",
+            "1e-3",
+            "--out",
+            out,
+            "-q",
+            "--no-plot",
+        )
+        == 0
+    )
     ds = open_boundary(out)
     # bisection sees the island (coarse cells hit it) but not the filament
     assert not np.any(np.abs(ds["location"].values + 0.07) < 0.01)
     n_loops = int(ds.attrs["columns_with_loops"])
-    island_cols = {round(x, 6) for x, b in zip(ds["column_v"].values, ds["branch"].values)
-                   if b == 2}
+    island_cols = {
+        round(x, 6) for x, b in zip(ds["column_v"].values, ds["branch"].values) if b == 2
+    }
     assert n_loops == len(island_cols) > 0
     ds.close()
     capsys.readouterr()
-    cases = [(["--pad", "-1"], "--pad"), (["--across", "beta0"], "other than --along"),
-             (["--across", "zeta"], "'zeta' is not an axis"), (["--tol-across", "0"],
-                                                               "--tol-across"),
-             (["--method", "bisect", "--across", "v"], "belong to --method quadtree")]
+    cases = [
+        (["--pad", "-1"], "--pad"),
+        (["--across", "beta0"], "other than --along"),
+        (["--across", "zeta"], "'zeta' is not an axis"),
+        (["--tol-across", "0"], "--tol-across"),
+        (["--method", "bisect", "--across", "v"], "belong to --method quadtree"),
+    ]
     for extra, msg in cases:
         assert _cli("boundary", QUICK, "--out", tmp_path / "x.nc", "-q", *extra) == 2, extra
         err = capsys.readouterr().err
@@ -295,8 +327,20 @@ def test_cli_quadtree_with_no_crossing_writes_an_empty_file(fake_engine, tmp_pat
     from suitcase_jax.basins.boundary import open_boundary
 
     out = tmp_path / "none.nc"
-    assert _cli("boundary", QUICK, "--out", out, "-q", "--set", "axes.beta0.start=-0.02",
-                "--set", "axes.beta0.stop=-0.06") == 0               # all stable
+    assert (
+        _cli(
+            "boundary",
+            QUICK,
+            "--out",
+            out,
+            "-q",
+            "--set",
+            "axes.beta0.start=-0.02",
+            "--set",
+            "axes.beta0.stop=-0.06",
+        )
+        == 0
+    )  # all stable
     assert "0 crossings" in capsys.readouterr().out
     ds = open_boundary(out)
     assert ds.sizes["crossing"] == 0 and ds.attrs["columns_with_loops"] == 0

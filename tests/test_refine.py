@@ -3,6 +3,7 @@
 The algorithms are tested on synthetic engines (numpy functions classifying points: no cost);
 one small test runs the real engine (8-lane batches, the shape the suite already compiles).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,7 +19,7 @@ def loop_rule(x, y):
     """Stable outside a disc (a loop of the boundary): two crossings per column |x| < 0.5,
     at y = 0.5 -+ sqrt(0.25 - x^2); overturned inside, jackknifed above y = 1.5 (a third
     crossing, of the other kind)."""
-    inside = x ** 2 + (y - 0.5) ** 2 < 0.25
+    inside = x**2 + (y - 0.5) ** 2 < 0.25
     return np.where(inside, OVERTURNED, np.where(y > 1.5, JACKKNIFED, STABLE))
 
 
@@ -26,12 +27,13 @@ def loop_classifier(calls):
     def classify(points):
         calls.append(points.shape[0])
         return loop_rule(points[:, 0], points[:, 1])
+
     return classify
 
 
 def test_loop_map_recovers_both_branches_to_tol():
     x = np.linspace(-0.45, 0.45, 7)
-    y = np.linspace(-0.23, 1.77, 11)                      # coarse: spacing 0.2
+    y = np.linspace(-0.23, 1.77, 11)  # coarse: spacing 0.2
     X, Y = np.meshgrid(x, y, indexing="ij")
     codes = loop_rule(X, Y)
     calls = []
@@ -39,12 +41,18 @@ def test_loop_map_recovers_both_branches_to_tol():
     rb = rf.refine_map(loop_classifier(calls), [x, y], codes, along=1, tol=tol)
     for i, xv in enumerate(x):
         mine = rb.column == i
-        r = np.sqrt(0.25 - xv ** 2)
+        r = np.sqrt(0.25 - xv**2)
         truth = np.array([0.5 - r, 0.5 + r, 1.5])
         # every change the coarse map sees is kept: two loop branches, plus the top
         coarse = rf.column_brackets([x, y], codes, 1)
-        expected = truth[[np.any((coarse.lo[coarse.column == i, 1] < t) &
-                                 (coarse.hi[coarse.column == i, 1] > t)) for t in truth]]
+        expected = truth[
+            [
+                np.any(
+                    (coarse.lo[coarse.column == i, 1] < t) & (coarse.hi[coarse.column == i, 1] > t)
+                )
+                for t in truth
+            ]
+        ]
         assert np.array_equal(rb.branch[mine], np.arange(mine.sum()))
         assert rb.location[mine].size == expected.size >= 2
         assert np.all(np.abs(rb.location[mine] - expected) <= tol / 2 + 1e-12)
@@ -61,7 +69,7 @@ def test_loop_map_recovers_both_branches_to_tol():
 
 def test_descending_axis_and_resume_give_the_same_crossings():
     x = np.array([0.0, 0.2])
-    y = np.linspace(1.8, -0.2, 11)                        # descending, as fig9's beta0
+    y = np.linspace(1.8, -0.2, 11)  # descending, as fig9's beta0
     X, Y = np.meshgrid(x, y, indexing="ij")
     codes = loop_rule(X, Y)
     full = rf.refine_map(loop_classifier([]), [x, y], codes, along=1, tol=1e-3)
@@ -107,11 +115,10 @@ def test_mfp_on_a_synthetic_ellipse():
         return np.where((beta0 / (0.2 * v)) ** 2 + (omega0 / 0.6) ** 2 < 1, STABLE, OVERTURNED)
 
     refs = {"beta0": 0.1, "omega0": 1.0}
-    u = ray_directions(13, np.pi / 2, 3 * np.pi / 2)         # beta0 <= 0 (state L side)
+    u = ray_directions(13, np.pi / 2, 3 * np.pi / 2)  # beta0 <= 0 (state L side)
     speeds = np.array([1.0, 2.0, 4.0])
     tol = 1e-4
-    res = minimal_fatal_perturbation(classify, speeds, u, s_max=3.0, n_coarse=7, tol=tol,
-                                     refs=refs)
+    res = minimal_fatal_perturbation(classify, speeds, u, s_max=3.0, n_coarse=7, tol=tol, refs=refs)
     # radius of the ellipse along each scaled ray: s with (s u0 0.1 / a)^2 + (s u1 / b)^2 = 1
     for c, v in enumerate(speeds):
         a, b = 0.2 * v, 0.6
@@ -143,7 +150,7 @@ def test_critical_speed_on_a_synthetic_monotone_engine():
     designs = np.array([[0.1, 0.05], [0.3, 0.1], [0.0, 0.0], [0.5, 0.2]])
     tol = 1e-3
     cs = critical_speed(classify, designs, np.linspace(0.5, 2.9, 9), tol)
-    truth = vstar(*designs.T)                                # 2.2, 1.0, 3.0 (> 2.9), -0.6
+    truth = vstar(*designs.T)  # 2.2, 1.0, 3.0 (> 2.9), -0.6
     assert cs.status.tolist() == [BRACKETED, BRACKETED, ABOVE, BELOW]
     assert np.all(np.abs(cs.vstar[:2] - truth[:2]) <= tol / 2 + 1e-12)
     assert np.isnan(cs.vstar[2:]).all() and cs.lo[2] == 2.9 and cs.hi[3] == 0.5
@@ -194,6 +201,7 @@ def fake_engine(monkeypatch):
                 raise KeyboardInterrupt
             state["rows"] += len(points)
             return island_rule(points[:, 0], points[:, 1])
+
         return classify
 
     monkeypatch.setattr(bd, "make_classifier", make)
@@ -203,6 +211,7 @@ def fake_engine(monkeypatch):
 
 def _cli(*args):
     from suitcase_jax.cli import main
+
     return main([str(a) for a in args])
 
 
@@ -213,9 +222,8 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
 
     tol = 1e-4
     full = tmp_path / "full.nc"
-    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", full,
-                "-q") == 0
-    assert (tmp_path / "full.png").stat().st_size > 5000         # the plot over the coarse map
+    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", full, "-q") == 0
+    assert (tmp_path / "full.png").stat().st_size > 5000  # the plot over the coarse map
     ds = open_boundary(full)
     v, loc = ds["column_v"].values, ds["location"].values
     n_island = 0
@@ -225,10 +233,10 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
         assert mine.sum() <= truth.size
         if mine.sum() == 3:
             n_island += 1
-        seen = truth[-mine.sum():] if mine.sum() < truth.size else truth
+        seen = truth[-mine.sum() :] if mine.sum() < truth.size else truth
         assert np.all(np.abs(loc[mine] - seen) <= tol / 2 + 1e-12)
         assert ds["branch"].values[mine].tolist() == list(range(mine.sum()))
-    assert n_island >= 2                                           # the island's two branches
+    assert n_island >= 2  # the island's two branches
     assert np.all(ds["upper"].values - ds["lower"].values <= tol * (1 + 1e-9))
     top = ds["branch"].values == (ds["branch"].values.max())
     assert np.all(ds["outcome_above"].values[top] == STABLE)
@@ -246,18 +254,35 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
     # interrupted in round 2 (call 1 is the coarse map): the partial file keeps round 1
     fake_engine.update(calls=0, interrupt_at=3, rows=0)
     out = tmp_path / "b.nc"
-    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out, "-q",
-                "--no-plot") == 130
+    assert (
+        _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out, "-q", "--no-plot")
+        == 130
+    )
     assert "--resume" in capsys.readouterr().err
     part = tmp_path / "b.nc.partial"
     assert part.exists() and not out.exists()
     with h5netcdf.File(part, "r") as f:
         assert int(f.attrs["rounds_done"]) == 1
-    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out,
-                "-q") == 2                                          # needs --resume
+    assert (
+        _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out, "-q") == 2
+    )  # needs --resume
     fake_engine.update(interrupt_at=None, rows=0)
-    assert _cli("boundary", QUICK, "--method", "bisect", "--tol", tol, "--out", out,
-                "--resume", "-q", "--no-plot") == 0
+    assert (
+        _cli(
+            "boundary",
+            QUICK,
+            "--method",
+            "bisect",
+            "--tol",
+            tol,
+            "--out",
+            out,
+            "--resume",
+            "-q",
+            "--no-plot",
+        )
+        == 0
+    )
     assert not part.exists()
     a, b = open_boundary(full), open_boundary(out)
     assert np.array_equal(a["location"].values, b["location"].values)
@@ -268,13 +293,15 @@ def test_cli_boundary_refines_every_branch_and_resumes(fake_engine, tmp_path, ca
 
 def test_cli_boundary_refuses_bad_input_and_writes_nothing(fake_engine, tmp_path, capsys):
     out = tmp_path / "x.nc"
-    cases = [(["--tol", "0"], "--tol 0 must be a positive"),
-             (["--tol", "nan"], "--tol nan"),
-             (["--along", "psi9"], "'psi9' is not an axis"),
-             (["--set", "axes.beta0.num=1"], "has 1 value"),
-             (["--plot", tmp_path / "p.xyz"], "unknown image type"),
-             (["--coarse", tmp_path / "missing.h5"], "does not exist"),
-             (["--resume", "--force"], "exclude each other")]
+    cases = [
+        (["--tol", "0"], "--tol 0 must be a positive"),
+        (["--tol", "nan"], "--tol nan"),
+        (["--along", "psi9"], "'psi9' is not an axis"),
+        (["--set", "axes.beta0.num=1"], "has 1 value"),
+        (["--plot", tmp_path / "p.xyz"], "unknown image type"),
+        (["--coarse", tmp_path / "missing.h5"], "does not exist"),
+        (["--resume", "--force"], "exclude each other"),
+    ]
     for extra, msg in cases:
         assert _cli("boundary", QUICK, "--out", out, "-q", *extra) == 2, extra
         err = capsys.readouterr().err
@@ -291,22 +318,30 @@ def test_refinement_on_the_engine_agrees_with_a_fine_grid():
     from suitcase_jax.basins.engine import EngineClassifier
     from suitcase_jax.sweep.config import load_config
 
-    cfg = load_config(QUICK, {"axes.v.values": [1.2, 1.6], "axes.beta0.start": -0.05,
-                              "axes.beta0.stop": -0.35, "axes.beta0.num": 5,
-                              "integration.t_end": 4.0, "integration.batch_size": 8})
+    cfg = load_config(
+        QUICK,
+        {
+            "axes.v.values": [1.2, 1.6],
+            "axes.beta0.start": -0.05,
+            "axes.beta0.stop": -0.35,
+            "axes.beta0.num": 5,
+            "integration.t_end": 4.0,
+            "integration.batch_size": 8,
+        },
+    )
     clf = EngineClassifier(cfg, cfg.axis_names)
     axes = [a.values for a in cfg.axes]
     X, Y = np.meshgrid(*axes, indexing="ij")
     codes = clf(np.stack([X.ravel(), Y.ravel()], 1)).reshape(cfg.shape)
     tol = 0.01
     rb = rf.refine_map(clf, axes, codes, along=1, tol=tol)
-    assert rb.n >= 1, codes                                       # the map has a boundary
+    assert rb.n >= 1, codes  # the map has a boundary
     fine = np.linspace(-0.35, -0.05, 31)
     for v in np.unique(rb.coords[:, 0]):
         fc = rf.is_stable(clf(np.stack([np.full(fine.size, v), fine], 1)))
         for lo, hi in zip(rb.lo[rb.coords[:, 0] == v], rb.hi[rb.coords[:, 0] == v]):
-            a = np.searchsorted(fine, lo + 1e-12) - 1               # last fine cell <= lo
-            b = np.searchsorted(fine, hi - 1e-12)                   # first fine cell >= hi
+            a = np.searchsorted(fine, lo + 1e-12) - 1  # last fine cell <= lo
+            b = np.searchsorted(fine, hi - 1e-12)  # first fine cell >= hi
             assert 0 <= a < b < fine.size and b - a <= 2
             assert fc[a] != fc[b], (v, lo, hi, fine[a], fine[b], fc.astype(int).tolist())
     assert clf.n_trajectories == 10 + rb.evaluations + 31 * np.unique(rb.coords[:, 0]).size
@@ -316,8 +351,22 @@ def test_cli_boundary_with_no_crossing_writes_an_empty_file(fake_engine, tmp_pat
     from suitcase_jax.basins.boundary import open_boundary
 
     out = tmp_path / "none.nc"
-    assert _cli("boundary", QUICK, "--method", "bisect", "--out", out, "-q", "--set",
-                "axes.beta0.start=-0.02", "--set", "axes.beta0.stop=-0.1") == 0  # all stable
+    assert (
+        _cli(
+            "boundary",
+            QUICK,
+            "--method",
+            "bisect",
+            "--out",
+            out,
+            "-q",
+            "--set",
+            "axes.beta0.start=-0.02",
+            "--set",
+            "axes.beta0.stop=-0.1",
+        )
+        == 0
+    )  # all stable
     assert "0 crossings" in capsys.readouterr().out
     ds = open_boundary(out)
     assert ds.sizes["crossing"] == 0 and ds.attrs["rounds_done"] == 0
@@ -334,8 +383,9 @@ def test_mfp_in_three_dimensions_with_psi0():
         return np.where(np.linalg.norm(rows[:, 1:], axis=1) < 0.3, STABLE, OVERTURNED)
 
     u = np.array([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [-1.0, -1.0, 1.0]])
-    res = minimal_fatal_perturbation(classify, [1.0], u, s_max=5.0, n_coarse=5, tol=1e-3,
-                                     names=("beta0", "omega0", "psi0"))
+    res = minimal_fatal_perturbation(
+        classify, [1.0], u, s_max=5.0, n_coarse=5, tol=1e-3, names=("beta0", "omega0", "psi0")
+    )
     un = u / np.linalg.norm(u, axis=1)[:, None]
     truth = 0.3 / np.linalg.norm(un * [0.1, 1.0, 0.1], axis=1)
     hit = truth < 5.0
@@ -343,14 +393,16 @@ def test_mfp_in_three_dimensions_with_psi0():
     assert np.isnan(res.radius[0, ~hit]).all() and res.ray[0] == 1
     assert np.isclose(np.linalg.norm(res.point[0]), 0.3, atol=1e-3)
     with pytest.raises(UserError, match="reference scales"):
-        minimal_fatal_perturbation(classify, [1.0], u, 5.0, names=("beta0", "omega0", "psi0"),
-                                   refs=[0.1, 0.0, 0.1])
+        minimal_fatal_perturbation(
+            classify, [1.0], u, 5.0, names=("beta0", "omega0", "psi0"), refs=[0.1, 0.0, 0.1]
+        )
 
 
 def test_brackets_of_a_3d_map_along_the_middle_axis():
     a, y, c = np.array([1.0, 2.0]), np.linspace(0.0, 1.0, 6), np.array([10.0, 20.0, 30.0])
     A, Y, C = np.meshgrid(a, y, c, indexing="ij")
-    edge = 0.1 * A + 0.01 * C                                      # one crossing per column
+    edge = 0.1 * A + 0.01 * C  # one crossing per column
+
     def rule(pts):
         return np.where(pts[:, 1] < 0.1 * pts[:, 0] + 0.01 * pts[:, 2], STABLE, OVERTURNED)
 

@@ -4,6 +4,7 @@ refused in one line, disk errors in one line with nothing junk left.
 The engine is the fake one of test_sweep_resume.py (its outputs are known functions of the
 inputs); a second process is `fake_cli.py` (the command line with that engine).
 """
+
 from __future__ import annotations
 
 import errno
@@ -93,16 +94,24 @@ def one_error_line(err: str) -> str:
 
 
 def child_env(**extra) -> dict:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(HERE.parent), os.environ.get("PYTHONPATH", "")]), SUITCASE_JAX_NO_CACHE="1")
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")]),
+        SUITCASE_JAX_NO_CACHE="1",
+    )
     env.update({k: str(v) for k, v in extra.items()})
     return env
 
 
 def fake_cli(cwd: Path, *args: str, **env) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(FAKE_CLI), "run", "cfg.toml", "--quiet", *args],
-                            cwd=cwd, env=child_env(**env), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(FAKE_CLI), "run", "cfg.toml", "--quiet", *args],
+        cwd=cwd,
+        env=child_env(**env),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 # --------------------------------------------------------------------------- one writer
@@ -115,8 +124,9 @@ def wait_for(path: Path, procs, timeout: float = 180) -> None:
         time.sleep(0.05)
 
 
-def concurrent_runs(d: Path, reference: Path, starts: list[list[str]],
-                    later: list[list[str]]) -> None:
+def concurrent_runs(
+    d: Path, reference: Path, starts: list[list[str]], later: list[list[str]]
+) -> None:
     """Start `starts` (flag lists) at once; when one holds the output (at its second tile,
     where it waits for a go), start `later`; every run but the holder must be refused in one
     line, the live partial untouched, and the holder's final file the uninterrupted one."""
@@ -137,7 +147,7 @@ def concurrent_runs(d: Path, reference: Path, starts: list[list[str]],
     for line in refused:
         assert "'res.h5'" in line and "being written by another run" in line, line
         assert f"process {holder_pid}" in line
-    assert part.stat().st_ino == st.st_ino        # not removed, not replaced
+    assert part.stat().st_ino == st.st_ino  # not removed, not replaced
     assert holder.poll() is None
     release.touch()
     assert holder.wait(180) == 0, holder.communicate()
@@ -156,8 +166,9 @@ def test_two_runs_on_one_output(tmp_path, reference):
 
 @pytest.mark.slow
 def test_runs_with_every_flag_refused_while_one_writes(tmp_path, reference):
-    concurrent_runs(setup_dir(tmp_path / "flags"), reference, [["--force"]],
-                    [[], ["--force"], ["--resume"]])
+    concurrent_runs(
+        setup_dir(tmp_path / "flags"), reference, [["--force"]], [[], ["--force"], ["--resume"]]
+    )
 
 
 def test_lock_refuses_in_process_and_is_released(tmp_path, engine, monkeypatch, capsys):
@@ -172,10 +183,11 @@ def test_lock_refuses_in_process_and_is_released(tmp_path, engine, monkeypatch, 
             held.set()
             release.wait(30)
 
-    for out, argv in ((d / "res.h5", ["run", "cfg.toml", "--quiet", "--force"]),
-                      (d / "b.nc", ["boundary", "cfg.toml", "--out", "b.nc", "--quiet",
-                                    "--no-plot"]),
-                      (d / "fr.nc", ["fractions", "cfg.toml", "--out", "fr.nc", "--quiet"])):
+    for out, argv in (
+        (d / "res.h5", ["run", "cfg.toml", "--quiet", "--force"]),
+        (d / "b.nc", ["boundary", "cfg.toml", "--out", "b.nc", "--quiet", "--no-plot"]),
+        (d / "fr.nc", ["fractions", "cfg.toml", "--out", "fr.nc", "--quiet"]),
+    ):
         held.clear()
         release.clear()
         th = threading.Thread(target=holder, args=(out,))
@@ -224,7 +236,6 @@ def interrupted_partial(d: Path, engine, at: int = 3, capsys=None) -> Path:
     return d / "res.h5.partial"
 
 
-
 def rewrite(path: Path, edit) -> None:
     """Change a partial file with h5py (as another build or tool would) and record its layout
     digest again, so that only the change itself is left to be noticed."""
@@ -238,13 +249,14 @@ def test_resume_refuses_another_build(tmp_path, engine, monkeypatch, capsys):
     part = interrupted_partial(d, engine, capsys=capsys)
     before = part.read_bytes()
     ident = hdf5.build_identity()
-    for key, value in (("xla_flags", "--xla_some_other_setting=1"),
-                       ("suitcase_jax_version", "0.0.9"),
-                       ("jax_enable_x64", "False"),
-                       ("suitcase_jax_source", "0" * 64)):
+    for key, value in (
+        ("xla_flags", "--xla_some_other_setting=1"),
+        ("suitcase_jax_version", "0.0.9"),
+        ("jax_enable_x64", "False"),
+        ("suitcase_jax_source", "0" * 64),
+    ):
         with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(hdf5, "build_identity", lambda prov=None, k=key, v=value:
-                       {**ident, k: v})
+            mp.setattr(hdf5, "build_identity", lambda prov=None, k=key, v=value: {**ident, k: v})
             capsys.readouterr()
             assert run_in(d, "--resume") == 2
         line = one_error_line(capsys.readouterr().err)
@@ -263,6 +275,7 @@ def test_resume_refuses_older_schema_and_format(tmp_path, engine, capsys):
 
     def drop(f):
         del f["liftoffs"]
+
     rewrite(part, drop)
     assert run_in(d, "--resume") == 2
     line = one_error_line(capsys.readouterr().err)
@@ -272,6 +285,7 @@ def test_resume_refuses_older_schema_and_format(tmp_path, engine, capsys):
 
     def old_format(f):
         f.attrs["file_format"] = "suitcase_jax.sweep/1"
+
     rewrite(part, old_format)
     assert run_in(d, "--resume") == 2
     line = one_error_line(capsys.readouterr().err)
@@ -280,16 +294,28 @@ def test_resume_refuses_older_schema_and_format(tmp_path, engine, capsys):
 
 
 # --------------------------------------------------------------------------- damage
-@pytest.mark.parametrize("edit, words", [
-    (lambda f: f["done"].__setitem__(1, 7), ["done[1] = 7"]),
-    (lambda f: (f.__delitem__("done"), f.create_dataset("done", data=np.array(
-        [1.0, 0.5, 0, 0]))), ["done"]),
-    (lambda f: f["outcome"].__setitem__((0, 0), 77), ["outcome code 77"]),
-    (lambda f: f["outcome"].__setitem__((0, 1), -5), ["outcome code -5"]),
-    (lambda f: f.attrs.__setitem__("config", f.attrs["config"].replace('"t_end":1.0',
-                                                                        '"t_end":2.0')),
-     ["config_sha256"]),
-], ids=["done-7", "done-float", "outcome-77", "outcome-minus-5", "config-edited"])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda f: f["done"].__setitem__(1, 7), ["done[1] = 7"]),
+        (
+            lambda f: (
+                f.__delitem__("done"),
+                f.create_dataset("done", data=np.array([1.0, 0.5, 0, 0])),
+            ),
+            ["done"],
+        ),
+        (lambda f: f["outcome"].__setitem__((0, 0), 77), ["outcome code 77"]),
+        (lambda f: f["outcome"].__setitem__((0, 1), -5), ["outcome code -5"]),
+        (
+            lambda f: f.attrs.__setitem__(
+                "config", f.attrs["config"].replace('"t_end":1.0', '"t_end":2.0')
+            ),
+            ["config_sha256"],
+        ),
+    ],
+    ids=["done-7", "done-float", "outcome-77", "outcome-minus-5", "config-edited"],
+)
 def test_damaged_file_refused(tmp_path, engine, capsys, edit, words):
     """info, plot and --resume on a logically damaged file (digest recomputed, so only the
     range and hash checks can see it): one line, exit 2."""
@@ -298,8 +324,10 @@ def test_damaged_file_refused(tmp_path, engine, capsys, edit, words):
     rewrite(part, edit)
     before = part.read_bytes()
     plot = ["plot", str(part), "-o", str(d / "x.png")]
-    for argv in (["info", str(part)], *([plot] if words[0].startswith(("done[", "outcome code 7"))
-                                        else [])):
+    for argv in (
+        ["info", str(part)],
+        *([plot] if words[0].startswith(("done[", "outcome code 7")) else []),
+    ):
         capsys.readouterr()
         assert main(argv) == 2, argv
         line = one_error_line(capsys.readouterr().err)
@@ -321,14 +349,17 @@ def test_a_fifo_is_refused_at_once(tmp_path, capsys):
     results = {}
 
     def call():
-        for argv in (["info", str(fifo)], ["plot", str(fifo), "-o", str(tmp_path / "p.png")],
-                     ["run", str(cfg_fifo)]):
+        for argv in (
+            ["info", str(fifo)],
+            ["plot", str(fifo), "-o", str(tmp_path / "p.png")],
+            ["run", str(cfg_fifo)],
+        ):
             results[argv[0]] = main(argv)
 
     th = threading.Thread(target=call, daemon=True)
     th.start()
     th.join(30)
-    if th.is_alive():                       # unblock the reader before failing
+    if th.is_alive():  # unblock the reader before failing
         for p in (fifo, cfg_fifo):
             fd = os.open(p, os.O_WRONLY | os.O_NONBLOCK)
             os.close(fd)
@@ -359,8 +390,9 @@ def test_sealed_file_verified_before_hdf5_reads_it(tmp_path, engine, monkeypatch
 
 # --------------------------------------------------------------------------- disk errors
 BIG = CFG.replace("tile_size = 4", "tile_size = 4096").replace(
-    "start = -0.05\nstop = -0.35\nnum = 5", "start = -0.05\nstop = -0.35\nnum = 4000")
-N_BIG = 3   # 12000 points in tiles of 4096; chunks of 4000 points: the file grows tile by tile
+    "start = -0.05\nstop = -0.35\nnum = 5", "start = -0.05\nstop = -0.35\nnum = 4000"
+)
+N_BIG = 3  # 12000 points in tiles of 4096; chunks of 4000 points: the file grows tile by tile
 
 
 def test_file_size_limit(tmp_path, engine, capsys):
@@ -376,11 +408,11 @@ def test_file_size_limit(tmp_path, engine, capsys):
     line = one_error_line(p.communicate()[1])
     assert "res.h5.partial" in line and "File too large (EFBIG)" in line
     assert "nothing was kept" in line
-    assert sorted(x.name for x in d.iterdir()) == ["cfg.toml"]      # nothing junk
+    assert sorted(x.name for x in d.iterdir()) == ["cfg.toml"]  # nothing junk
 
     d = setup_dir(tmp_path / "resume", BIG)
-    part = interrupted_partial(d, engine, at=2, capsys=capsys)       # 1 of 3 tiles done
-    hdf5.trim_to_eoa(part)                  # as if written where nothing could be reserved
+    part = interrupted_partial(d, engine, at=2, capsys=capsys)  # 1 of 3 tiles done
+    hdf5.trim_to_eoa(part)  # as if written where nothing could be reserved
     before = part.read_bytes()
     p = fake_cli(d, "--resume", FAKE_FSIZE=len(before) + 1000)
     assert p.wait(120) == 2
@@ -399,12 +431,16 @@ def test_disk_full_and_vanished_folder(tmp_path, engine, monkeypatch, capsys):
     d = setup_dir(tmp_path / "full")
     monkeypatch.chdir(d)
     create, write = hdf5.create, hdf5.write_tile
-    full = OSError(errno.ENOSPC, "Can't write data (file write failed: errno = 28, error "
-                                 "message = 'No space left on device')")
+    full = OSError(
+        errno.ENOSPC,
+        "Can't write data (file write failed: errno = 28, error "
+        "message = 'No space left on device')",
+    )
 
     def failing_create(path, *a, **k):
-        Path(path).write_bytes(b"\x89HDF half")      # the junk a failed create leaves
+        Path(path).write_bytes(b"\x89HDF half")  # the junk a failed create leaves
         raise full
+
     monkeypatch.setattr(hdf5, "create", failing_create)
     assert main(["run", "cfg.toml", "--quiet"]) == 2
     line = one_error_line(capsys.readouterr().err)
@@ -416,6 +452,7 @@ def test_disk_full_and_vanished_folder(tmp_path, engine, monkeypatch, capsys):
         if t == 2:
             raise full
         return write(f, t, *a)
+
     monkeypatch.setattr(hdf5, "write_tile", failing_write)
     assert main(["run", "cfg.toml", "--quiet"]) == 2
     line = one_error_line(capsys.readouterr().err)
@@ -430,6 +467,7 @@ def test_disk_full_and_vanished_folder(tmp_path, engine, monkeypatch, capsys):
         if str(a).endswith(".partial"):
             raise PermissionError(errno.EACCES, "Permission denied")
         return real_replace(a, b)
+
     monkeypatch.setattr(os, "replace", refused)
     assert main(["run", "cfg.toml", "--quiet", "--force"]) == 2
     line = one_error_line(capsys.readouterr().err)
@@ -446,6 +484,7 @@ def test_disk_full_and_vanished_folder(tmp_path, engine, monkeypatch, capsys):
     def vanish(call):
         if call == 2:
             shutil.rmtree(sub)
+
     engine.hook = vanish
     cfg = load_config(tmp_path / "full" / "cfg.toml", out=sub / "res.h5")
     with pytest.raises(UserError) as info:
@@ -469,17 +508,18 @@ def test_run_batch_streams_pieces(monkeypatch):
     runs = []
     stream = batch.run_stream
     monkeypatch.setattr(batch, "run_stream", lambda *a, **k: (runs.append(1), stream(*a, **k))[1])
-    prepared = []                            # the initial-state program: once per piece
+    prepared = []  # the initial-state program: once per piece
     prepare = batch.prepare_rows
-    monkeypatch.setattr(batch, "prepare_rows",
-                        lambda *a, **k: (prepared.append(k["check"]), prepare(*a, **k))[1])
+    monkeypatch.setattr(
+        batch, "prepare_rows", lambda *a, **k: (prepared.append(k["check"]), prepare(*a, **k))[1]
+    )
     pieces = sj.run_batch(params, b0, 0.0, 0.0, batch_size=8)
     assert runs == [1]
-    assert prepared == [False, False, False], prepared   # 40 lanes in pieces of 16, checked once
+    assert prepared == [False, False, False], prepared  # 40 lanes in pieces of 16, checked once
     for k in whole:
         np.testing.assert_array_equal(whole[k], pieces[k], err_msg=k)
     bad = b0.copy()
-    bad[33] = 0.3                            # state L: the right wheel below the ground
+    bad[33] = 0.3  # state L: the right wheel below the ground
     runs.clear()
     with pytest.raises(sj.ParamError, match="trajectory 33 of 40"):
         sj.run_batch(params, bad, 0.0, 0.0, batch_size=8)
@@ -495,5 +535,12 @@ def test_build_identity_is_recorded(tmp_path, engine, monkeypatch):
         assert f["outcome"].fletcher32 and f["done"].fletcher32
         assert f.attrs["file_format"] == hdf5.FILE_FORMAT
     assert ident == hdf5.build_identity()
-    assert set(ident) >= {"suitcase_jax_version", "suitcase_jax_source", "jax_version",
-                          "jaxlib_version", "xla_flags", "jax_enable_x64", "variables"}
+    assert set(ident) >= {
+        "suitcase_jax_version",
+        "suitcase_jax_source",
+        "jax_version",
+        "jaxlib_version",
+        "xla_flags",
+        "jax_enable_x64",
+        "variables",
+    }

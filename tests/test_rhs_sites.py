@@ -9,6 +9,7 @@ step: every RHS and `evaluate` is a `jax.jit` function, so each call site is one
 equation with that function's name, and nested jaxprs (loop bodies, branches, inner jits) are
 walked once per site.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -59,8 +60,11 @@ P = sj.Params(l=0.58, h=0.553, b=0.16, e=0.135, f=0.06, m=7.2, dt=1e-3, zeta=0.5
 def _lane(mode):
     p = jax.tree_util.tree_map(jnp.asarray, P)
     der = derive(p)
-    x = jnp.asarray([0.1, -0.2, 0.15, 0.5, -1.0, 2.0]) if mode == STATE_N else \
-        jnp.asarray([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    x = (
+        jnp.asarray([0.1, -0.2, 0.15, 0.5, -1.0, 2.0])
+        if mode == STATE_N
+        else jnp.asarray([-0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    )
     c = state_carry(x, mode)
     return p, der, c
 
@@ -82,12 +86,13 @@ def test_the_fast_step_calls_its_rhs_from_one_site():
         jaxpr = jax.make_jaxpr(lambda lane: fast_step(p, der, lane, flight))(lane).jaxpr  # noqa: B023
         sites = call_sites(jaxpr)
         assert sites[name] == 1, sites
-        assert sites["evaluate"] == 0, sites     # the no-event step needs no switch
+        assert sites["evaluate"] == 0, sites  # the no-event step needs no switch
 
 
 def test_the_site_count_sees_straight_line_code():
     """The counter can fail: a step written as straight-line stages has four RHS sites."""
     p, der, c = _lane(STATE_L)
+
     def straight(c):
         x = c.x
         for _ in range(4):

@@ -1,5 +1,6 @@
 """suitcase_jax/schema.py is the one declaration of the results, derived fields and initial
 conditions: the docs table, the engine's result keys and the file's attributes follow it."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,7 +19,8 @@ def test_docs_table_matches_the_schema():
     text = path.read_text(encoding="utf-8")
     assert schema.with_results_table(text) == text, (
         f"{schema.DOCS_TABLE[0]}: the results table is out of date; run "
-        "`python -m suitcase_jax.schema`")
+        "`python -m suitcase_jax.schema`"
+    )
 
 
 def test_every_variable_is_declared_completely():
@@ -49,7 +51,7 @@ def test_every_result_variable_has_one_source_in_the_lane():
         field, index = fields[v.name]
         assert field in cols, v.name
         assert (index is None) == isinstance(cols[field], int), v.name
-        if v.result is not None:            # a stacked result: its component is the schema's
+        if v.result is not None:  # a stacked result: its component is the schema's
             assert index == v.index, v.name
 
 

@@ -11,6 +11,7 @@ test_hoisting.py) and the executor does not run inside them; the small buffers s
 where the flag does not apply (another jaxlib, or `configure(xla="none")`), and they run faster
 hoisted too (item 21's list: 0.85x without the split constants).
 """
+
 import re
 
 import jax
@@ -34,8 +35,7 @@ BYTES = {"f64": 8, "s64": 8, "u64": 8, "f32": 4, "s32": 4, "u32": 4, "pred": 1, 
 
 def _rows(n):
     params = sj.Params(v=np.linspace(0.8, 2.5, n), t_end=1.0, **FIG9)
-    return batch.prepare_rows(params, "L", np.linspace(-0.4, -0.1, n), 0.0, chi0=0.0,
-                              batch_size=n)
+    return batch.prepare_rows(params, "L", np.linspace(-0.4, -0.1, n), 0.0, chi0=0.0, batch_size=n)
 
 
 def _computations(text):
@@ -44,9 +44,10 @@ def _computations(text):
 
 def _largest_buffer(body):
     """Bytes of the largest array any instruction of a computation produces or takes."""
-    sizes = [BYTES[t] * int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
-             for t, dims in re.findall(r"\b(f64|s64|u64|f32|s32|u32|pred|u8|s8)\[([\d,]*)\]",
-                                       body)]
+    sizes = [
+        BYTES[t] * int(np.prod([int(d) for d in dims.split(",") if d] or [1]))
+        for t, dims in re.findall(r"\b(f64|s64|u64|f32|s32|u32|pred|u8|s8)\[([\d,]*)\]", body)
+    ]
     return max(sizes, default=0)
 
 
@@ -67,7 +68,7 @@ def test_constant_row_pieces_are_small_and_give_the_same_leaves():
     pieces = const_pieces(row)
     assert sum(p.shape[0] for p in pieces) == const_width()
     assert all(p.shape[0] * 8 <= SMALL_BYTES for p in pieces)
-    assert const_width() * 8 > SMALL_BYTES          # (else there would be nothing to cut)
+    assert const_width() * 8 > SMALL_BYTES  # (else there would be nothing to cut)
     whole, cut = unpack_const(row), unpack_const_pieces(pieces)
     assert jax.tree_util.tree_structure(whole) == jax.tree_util.tree_structure(cut)
     for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(cut)):
@@ -94,7 +95,7 @@ def test_the_complete_step_of_one_lane_runs_on_small_buffers():
         assert _largest_buffer(comps[name]) <= SMALL_BYTES, name
         todo += _called(comps, name, "body") + _called(comps, name, "branch")
         todo += re.findall(r"(?:to_apply|calls|condition)=%([\w.\-]+)", comps[name])
-    assert len(seen) > 10          # the step's loops and branches were found and checked
+    assert len(seen) > 10  # the step's loops and branches were found and checked
 
 
 def test_the_fast_steps_of_a_block_run_on_small_buffers():
@@ -107,6 +108,6 @@ def test_the_fast_steps_of_a_block_run_on_small_buffers():
         text = fast.lower(consts, rows).compile().as_text()
         comps = _computations(text)
         bodies = [b for name in comps for b in _called(comps, name, "body")]
-        assert len(bodies) >= 2                         # the steps and the RK4 stages
+        assert len(bodies) >= 2  # the steps and the RK4 stages
         for body in bodies:
             assert _largest_buffer(comps[body]) <= SMALL_BYTES, (flight, body)

@@ -8,6 +8,7 @@ Routes used here, written independently of the package's derivation:
 - the Routh–Voss (Lagrange–d'Alembert) equation of the beta coordinate of state L, whose
   constraint force does no virtual work.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,8 +38,8 @@ from suitcase_jax.model.transitions import (
     to_one_wheel,
 )
 
-P = Params()                                     # the Fig. 3 suitcase
-P9 = Params(e=0.135, f=0.06, m=7.2)              # the Fig. 9 suitcase
+P = Params()  # the Fig. 3 suitcase
+P9 = Params(e=0.135, f=0.06, m=7.2)  # the Fig. 9 suitcase
 NOFLAGS = jnp.zeros(2, dtype=bool)
 
 
@@ -51,13 +52,13 @@ def kkt(p, der, Q, omega, wheels, M_ext):
     rows, acc = [], []
     for r0 in wheels:
         r = Q @ r0
-        rows.append(jnp.cross(r, EZ))            # z_ddot = (r x e_z) . omega_dot + ...
+        rows.append(jnp.cross(r, EZ))  # z_ddot = (r x e_z) . omega_dot + ...
         acc.append(-EZ @ jnp.cross(omega, jnp.cross(omega, r)))
     r = Q @ wheels[0]
     vel = p.v * EX + jnp.cross(omega, r)
-    rows.append(jnp.cross(r, y))                 # d/dt[(v_A + omega x r) . y] = 0
+    rows.append(jnp.cross(r, y))  # d/dt[(v_A + omega x r) . y] = 0
     acc.append(-(jnp.cross(omega, jnp.cross(omega, r)) @ y) - vel @ jnp.cross(omega, y))
-    C = jnp.stack(rows)                          # (k, 3)
+    C = jnp.stack(rows)  # (k, 3)
     k = C.shape[0]
     K = jnp.block([[I_A, -C.T], [C, jnp.zeros((k, k))]])
     sol = jnp.linalg.solve(K, jnp.concatenate([rhs0, jnp.stack(acc)]))
@@ -66,8 +67,9 @@ def kkt(p, der, Q, omega, wheels, M_ext):
 
 @pytest.mark.parametrize("params", [P, P9])
 @pytest.mark.parametrize("side", [LEFT, RIGHT])
-@pytest.mark.parametrize("beta,psi,Omega",
-                         [(-0.2, 0.1, 0.0), (0.15, -0.3, 1.7), (-0.05, 0.4, -2.5)])
+@pytest.mark.parametrize(
+    "beta,psi,Omega", [(-0.2, 0.1, 0.0), (0.15, -0.3, 1.7), (-0.05, 0.4, -2.5)]
+)
 def test_one_wheel_state_against_kkt(params, side, beta, psi, Omega):
     der = derive(params)
     beta = beta if side == LEFT else -beta
@@ -78,9 +80,12 @@ def test_one_wheel_state_against_kkt(params, side, beta, psi, Omega):
     # the package's omega_dot: finite differences of omega(beta, psi, Omega) along the flow
     h = 1e-6
     b_dot, p_dot, O_dot = ev.dx[0], ev.dx[1], ev.dx[3]
+
     def w(t):
-        return one_wheel_omega(params, der, side, beta + t * b_dot, psi + t * p_dot,
-                               Omega + t * O_dot)[0]
+        return one_wheel_omega(
+            params, der, side, beta + t * b_dot, psi + t * p_dot, Omega + t * O_dot
+        )[0]
+
     omd_pkg = (w(h) - w(-h)) / (2 * h)
     np.testing.assert_allclose(omd_pkg, omd, rtol=1e-6, atol=1e-6)
     assert float(ev.N[side]) == pytest.approx(float(lam[0]), rel=1e-9, abs=1e-9)
@@ -105,7 +110,7 @@ def test_flight_state_against_euler_lagrange():
     """N-state accelerations against autodiff Euler–Lagrange equations in Z-Y-X angles."""
     p, der = P9, derive(P9)
 
-    def omega_of(q, qd):   # world angular velocity from Z-Y-X rates, by differentiating Q
+    def omega_of(q, qd):  # world angular velocity from Z-Y-X rates, by differentiating Q
         dQ = jax.jvp(zyx_to_matrix, (q,), (qd,))[1]
         W = dQ @ zyx_to_matrix(q).T
         return jnp.array([W[2, 1], W[0, 2], W[1, 0]])
@@ -126,8 +131,10 @@ def test_flight_state_against_euler_lagrange():
     ev = rhs_N(p, der, x, NOFLAGS)
     np.testing.assert_allclose(ev.dx[:3], qd, rtol=1e-10)
     h = 1e-6
+
     def rates(t):
         return rhs_N(p, der, x + t * ev.dx, NOFLAGS).dx[:3]
+
     qdd_pkg = (rates(h) - rates(-h)) / (2 * h)
     np.testing.assert_allclose(qdd_pkg, qdd, rtol=1e-6, atol=1e-6)
 
@@ -150,8 +157,10 @@ def test_one_wheel_beta_against_routh_voss():
     q, qd = jnp.array([beta, psi]), jnp.array([Omega, ev.dx[1]])
     # psi_ddot = d/dt G(beta, psi) by finite differences of the package's rate law
     h = 1e-6
+
     def G(t):
         return rhs_L(p, der, x + t * ev.dx, NOFLAGS).dx[1]
+
     psidd = (G(h) - G(-h)) / (2 * h)
     Mq = jax.hessian(lagrangian, argnums=1)(q, qd)
     mixed = jax.jacfwd(jax.grad(lagrangian, argnums=1), argnums=0)(q, qd)
@@ -196,13 +205,14 @@ def test_capture_projection_is_the_energy_projection():
     der = derive(P)
     Q = one_wheel_pose(der, LEFT, -0.1, 0.05)
     om0, _ = one_wheel_omega(P, der, LEFT, -0.1, 0.05, 0.4)
-    om = om0 + jnp.array([0.3, -0.2, 0.5])          # inadmissible velocity
+    om = om0 + jnp.array([0.3, -0.2, 0.5])  # inadmissible velocity
     x = to_one_wheel(P, der, LEFT, Q, om)
     I_A = Q @ der.I_A @ Q.T
 
     def cost(Om):
         w, _ = one_wheel_omega(P, der, LEFT, x[0], x[1], Om)
         return (w - om) @ I_A @ (w - om)
+
     best = float(cost(x[3]))
     for d in (1e-3, -1e-3):
         assert float(cost(x[3] + d)) > best
@@ -226,8 +236,7 @@ def test_psi0_input_is_the_coordinate():
     der = derive(P)
     for side, beta in ((LEFT, -0.2), (RIGHT, 0.2)):
         x = one_wheel_start(P, der, side, beta, 0.3, 0.1)
-        assert (float(x[0]), float(x[1]), float(x[3])) == pytest.approx((beta, 0.1, 0.3),
-                                                                       abs=1e-15)
+        assert (float(x[0]), float(x[1]), float(x[3])) == pytest.approx((beta, 0.1, 0.3), abs=1e-15)
         # psi0 = 0 is not a zero heading: the tilt about the steep axis A-L is partly a yaw,
         # and the no-slip constraint gives a yaw rate from the start
         x0 = one_wheel_start(P, der, side, beta, 0.0, 0.0)
@@ -256,4 +265,3 @@ def test_state_B_normal_forces_are_functions_of_heading_only():
     b = b_forces(P, der, -0.2)[0]
     # mirror: N_L(chi) = N_R(-chi)
     np.testing.assert_allclose(a[:2], b[1::-1], rtol=1e-12)
-

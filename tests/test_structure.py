@@ -5,6 +5,7 @@ Imports are read with `ast` from the source, so lazy imports inside functions co
 top-level ones; nothing is imported or run.  Run as a script it prints the graph's upward arrows
 and circles (``python tests/test_structure.py``).
 """
+
 from __future__ import annotations
 
 import ast
@@ -17,13 +18,22 @@ ROOT = Path(__file__).resolve().parent.parent / PKG
 # Rank of each layer (a module may import from its rank or lower).  The first name component
 # under the package decides the layer; new subpackages must be placed here.
 LAYERS: dict[str, int] = {
-    "_version": 0, "errors": 0, "outcomes": 0,
-    "model": 1, "schema": 1,     # schema: declarations of results, derived fields, initial conditions
-    "integrate": 2, "runtime": 2,    # runtime: configure(), reading integrate/xla_cpu.py
-    "batch": 3, "programs": 3,   # programs: the engine's compiled programs, exported
-    "simulation": 4, "io": 4,    # io writes/reads files; it knows nothing of sweeps
-    "sweep": 5, "plot": 5, "basins": 5,
-    "cli": 6, "": 6,             # "": the package's __init__ (re-exports of the API)
+    "_version": 0,
+    "errors": 0,
+    "outcomes": 0,
+    "model": 1,
+    "schema": 1,  # schema: declarations of results, derived fields, initial conditions
+    "integrate": 2,
+    "runtime": 2,  # runtime: configure(), reading integrate/xla_cpu.py
+    "batch": 3,
+    "programs": 3,  # programs: the engine's compiled programs, exported
+    "simulation": 4,
+    "io": 4,  # io writes/reads files; it knows nothing of sweeps
+    "sweep": 5,
+    "plot": 5,
+    "basins": 5,
+    "cli": 6,
+    "": 6,  # "": the package's __init__ (re-exports of the API)
 }
 
 
@@ -55,7 +65,7 @@ def imports_of(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
-                base = base[:len(base) - (node.level - 1)]
+                base = base[: len(base) - (node.level - 1)]
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
@@ -151,8 +161,17 @@ def test_the_parser_sees_lazy_and_relative_imports():
 # is a `batch.LaneState` (its results, history, time, state, distance, interpolation).
 ENGINE = ("suitcase_jax.batch", "suitcase_jax.integrate")
 LANE_LAYOUT = "suitcase_jax.integrate.lanes"
-RAW_ROW_NAMES = {"lane_columns", "lane_width", "const_width", "prepare_rows", "run_rows",
-                 "results_from_rows", "set_state", "record_program", "RESULT_FIELDS"}
+RAW_ROW_NAMES = {
+    "lane_columns",
+    "lane_width",
+    "const_width",
+    "prepare_rows",
+    "run_rows",
+    "results_from_rows",
+    "set_state",
+    "record_program",
+    "RESULT_FIELDS",
+}
 
 
 def lane_layout_uses(path: Path) -> list[str]:
@@ -164,34 +183,54 @@ def lane_layout_uses(path: Path) -> list[str]:
     if LANE_LAYOUT in imports_of(path):
         out.append(f"imports {LANE_LAYOUT}")
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and \
-                node.module.split(".")[-1] == "batch":
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.split(".")[-1] == "batch"
+        ):
             out += [f"imports batch.{a.name}" for a in node.names if a.name in RAW_ROW_NAMES]
-        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
-              and node.value.id == "batch" and node.attr in RAW_ROW_NAMES):
+        elif (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id == "batch"
+            and node.attr in RAW_ROW_NAMES
+        ):
             out.append(f"reads batch.{node.attr}")
     return [f"{mod}: {u}" for u in out]
 
 
 def test_only_the_engine_package_knows_the_lane_layout():
-    bad = [u for p in sorted(ROOT.rglob("*.py")) if not module_name(p).startswith(ENGINE)
-           for u in lane_layout_uses(p)]
+    bad = [
+        u
+        for p in sorted(ROOT.rglob("*.py"))
+        if not module_name(p).startswith(ENGINE)
+        for u in lane_layout_uses(p)
+    ]
     assert not bad, "the lane layout used outside the engine package:\n  " + "\n  ".join(bad)
 
 
 def test_the_lane_layout_check_can_fail(tmp_path, monkeypatch):
     """The check sees each kind of use (a planted module of the basins layer)."""
     planted = ROOT / "basins" / "_planted_lane_use.py"
-    src = ("from ..integrate.lanes import lane_columns\n"
-           "from ..batch import prepare_rows, LaneState\n"
-           "from .. import batch\n"
-           "x = batch.run_rows\n")
-    monkeypatch.setattr(Path, "read_text", lambda self, **k: src if self == planted
-                        else Path.read_bytes(self).decode(k.get("encoding", "utf-8")))
+    src = (
+        "from ..integrate.lanes import lane_columns\n"
+        "from ..batch import prepare_rows, LaneState\n"
+        "from .. import batch\n"
+        "x = batch.run_rows\n"
+    )
+    monkeypatch.setattr(
+        Path,
+        "read_text",
+        lambda self, **k: (
+            src if self == planted else Path.read_bytes(self).decode(k.get("encoding", "utf-8"))
+        ),
+    )
     uses = lane_layout_uses(planted)
-    assert uses == ["suitcase_jax.basins._planted_lane_use: " + u for u in
-                    (f"imports {LANE_LAYOUT}", "imports batch.prepare_rows",
-                     "reads batch.run_rows")], uses
+    assert uses == [
+        "suitcase_jax.basins._planted_lane_use: " + u
+        for u in (f"imports {LANE_LAYOUT}", "imports batch.prepare_rows", "reads batch.run_rows")
+    ], uses
+
 
 if __name__ == "__main__":
     g = graph()
@@ -262,10 +301,12 @@ def test_xla_flags_are_written_in_one_place():
         if path == SEAM:
             continue
         rel = path.relative_to(ROOT.parent)
-        assert not re.search(r"--xla_|xla_cpu_\w+=|xla_backend_extra", src), \
+        assert not re.search(r"--xla_|xla_cpu_\w+=|xla_backend_extra", src), (
             f"{rel} names an XLA flag (they belong in {SEAM.name})"
-        assert not re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", src), \
+        )
+        assert not re.search(r"""environ\[\s*["']XLA_FLAGS["']\s*\]\s*=""", src), (
             f"{rel} writes XLA_FLAGS"
+        )
 
 
 def test_the_model_holds_no_compiler_hints():
@@ -273,8 +314,16 @@ def test_the_model_holds_no_compiler_hints():
 
     for path in sorted((ROOT / "model").rglob("*.py")):
         src = path.read_text(encoding="utf-8")
-        for pat in (r"keep", r"\.one\b", r"xla_cpu", "optimization_barrier", "device_put",
-                    "SMALL_BYTES", "jax.config", "XLA_FLAGS"):
+        for pat in (
+            r"keep",
+            r"\.one\b",
+            r"xla_cpu",
+            "optimization_barrier",
+            "device_put",
+            "SMALL_BYTES",
+            "jax.config",
+            "XLA_FLAGS",
+        ):
             assert not re.search(pat, src), f"{path.relative_to(ROOT.parent)}: {pat}"
 
 
@@ -326,9 +375,11 @@ def test_the_seam_checks_can_fail(tmp_path):
 # `--xla_...` flags are in the compiler seam, other flags in a benchmark's or the CLI's source.
 # PROSE_IN_BACKTICKS lists the few backticked words that are not code.
 ENGINE_PAGES = ("docs/engine.md", "docs/performance.md")
-PROSE_IN_BACKTICKS = frozenset({
-    "suitcase-jax",          # the console script (pyproject.toml [project.scripts])
-})
+PROSE_IN_BACKTICKS = frozenset(
+    {
+        "suitcase-jax",  # the console script (pyproject.toml [project.scripts])
+    }
+)
 ALIASES = {"sj": "suitcase_jax", "jnp": "jax.numpy", "np": "numpy", "lax": "jax.lax"}
 THIRD_PARTY = ("jax", "jaxlib", "numpy", "os", "dask", "xarray", "h5py", "scipy", "threading")
 _EXTENSIONS = (".py", ".md", ".toml", ".npz", ".h5", ".ipynb", ".json", ".cfg", ".txt", ".png")
@@ -365,7 +416,7 @@ def _source_words() -> set[str]:
     for d in (ROOT, repo / "benchmarks", repo / "tests"):
         for p in d.rglob("*.py"):
             if p.resolve() == Path(__file__).resolve():
-                continue                          # this file's planted names do not count
+                continue  # this file's planted names do not count
             tree = ast.parse(p.read_text(encoding="utf-8"))
             docs = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr)}
             for n in ast.walk(tree):
@@ -380,7 +431,7 @@ def _module_by_last_name() -> dict[str, list[str]]:
         mod = module_name(p)
         out.setdefault(mod.rpartition(".")[2], []).append(mod)
         if mod.startswith(PKG + "."):
-            out.setdefault(mod[len(PKG) + 1:], []).append(mod)   # integrate.stepper
+            out.setdefault(mod[len(PKG) + 1 :], []).append(mod)  # integrate.stepper
     # a last name several modules share (`programs`: suitcase_jax.programs, batch.programs)
     # resolves if it resolves in any of them
     return {k: sorted(set(v)) for k, v in out.items()}
@@ -424,10 +475,11 @@ class _Resolver:
     def path(self, p: str) -> bool:
         p = p.rstrip("/")
         if p.startswith(("~", "/", "../", "$", "http")):
-            return True                        # outside the repository: not checked
-        if "/" not in p and p.endswith(".py"):     # a file by its name: `lanes.py`, `conftest.py`
-            return any(any(d.rglob(p))
-                       for d in (ROOT, self.repo / "tests", self.repo / "benchmarks"))
+            return True  # outside the repository: not checked
+        if "/" not in p and p.endswith(".py"):  # a file by its name: `lanes.py`, `conftest.py`
+            return any(
+                any(d.rglob(p)) for d in (ROOT, self.repo / "tests", self.repo / "benchmarks")
+            )
         return any((base / p).exists() for base in (self.repo, ROOT, self.repo / "tests"))
 
     def dotted(self, name: str) -> bool:
@@ -459,8 +511,9 @@ class _Resolver:
     def single(self, name: str) -> bool:
         # a capitalised name must be defined; a name the code reads as a string (an environment
         # variable, a JAX option, a result field) may occur as a word
-        if name in self.defined or ((name.isupper() or name[0].islower())
-                                    and "_" in name and name in self.words):
+        if name in self.defined or (
+            (name.isupper() or name[0].islower()) and "_" in name and name in self.words
+        ):
             return True
         return any(self.dotted(f"{lib}.{name}") for lib in ("jax", "lax", "jnp"))  # `fori_loop`
 
@@ -468,8 +521,9 @@ class _Resolver:
         name = flag.split("=")[0]
         if name.startswith("--xla_"):
             return name in self.seam
-        texts = sources or [p for d in ("benchmarks", "suitcase_jax/cli")
-                            for p in (self.repo / d).rglob("*.py")]
+        texts = sources or [
+            p for d in ("benchmarks", "suitcase_jax/cli") for p in (self.repo / d).rglob("*.py")
+        ]
         return any(f'"{name}"' in p.read_text(encoding="utf-8") for p in texts)
 
     def code(self, span: str) -> str | None:
@@ -489,11 +543,17 @@ class _Resolver:
             for n in (x.strip().strip("`").rstrip("()") for x in m.group(3).split(",")):
                 if not n:
                     continue
-                ok = (tree is not None and any(
-                    getattr(node, "name", None) == n.split(".")[0]
-                    or (isinstance(node, ast.Assign) and any(
-                        isinstance(t, ast.Name) and t.id == n for t in node.targets))
-                    for node in ast.walk(tree))) or bool(re.search(rf"\b{re.escape(n)}\b", src))
+                ok = (
+                    tree is not None
+                    and any(
+                        getattr(node, "name", None) == n.split(".")[0]
+                        or (
+                            isinstance(node, ast.Assign)
+                            and any(isinstance(t, ast.Name) and t.id == n for t in node.targets)
+                        )
+                        for node in ast.walk(tree)
+                    )
+                ) or bool(re.search(rf"\b{re.escape(n)}\b", src))
                 if not ok:
                     return f"{path} defines no {n}"
             return None
@@ -503,7 +563,7 @@ class _Resolver:
                     return f"no file {word}"
             return None
         if not re.match(r"[A-Za-z_.~$-]", span):
-            return None                                          # a number, an operator ...
+            return None  # a number, an operator ...
         if span.startswith("--"):
             return None if self.flag(span) else f"no flag {span.split('=')[0]}"
         name = re.split(r"[(\[]", span, maxsplit=1)[0]
@@ -512,7 +572,7 @@ class _Resolver:
         name = name.split("=")[0]
         if not name or name.startswith((".", "-", "~", "$")):
             return None
-        is_code = ("." in name or "_" in name or "(" in span or name[0].isupper())
+        is_code = "." in name or "_" in name or "(" in span or name[0].isupper()
         if not is_code or len(name) < 2 or not re.fullmatch(r"[A-Za-z_][\w.]*", name):
             return None
         if "." in name:
@@ -533,9 +593,13 @@ class _Resolver:
             if not self.path(path):
                 return f"no file {path}"
         script = re.search(r"python\s+(benchmarks/[\w.-]+\.py)", line)
-        sources = ([self.repo / script.group(1)] if script else
-                   list((ROOT / "cli").rglob("*.py")) if re.search(r"suitcase-jax\s", line)
-                   else None)
+        sources = (
+            [self.repo / script.group(1)]
+            if script
+            else list((ROOT / "cli").rglob("*.py"))
+            if re.search(r"suitcase-jax\s", line)
+            else None
+        )
         if sources:
             for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line):
                 if not self.flag(flag, sources):
@@ -546,15 +610,16 @@ class _Resolver:
         import re
 
         if re.match(r"\w+:", target):
-            return None                                          # http:, mailto: ...
+            return None  # http:, mailto: ...
         path, _, anchor = target.partition("#")
         f = (page.parent / path).resolve() if path else page
         if not f.exists():
             return f"link to {path}, which is not in the repository"
         if anchor and f.suffix == ".md":
-            slugs = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
-                     for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"),
-                                         re.MULTILINE)}
+            slugs = {
+                re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+                for h in re.findall(r"^#+\s+(.*)$", f.read_text(encoding="utf-8"), re.MULTILINE)
+            }
             if anchor not in slugs:
                 return f"link to {target}: no such heading"
         return None
@@ -575,7 +640,7 @@ def unresolved_code_names(page: Path, text: str | None = None) -> list[str]:
         if fenced:
             whole = line
             k = no
-            while whole.rstrip().endswith("\\") and k < len(lines):   # continued commands
+            while whole.rstrip().endswith("\\") and k < len(lines):  # continued commands
                 whole = whole.rstrip()[:-1] + " " + lines[k]
                 k += 1
             why = res.command(whole)
@@ -606,24 +671,34 @@ def test_the_code_name_resolver_can_fail():
     """Each kind of code name that does not resolve is reported (a planted page), and names
     that exist are not."""
     repo = ROOT.parent
-    planted = ("`stepper.no_such_stage` `integrate/nothing.py` `NoSuchRecord` `TAIL_BLOCKS`\n"
-               "`tests/test_runtime.py::test_nope` `--xla_cpu_no_such_flag`\n"
-               "[gone](no_such_page.md) [here](engine.md#no-such-heading)\n"
-               "```\npython benchmarks/map_speed.py --no-such-option\n```\n"
-               "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n"
-               "`XLA_FLAGS` `jax_enable_x64` `tests/test_runtime.py::test_user_choices_win`\n")
+    planted = (
+        "`stepper.no_such_stage` `integrate/nothing.py` `NoSuchRecord` `TAIL_BLOCKS`\n"
+        "`tests/test_runtime.py::test_nope` `--xla_cpu_no_such_flag`\n"
+        "[gone](no_such_page.md) [here](engine.md#no-such-heading)\n"
+        "```\npython benchmarks/map_speed.py --no-such-option\n```\n"
+        "`xla_cpu.FLAGS` `stepper.complete_step` `Carry.t` `sj.configure` `jax.export`\n"
+        "`XLA_FLAGS` `jax_enable_x64` `tests/test_runtime.py::test_user_choices_win`\n"
+    )
     found = unresolved_code_names(repo / "docs" / "engine.md", planted)
-    expected = ["no_such_stage", "integrate/nothing.py", "NoSuchRecord", "TAIL_BLOCKS",
-                "test_nope", "--xla_cpu_no_such_flag", "no_such_page.md", "no-such-heading",
-                "--no-such-option"]
+    expected = [
+        "no_such_stage",
+        "integrate/nothing.py",
+        "NoSuchRecord",
+        "TAIL_BLOCKS",
+        "test_nope",
+        "--xla_cpu_no_such_flag",
+        "no_such_page.md",
+        "no-such-heading",
+        "--no-such-option",
+    ]
     assert len(found) == len(expected), "\n".join(found)
     for name, line in zip(expected, found):
         assert name in line, (name, line)
-    assert not any(":7:" in f or ":8:" in f for f in found), found   # the names that exist
+    assert not any(":7:" in f or ":8:" in f for f in found), found  # the names that exist
 
 
 # ------------------------------------------------------------------ records built by keyword
-KEYWORD_FIELDS = 4   # a record with more fields than this is built by keyword (issue 28)
+KEYWORD_FIELDS = 4  # a record with more fields than this is built by keyword (issue 28)
 
 
 def _records(trees) -> dict[str, int]:
@@ -648,8 +723,9 @@ def _package_bindings(tree) -> tuple[set[str], set[str]]:
     for node in ast.walk(tree):
         if isinstance(node, ast.ClassDef):
             names.add(node.name)
-        elif isinstance(node, ast.ImportFrom) and (node.level > 0 or
-                                                   (node.module or "").startswith(PKG)):
+        elif isinstance(node, ast.ImportFrom) and (
+            node.level > 0 or (node.module or "").startswith(PKG)
+        ):
             for a in node.names:
                 (names if a.name[:1].isupper() else modules).add(a.asname or a.name)
         elif isinstance(node, ast.Import):
@@ -673,8 +749,11 @@ def positional_records(sources: dict[str, str]) -> list[str]:
             f = node.func
             if isinstance(f, ast.Name) and f.id in names:
                 name = f.id
-            elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) \
-                    and f.value.id in modules:
+            elif (
+                isinstance(f, ast.Attribute)
+                and isinstance(f.value, ast.Name)
+                and f.value.id in modules
+            ):
                 name = f.attr
             else:
                 continue
@@ -684,16 +763,20 @@ def positional_records(sources: dict[str, str]) -> list[str]:
 
 
 def test_records_of_more_than_four_fields_are_built_by_keyword():
-    sources = {str(p.relative_to(ROOT.parent)): p.read_text(encoding="utf-8")
-               for p in sorted(ROOT.rglob("*.py"))}
+    sources = {
+        str(p.relative_to(ROOT.parent)): p.read_text(encoding="utf-8")
+        for p in sorted(ROOT.rglob("*.py"))
+    }
     bad = positional_records(sources)
     assert not bad, "build these records by keyword:\n" + "\n".join(bad)
 
 
 def test_the_keyword_check_can_fail():
-    src = ("from typing import NamedTuple\n"
-           "class R(NamedTuple):\n    a: int\n    b: int\n    c: int\n    d: int\n    e: int\n"
-           "class S(NamedTuple):\n    a: int\n"
-           "r = R(1, 2, 3, d=4, e=5)\nok = R(a=1, b=2, c=3, d=4, e=5)\ns = S(1)\n"
-           "import xarray as xr\nv = xr.R(1, 2)\n")
+    src = (
+        "from typing import NamedTuple\n"
+        "class R(NamedTuple):\n    a: int\n    b: int\n    c: int\n    d: int\n    e: int\n"
+        "class S(NamedTuple):\n    a: int\n"
+        "r = R(1, 2, 3, d=4, e=5)\nok = R(a=1, b=2, c=3, d=4, e=5)\ns = S(1)\n"
+        "import xarray as xr\nv = xr.R(1, 2)\n"
+    )
     assert positional_records({"planted.py": src}) == ["planted.py:10 R(3 positional)"]

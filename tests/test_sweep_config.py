@@ -1,5 +1,6 @@
 """Sweep config: validation (errors name key and value, nothing written), overrides, resolution,
 grid order.  No physics runs here."""
+
 from __future__ import annotations
 
 import math
@@ -62,8 +63,14 @@ def test_base_config_resolves(tmp_path):
     assert r["params"]["J_normal"] == pytest.approx(m * (l**2 + 4 * b**2) / 12, rel=1e-12)
     assert r["params"]["c"] == pytest.approx(Params(l=0.58).resolved()["c"], rel=1e-12)
     assert math.isfinite(r["params"]["c"]) and r["derived_on_axes"] == {}
-    assert r["axes"][0] == {"name": "v", "units": "m/s", "start": 0.5, "stop": 2.0, "num": 3,
-                            "values": [0.5, 1.25, 2.0]}
+    assert r["axes"][0] == {
+        "name": "v",
+        "units": "m/s",
+        "start": 0.5,
+        "stop": 2.0,
+        "num": 3,
+        "values": [0.5, 1.25, 2.0],
+    }
     assert r["axes"][1]["units"] == "rad"
 
 
@@ -79,8 +86,9 @@ def test_hash_stable_and_sensitive(tmp_path):
 
 def test_overrides(tmp_path):
     p = write(tmp_path, BASE)
-    cfg = load_config(p, ["axes.v.num=5", "sweep.tile_size=64", "params.e=0.2", "m=6",
-                          "t_end=2", "omega0=0.5"])
+    cfg = load_config(
+        p, ["axes.v.num=5", "sweep.tile_size=64", "params.e=0.2", "m=6", "t_end=2", "omega0=0.5"]
+    )
     assert cfg.shape == (5, 2) and cfg.tile_size == 64
     assert cfg.fixed["e"] == 0.2 and cfg.fixed["m"] == 6 and cfg.fixed["t_end"] == 2
     assert cfg.initial["omega0"] == 0.5
@@ -106,8 +114,7 @@ def test_fig4_config_effective_wheel_mass():
 
     cfg = load_config(REPO / "sweeps" / "fig4.toml", ["axes.f.values=[0.05, 0.2]"])
     assert cfg.axis_names[0] == "f" and cfg.fixed["flight"] is False
-    assert {k: cfg.fixed[k] for k in "lhbme"} == {"l": 1.0, "h": 0.6, "b": 0.3, "m": 10.0,
-                                                   "e": 0.5}
+    assert {k: cfg.fixed[k] for k in "lhbme"} == {"l": 1.0, "h": 0.6, "b": 0.3, "m": 10.0, "e": 0.5}
     assert np.all(cfg.axes[cfg.axis_names.index("beta0")].values < 0)
     dims, c = derived_tables(cfg)["c"]
     assert dims == ("f",)
@@ -119,8 +126,9 @@ def test_fig4_config_effective_wheel_mass():
         assert c[i] == pytest.approx(ref, rel=1e-10)
 
 
-@pytest.mark.parametrize("name, shape", [("quick", (12, 12)), ("fig9", (64, 64)),
-                                         ("fig4", None), ("design_ef", None)])
+@pytest.mark.parametrize(
+    "name, shape", [("quick", (12, 12)), ("fig9", (64, 64)), ("fig4", None), ("design_ef", None)]
+)
 def test_shipped_configs_load(name, shape):
     cfg = load_config(REPO / "sweeps" / f"{name}.toml")
     if shape:
@@ -128,7 +136,13 @@ def test_shipped_configs_load(name, shape):
     assert cfg.initial.get("omega0", 0.0) == 0.0 and cfg.initial.get("psi0", 0.0) == 0.0
     if name in ("quick", "fig9"):
         assert {k: cfg.fixed[k] for k in ("l", "b", "e", "f", "m", "h")} == {
-            "l": 0.58, "b": 0.16, "e": 0.135, "f": 0.06, "m": 7.2, "h": 0.553}
+            "l": 0.58,
+            "b": 0.16,
+            "e": 0.135,
+            "f": 0.06,
+            "m": 7.2,
+            "h": 0.553,
+        }
     if name == "design_ef":
         assert cfg.axis_names == ("e", "f") and cfg.fixed["v"] == 1.5
         assert cfg.initial["beta0"] == -0.15
@@ -137,8 +151,7 @@ def test_shipped_configs_load(name, shape):
 def test_grid_order_and_tiles(tmp_path):
     cfg = load_config(write(tmp_path, BASE), ["sweep.tile_size=4", "axes.e.values=[0.2, 0.3]"])
     assert cfg.shape == (3, 2, 2) and cfg.n_tiles == 3
-    V, B, E = np.meshgrid(cfg.axes[0].values, cfg.axes[1].values, cfg.axes[2].values,
-                          indexing="ij")
+    V, B, E = np.meshgrid(cfg.axes[0].values, cfg.axes[1].values, cfg.axes[2].values, indexing="ij")
     got_v, got_b, got_e = [], [], []
     for t in range(cfg.n_tiles):
         a, b = tile_range(cfg, t)
@@ -163,40 +176,79 @@ BAD = [
     # (description, edit of BASE or full text, --set options, strings the message must contain)
     ("unknown section", BASE + "[foo]\nx = 1\n", [], ["foo"]),
     ("unknown params key", BASE.replace("l = 0.58", "l = 0.58\nzz = 3"), [], ["params.zz", "3"]),
-    ("unknown sweep key", BASE.replace('mode = "L"', 'mode = "L"\ncolour = "red"'), [],
-     ["sweep.colour", "red"]),
-    ("unknown axis key", BASE.replace("num = 3", "num = 3\nstep = 0.1"), [],
-     ["axes.v.step", "0.1"]),
+    (
+        "unknown sweep key",
+        BASE.replace('mode = "L"', 'mode = "L"\ncolour = "red"'),
+        [],
+        ["sweep.colour", "red"],
+    ),
+    (
+        "unknown axis key",
+        BASE.replace("num = 3", "num = 3\nstep = 0.1"),
+        [],
+        ["axes.v.step", "0.1"],
+    ),
     ("not a number", BASE.replace("l = 0.58", 'l = "long"'), [], ["params.l", "long"]),
     ("bool for number", BASE.replace("l = 0.58", "l = true"), [], ["params.l", "True"]),
     ("flight not bool", BASE.replace("l = 0.58", "flight = 1"), [], ["params.flight", "1"]),
     ("bad mode", BASE.replace('mode = "L"', 'mode = "X"'), [], ["sweep.mode", "X"]),
-    ("tile_size zero", BASE.replace("tile_size = 4", "tile_size = 0"), [],
-     ["sweep.tile_size", "0"]),
+    (
+        "tile_size zero",
+        BASE.replace("tile_size = 4", "tile_size = 0"),
+        [],
+        ["sweep.tile_size", "0"],
+    ),
     ("num not int", BASE.replace("num = 3", "num = 2.5"), [], ["axes.v.num", "2.5"]),
     ("num zero", BASE.replace("num = 3", "num = 0"), [], ["axes.v.num", "0"]),
     ("missing stop", BASE.replace("stop = 2.0\n", ""), [], ["axes.v", "stop"]),
-    ("values and num", BASE.replace("values = [-0.1, -0.2]", "values = [-0.1]\nnum = 2"), [],
-     ["axes.beta0", "num"]),
-    ("empty values", BASE.replace("values = [-0.1, -0.2]", "values = []"), [],
-     ["axes.beta0.values", "[]"]),
-    ("text in values", BASE.replace("values = [-0.1, -0.2]", 'values = [-0.1, "x"]'), [],
-     ["axes.beta0.values[1]", "x"]),
+    (
+        "values and num",
+        BASE.replace("values = [-0.1, -0.2]", "values = [-0.1]\nnum = 2"),
+        [],
+        ["axes.beta0", "num"],
+    ),
+    (
+        "empty values",
+        BASE.replace("values = [-0.1, -0.2]", "values = []"),
+        [],
+        ["axes.beta0.values", "[]"],
+    ),
+    (
+        "text in values",
+        BASE.replace("values = [-0.1, -0.2]", 'values = [-0.1, "x"]'),
+        [],
+        ["axes.beta0.values[1]", "x"],
+    ),
     ("unknown axis", BASE + "[axes.speed]\nvalues = [1.0]\n", [], ["axes.speed"]),
     ("fixed and swept", BASE.replace("l = 0.58", "l = 0.58\nv = 1.0"), [], ["params.v", "1.0"]),
-    ("dt in params", BASE.replace("l = 0.58", "l = 0.58\ndt = 0.01"), [],
-     ["params.dt", "0.01", "integration"]),
-    ("missing beta0", BASE.replace("[axes.beta0]\nvalues = [-0.1, -0.2]\n", ""), [],
-     ["initial.beta0"]),
+    (
+        "dt in params",
+        BASE.replace("l = 0.58", "l = 0.58\ndt = 0.01"),
+        [],
+        ["params.dt", "0.01", "integration"],
+    ),
+    (
+        "missing beta0",
+        BASE.replace("[axes.beta0]\nvalues = [-0.1, -0.2]\n", ""),
+        [],
+        ["initial.beta0"],
+    ),
     ("no axes", BASE.split("[axes.v]")[0], [], ["[axes"]),
-    ("unknown initial key", BASE.replace("psi0 = 0.0", "psi0 = 0.0\ngamma0 = 0.1"), [],
-     ["initial.gamma0", "0.1"]),
-    ("both psi0 and chi0", BASE.replace("psi0 = 0.0", "psi0 = 0.0\nchi0 = 0.1"), [],
-     ["initial.psi0", "initial.chi0"]),
+    (
+        "unknown initial key",
+        BASE.replace("psi0 = 0.0", "psi0 = 0.0\ngamma0 = 0.1"),
+        [],
+        ["initial.gamma0", "0.1"],
+    ),
+    (
+        "both psi0 and chi0",
+        BASE.replace("psi0 = 0.0", "psi0 = 0.0\nchi0 = 0.1"),
+        [],
+        ["initial.psi0", "initial.chi0"],
+    ),
     ("physically invalid", BASE.replace("l = 0.58", "l = 0.58\nh = 0.7"), [], ["h=0.7"]),
     ("negative t_end", BASE.replace("t_end = 1.0", "t_end = -1.0"), [], ["t_end=-1"]),
-    ("invalid grid point", BASE + "[axes.h]\nvalues = [0.5, 0.6]\n", [],
-     ["h=0.6", "axes.h"]),
+    ("invalid grid point", BASE + "[axes.h]\nvalues = [0.5, 0.6]\n", [], ["h=0.6", "axes.h"]),
     ("negative speed on axis", BASE.replace("start = 0.5", "start = -0.5"), [], ["v=-0.5"]),
     ("bad TOML", BASE + "this is not toml\n", [], ["not valid TOML"]),
     ("bad --set value", BASE, ["params.v=fast"], ["params.v", "fast"]),
@@ -252,8 +304,11 @@ def test_initial_condition_refused_by_engine_writes_nothing(tmp_path, capsys):
     the config is resolved (with the grid points' Params, one validation pass), so before
     anything is written, even though Params accepts every grid point."""
     p = write(tmp_path, BASE.replace("values = [-0.1, -0.2]", "values = [-0.1, 0.2]"))
-    with pytest.raises(UserError, match=r"beta0=0\.2 \(trajectory 1 of 6\).*right wheel.* at the "
-                       r"grid point axes\.v = 0\.5, axes\.beta0 = 0\.2$"):
+    with pytest.raises(
+        UserError,
+        match=r"beta0=0\.2 \(trajectory 1 of 6\).*right wheel.* at the "
+        r"grid point axes\.v = 0\.5, axes\.beta0 = 0\.2$",
+    ):
         load_config(p)
     out = tmp_path / "res" / "out.h5"
     rc = main(["run", str(p), "--out", str(out), "--quiet"])

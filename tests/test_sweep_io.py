@@ -4,6 +4,7 @@ These tests replace `run_batch` by a fake whose outputs are known functions of e
 inputs, so that every cell of the file can be checked against an independent expectation.  The
 real engine is exercised by tests/test_sweep_resume.py::test_sweep_equals_simulate.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -39,12 +40,15 @@ def fake_outcome(v, e, beta0):
     return np.where(stable, 0, np.where(e > 0.25, 2, 1)).astype(np.int8)
 
 
-def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, chunk_steps=256,
-                   progress=None):
+def fake_run_batch(
+    params, beta0, omega0, psi0, mode="L", *, batch_size=1024, chunk_steps=256, progress=None
+):
     b0 = np.asarray(beta0, float)
     n = b0.size
-    g = {k: np.broadcast_to(np.asarray(getattr(params, k), float), (n,))
-         for k in ("v", "e", "f", "l", "t_end")}
+    g = {
+        k: np.broadcast_to(np.asarray(getattr(params, k), float), (n,))
+        for k in ("v", "e", "f", "l", "t_end")
+    }
     out = {
         "outcome": fake_outcome(g["v"], g["e"], b0),
         "overturn_side": np.sign(-b0).astype(np.int8),
@@ -132,8 +136,9 @@ def test_v_e_grid_lands_in_right_cells(tmp_path, fake_engine):
             ref = Params(l=0.6, t_end=1.5, e=float(ej)).resolved()["c"]
             assert f["c"][j] == pytest.approx(ref, rel=1e-10)
         assert "J_axle" not in f  # the inertias do not depend on v or e
-    assert res.counts == {name: int(np.sum(fake_outcome(V, E, 0.2) == i))
-                          for i, name in enumerate(OUTCOMES)}
+    assert res.counts == {
+        name: int(np.sum(fake_outcome(V, E, 0.2) == i)) for i, name in enumerate(OUTCOMES)
+    }
 
 
 def test_each_grid_point_is_validated_once(tmp_path, fake_engine, monkeypatch):
@@ -146,7 +151,7 @@ def test_each_grid_point_is_validated_once(tmp_path, fake_engine, monkeypatch):
     monkeypatch.setattr(params_mod, "validate", lambda p: (calls.append(p), real(p))[1])
     grid = lambda: [p for p in calls if np.size(p.v) > 1 or np.size(p.e) > 1]  # noqa: E731
     cfg = load_config(write(tmp_path, VE), out=tmp_path / "ve.h5")
-    assert len(grid()) == cfg.n_tiles                   # one check per tile at load
+    assert len(grid()) == cfg.n_tiles  # one check per tile at load
     calls.clear()
     run_sweep(cfg, progress=False)
     # during the run (default Params() aside) only the derived table of c is checked: the
@@ -185,14 +190,21 @@ def test_each_tile_is_validated_once_and_built_once(tmp_path, monkeypatch):
     tile = 8
     checked, built, points, inits, starts = [], [], [], [], []
     real_validate = params_mod.validate
-    monkeypatch.setattr(params_mod, "validate",
-                        lambda p: (checked.append(np.size(p.v)), real_validate(p))[1])
+    monkeypatch.setattr(
+        params_mod, "validate", lambda p: (checked.append(np.size(p.v)), real_validate(p))[1]
+    )
     real_unchecked = params_mod.Params.unchecked.__func__
-    monkeypatch.setattr(params_mod.Params, "unchecked", classmethod(
-        lambda cls, **f: (built.append(np.size(f.get("v", 0.0))), real_unchecked(cls, **f))[1]))
+    monkeypatch.setattr(
+        params_mod.Params,
+        "unchecked",
+        classmethod(
+            lambda cls, **f: (built.append(np.size(f.get("v", 0.0))), real_unchecked(cls, **f))[1]
+        ),
+    )
     real_points = grid.point_values
-    monkeypatch.setattr(grid, "point_values",
-                        lambda cfg, a, b: (points.append((a, b)), real_points(cfg, a, b))[1])
+    monkeypatch.setattr(
+        grid, "point_values", lambda cfg, a, b: (points.append((a, b)), real_points(cfg, a, b))[1]
+    )
     real_init = programs.init_program
 
     def init_program(*a):
@@ -210,11 +222,20 @@ def test_each_tile_is_validated_once_and_built_once(tmp_path, monkeypatch):
     cfg = load_config(write(tmp_path, ONCE), out=tmp_path / "once.h5")
     res = run_sweep(cfg, progress=False)
     assert res.status == "complete" and cfg.n_tiles == 3
-    per_tile = {"validated": checked.count(tile), "built unchecked": built.count(tile),
-                "grid passes": len(points), "init programs": len(inits),
-                "start checks": len(starts)}
-    assert per_tile == {"validated": 3, "built unchecked": 3, "grid passes": 6,
-                        "init programs": 3, "start checks": 3}, per_tile
+    per_tile = {
+        "validated": checked.count(tile),
+        "built unchecked": built.count(tile),
+        "grid passes": len(points),
+        "init programs": len(inits),
+        "start checks": len(starts),
+    }
+    assert per_tile == {
+        "validated": 3,
+        "built unchecked": 3,
+        "grid passes": 6,
+        "init programs": 3,
+        "start checks": 3,
+    }, per_tile
 
 
 @pytest.mark.parametrize("mode,angle", [("L", "psi0"), ("R", "chi0")])
@@ -224,7 +245,7 @@ def test_start_check_program_reads_the_init_programs_heights(mode, angle):
     both signs, and both refuse the same first start with the same message."""
     from suitcase_jax.batch import inputs, programs
 
-    n = 300                                   # more than one group of CHECK_LANES, and not whole
+    n = 300  # more than one group of CHECK_LANES, and not whole
     rng = np.random.default_rng(7)
     params = Params(v=rng.uniform(0.3, 3.0, n), e=rng.uniform(0.1, 0.3, n))
     b, o, s = rng.uniform(-0.4, 0.4, n), rng.uniform(-1, 1, n), rng.uniform(-0.5, 0.5, n)
@@ -234,8 +255,9 @@ def test_start_check_program_reads_the_init_programs_heights(mode, angle):
     cut = lambda a: np.asarray(a)[sel]  # noqa: E731
     p = jax.tree_util.tree_map(cut, lanes)
     z_check = np.asarray(programs.start_check_program(code, angle)(p, cut(b), cut(o), cut(s)))
-    z_init = np.asarray(programs.init_program(code, angle, programs.CHECK_LANES)(
-        p, cut(b), cut(o), cut(s))[2])
+    z_init = np.asarray(
+        programs.init_program(code, angle, programs.CHECK_LANES)(p, cut(b), cut(o), cut(s))[2]
+    )
     np.testing.assert_array_equal(z_check, z_init)
     assert (z_check < -np.asarray(p.z_capture)).any() and (z_check > 0).any()  # both kinds
     with pytest.raises(ParamError) as by_check:
@@ -243,9 +265,14 @@ def test_start_check_program_reads_the_init_programs_heights(mode, angle):
     with pytest.raises(ParamError) as by_init:
         batch.prepare_rows(params, mode, b, o, batch_size=8, **{angle: s})
     assert str(by_check.value) == str(by_init.value) and "trajectory" in str(by_check.value)
-    ok = b < 0 if mode == "L" else b > 0      # the free wheel lifted: every start accepted
-    batch.check_starts(jax.tree_util.tree_map(lambda a: np.asarray(a)[ok], lanes), mode,
-                       b[ok], o[ok], **{angle: s[ok]})
+    ok = b < 0 if mode == "L" else b > 0  # the free wheel lifted: every start accepted
+    batch.check_starts(
+        jax.tree_util.tree_map(lambda a: np.asarray(a)[ok], lanes),
+        mode,
+        b[ok],
+        o[ok],
+        **{angle: s[ok]},
+    )
 
 
 def test_xarray_view(tmp_path, fake_engine):
@@ -289,21 +316,24 @@ def test_file_attributes(tmp_path, fake_engine):
     assert rc["sweep"]["name"] == "ve" and rc["sweep"]["mode"] == "R"
     assert rc["params"]["l"] == 0.6 and rc["integration"]["t_end"] == 1.5
     assert rc["params"]["c"] is None and rc["derived_on_axes"] == {"c": ["e"]}
-    assert rc["params"]["J_axle"] == pytest.approx(FIELDS["m"][0] * (0.6**2 + 4 *
-                                                   FIELDS["f"][0] ** 2) / 12, rel=1e-12)
+    assert rc["params"]["J_axle"] == pytest.approx(
+        FIELDS["m"][0] * (0.6**2 + 4 * FIELDS["f"][0] ** 2) / 12, rel=1e-12
+    )
     hashed = {**rc, "sweep": {k: v for k, v in rc["sweep"].items() if k != "out"}}
-    digest = hashlib.sha256(json.dumps(hashed, sort_keys=True, separators=(",", ":"))
-                            .encode()).hexdigest()
+    digest = hashlib.sha256(
+        json.dumps(hashed, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
     assert a["config_sha256"] == digest == cfg.sha256
     assert a["suitcase_jax_version"] == suitcase_jax.__version__
     assert a["jax_version"] == jax.__version__
     assert int(a["jax_enable_x64"]) == 1
-    applied = runtime.settings()          # the settings that applied, not the environment
+    applied = runtime.settings()  # the settings that applied, not the environment
     assert a["xla_flags"] == applied["xla_flags"] != runtime.UNKNOWN
     assert a["engine_xla_flags"] == applied["engine_xla_flags"]
     if os.environ.get("SUITCASE_JAX_XLA_DEFAULTS", "1") != "0":
         assert a["engine_xla_flags"] == " ".join(
-            f.flag for f in xla_cpu.engine_flags(jaxlib.__version__))
+            f.flag for f in xla_cpu.engine_flags(jaxlib.__version__)
+        )
     assert float(a["dt"]) == FIELDS["dt"][0]
     assert jax.devices()[0].platform in a["device"]
     assert a["date_created"][:2] == "20"
@@ -335,8 +365,7 @@ def test_info_prints_counts(tmp_path, fake_engine, capsys):
     assert main(["run", str(p), "--out", str(out), "--quiet"]) == 0
     summary = capsys.readouterr().out
     V, E = np.meshgrid([0.5, 1.0, 2.0], np.linspace(0.1, 0.3, 4), indexing="ij")
-    expected = {name: int(np.sum(fake_outcome(V, E, 0.2) == i))
-                for i, name in enumerate(OUTCOMES)}
+    expected = {name: int(np.sum(fake_outcome(V, E, 0.2) == i)) for i, name in enumerate(OUTCOMES)}
     assert sum(expected.values()) == 12 and len([c for c in expected.values() if c]) >= 2
     assert "trajectories/s" in summary
     assert main(["info", str(out)]) == 0
@@ -358,13 +387,42 @@ def test_refuses_overwrite_without_force(tmp_path, fake_engine, capsys):
     assert main(["run", str(p), "--out", str(out), "--quiet"]) == 0
     before = out.read_bytes()
     capsys.readouterr()
-    assert main(["run", str(p), "--out", str(out), "--quiet", "--set", "axes.v.num=2",
-                 "--set", "axes.v.start=1", "--set", "axes.v.stop=2"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                str(p),
+                "--out",
+                str(out),
+                "--quiet",
+                "--set",
+                "axes.v.num=2",
+                "--set",
+                "axes.v.start=1",
+                "--set",
+                "axes.v.stop=2",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "exists" in err and "--force" in err and err.count("\n") == 1
     assert out.read_bytes() == before
-    assert main(["run", str(p), "--out", str(out), "--quiet", "--force", "--set",
-                 "axes.v.values=[1.0, 2.0]"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(p),
+                "--out",
+                str(out),
+                "--quiet",
+                "--force",
+                "--set",
+                "axes.v.values=[1.0, 2.0]",
+            ]
+        )
+        == 0
+    )
     with h5py.File(out, "r") as f:
         np.testing.assert_array_equal(f["v"][...], [1.0, 2.0])
     assert not Path(str(out) + ".partial").exists()

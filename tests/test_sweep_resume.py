@@ -1,5 +1,6 @@
 """Crash safety: interruption, resume (identical to an uninterrupted run), refused resumes,
 Ctrl-C after the tile in flight; and the sweep agreeing with `simulate` (real engine)."""
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,9 @@ num = 5
 N_TILES = 4  # 15 points in tiles of 4
 
 
-def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, chunk_steps=256,
-                   progress=None):
+def fake_run_batch(
+    params, beta0, omega0, psi0, mode="L", *, batch_size=1024, chunk_steps=256, progress=None
+):
     """Outputs are known functions of the inputs (see test_sweep_io.py)."""
     b0 = np.asarray(beta0, float)
     n = b0.size
@@ -52,9 +54,13 @@ def fake_run_batch(params, beta0, omega0, psi0, mode="L", *, batch_size=1024, ch
         "outcome": np.where(stable, 0, np.where(b0 < -0.3, 3, 1)).astype(np.int8),
         "overturn_side": np.where(stable, 0, -1).astype(np.int8),
         "t_outcome": np.where(b0 < -0.3, np.nan, v - b0),
-        "impacts_L": np.arange(n, dtype=np.int32), "impacts_R": np.ones(n, np.int32),
-        "liftoffs": np.full(n, 2, np.int32), "captures": np.zeros(n, np.int32),
-        "energy_jumps": v * b0, "max_roll": -b0, "max_heading": v / 10,
+        "impacts_L": np.arange(n, dtype=np.int32),
+        "impacts_R": np.ones(n, np.int32),
+        "liftoffs": np.full(n, 2, np.int32),
+        "captures": np.zeros(n, np.int32),
+        "energy_jumps": v * b0,
+        "max_roll": -b0,
+        "max_heading": v / 10,
         "time_in_state": np.stack([v, -b0, np.asarray(omega0, float), v * 0], axis=1),
         "final_state": np.where(stable, 0, 1).astype(np.int8),
     }
@@ -99,13 +105,19 @@ def file_content(path: Path):
     (and the integrity digest, which covers the creation time)."""
     out = {}
     with h5py.File(path, "r") as f:
-        out["/attrs"] = {k: _plain(v) for k, v in f.attrs.items()
-                         if k not in ("date_created", "integrity_sha256")}
+        out["/attrs"] = {
+            k: _plain(v)
+            for k, v in f.attrs.items()
+            if k not in ("date_created", "integrity_sha256")
+        }
 
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
-                attrs = {k: _plain(v) for k, v in obj.attrs.items()
-                         if k not in ("DIMENSION_LIST", "REFERENCE_LIST")}
+                attrs = {
+                    k: _plain(v)
+                    for k, v in obj.attrs.items()
+                    if k not in ("DIMENSION_LIST", "REFERENCE_LIST")
+                }
                 dims = [[d.name for d in dim.values()] if len(dim) else [] for dim in obj.dims]
                 out[name] = (obj.dtype.str, obj.shape, obj[...].tobytes(), attrs, dims)
 
@@ -175,8 +187,12 @@ def test_resume_refuses_changed_config(tmp_path, engine, monkeypatch, capsys):
     before = Path("res.h5.partial").read_bytes()
     engine.calls, engine.raise_on = 0, None
     capsys.readouterr()
-    for change in (["--set", "integration.t_end=2.0"], ["--set", "axes.v.values=[0.5, 1.0]"],
-                   ["--set", "sweep.tile_size=5"], ["--set", "omega0=0.2"]):
+    for change in (
+        ["--set", "integration.t_end=2.0"],
+        ["--set", "axes.v.values=[0.5, 1.0]"],
+        ["--set", "sweep.tile_size=5"],
+        ["--set", "omega0=0.2"],
+    ):
         assert main(["run", "cfg.toml", "--quiet", "--resume", *change]) == 2
         err = capsys.readouterr().err
         assert err.startswith("error: cannot resume") and "hash" in err and err.count("\n") == 1
@@ -305,8 +321,7 @@ def test_sweep_equals_simulate(tmp_path):
     for i, v in enumerate(cfg.axes[0].values):
         for j, b0 in enumerate(cfg.axes[1].values):
             params = Params(**{**cfg.fixed, "v": float(v)})
-            sim = simulate(params, mode="L", beta0=float(b0), omega0=0.0, psi0=0.0,
-                           record=False)
+            sim = simulate(params, mode="L", beta0=float(b0), omega0=0.0, psi0=0.0, record=False)
             where = f"v={v}, beta0={b0}"
             assert OUTCOMES[data["outcome"][i, j]] == sim.outcome, where
             assert STATES[data["final_state"][i, j]] == sim.final_state, where
@@ -318,13 +333,16 @@ def test_sweep_equals_simulate(tmp_path):
             else:
                 assert data["t_outcome"][i, j] == pytest.approx(t, abs=1e-12), where
             for k in ("energy_jumps", "max_roll", "max_heading"):
-                assert data[k][i, j] == pytest.approx(float(getattr(sim, k)), rel=1e-12,
-                                                      abs=1e-12), (where, k)
+                assert data[k][i, j] == pytest.approx(
+                    float(getattr(sim, k)), rel=1e-12, abs=1e-12
+                ), (where, k)
             tis = sim.time_in_state
             for s_i, s in enumerate(STATES):
                 ref = tis[s] if isinstance(tis, dict) else np.asarray(tis)[s_i]
-                assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-12), \
-                    (where, s)
+                assert data[f"time_in_{s}"][i, j] == pytest.approx(float(ref), abs=1e-12), (
+                    where,
+                    s,
+                )
 
 
 def test_no_tracing_after_the_first_tile(tmp_path, monkeypatch):
@@ -338,7 +356,8 @@ def test_no_tracing_after_the_first_tile(tmp_path, monkeypatch):
     events = []
     tiles = []
     jax.monitoring.register_event_duration_secs_listener(
-        lambda name, *a, **k: events.append((len(tiles), name)))
+        lambda name, *a, **k: events.append((len(tiles), name))
+    )
     write = hdf5.write_tile
 
     def spy(*a, **k):

@@ -1,4 +1,5 @@
 """Whole trajectories through the jitted step: invariants, symmetry, events (docs/model.md §7)."""
+
 import math
 
 import jax
@@ -36,7 +37,7 @@ def rocking():
 def test_fig3_case_ends_with_both_wheels_down(fig3):
     assert fig3.outcome == "stable"
     assert fig3.final_state == "B"
-    assert fig3.impacts_R >= 1                      # the free right wheel comes down
+    assert fig3.impacts_R >= 1  # the free right wheel comes down
     first = fig3.events[0]
     assert first["event"] == "touchdown" and first["wheel"] == "R" and first["impact"]
 
@@ -56,16 +57,22 @@ def test_rolling_wheel_residuals_along_trajectory(which, request):
     # of its recorded positions has no component along the axle (O(dt^2) in the differences)
     for side, code in ((LEFT, STATE_L), (RIGHT, STATE_R)):
         rho = der.rho_L if side == LEFT else der.rho_R
-        idx = [i for i in range(1, len(st) - 1)
-               if st[i - 1] == st[i] == st[i + 1] == code
-               and abs((h["t"][i + 1] - h["t"][i]) - (h["t"][i] - h["t"][i - 1])) < 1e-12]
+        idx = [
+            i
+            for i in range(1, len(st) - 1)
+            if st[i - 1] == st[i] == st[i + 1] == code
+            and abs((h["t"][i + 1] - h["t"][i]) - (h["t"][i] - h["t"][i - 1])) < 1e-12
+        ]
         if not idx:
             continue
         slips = []
         for i in idx[:: max(1, len(idx) // 40)]:
-            pos = [np.asarray(v * h["t"][j] * EX + one_wheel_pose(der, side, h["beta"][j],
-                                                                  h["psi"][j]) @ rho)
-                   for j in (i - 1, i + 1)]
+            pos = [
+                np.asarray(
+                    v * h["t"][j] * EX + one_wheel_pose(der, side, h["beta"][j], h["psi"][j]) @ rho
+                )
+                for j in (i - 1, i + 1)
+            ]
             vel = (pos[1] - pos[0]) / (h["t"][i + 1] - h["t"][i - 1])
             y = np.asarray(one_wheel_pose(der, side, h["beta"][i], h["psi"][i]))[:, 1]
             slips.append(abs(vel @ y))
@@ -86,10 +93,26 @@ def _flight_run(params, x0, t_end):
     recs = recs[:n]
     der = derive(params)
     x = recs[:, col["x"]]
-    z = np.array([[float(params.h + (zyx_to_matrix(jnp.asarray(xi[:3])) @ rho)[2])
-                   for rho in (der.rho_L, der.rho_R)] for xi in x])
-    cat = type("Rec", (), dict(t=recs[:, col["t"]], state=recs[:, col["mode"]].astype(int),
-                               x=x, flags=recs[:, col["flags"]] > 0.5, z=z))
+    z = np.array(
+        [
+            [
+                float(params.h + (zyx_to_matrix(jnp.asarray(xi[:3])) @ rho)[2])
+                for rho in (der.rho_L, der.rho_R)
+            ]
+            for xi in x
+        ]
+    )
+    cat = type(
+        "Rec",
+        (),
+        dict(
+            t=recs[:, col["t"]],
+            state=recs[:, col["mode"]].astype(int),
+            x=x,
+            flags=recs[:, col["flags"]] > 0.5,
+            z=z,
+        ),
+    )
     return der, final, cat
 
 
@@ -98,8 +121,9 @@ def _energies(params, cat):
     E = []
     for i in range(cat.t.size):
         Q = zyx_to_matrix(jnp.asarray(cat.x[i, :3]))
-        E.append(float(mechanical(params, der, Q, jnp.asarray(cat.x[i, 3:]),
-                                  jnp.asarray(cat.z[i]))))
+        E.append(
+            float(mechanical(params, der, Q, jnp.asarray(cat.x[i, 3:]), jnp.asarray(cat.z[i])))
+        )
     return np.array(E)
 
 
@@ -107,6 +131,7 @@ def test_energy_conserved_in_flight_without_contact_to_rk4_order():
     params = P.replace(e=0.135, f=0.06, m=7.2)
     der = derive(params)
     x0 = jnp.array([0.1, -0.2, 0.15, 0.5, -1.0, 2.0])
+
     def E(x):
         return float(mechanical(params, der, zyx_to_matrix(x[:3]), x[3:], jnp.zeros(2)))
 
@@ -118,11 +143,11 @@ def test_energy_conserved_in_flight_without_contact_to_rk4_order():
             x = step(x)
         drifts.append(abs(E(x) - E(x0)))
     assert drifts[1] < 1e-7 * abs(E(x0)) + 1e-9
-    assert 2 ** 3.5 < drifts[0] / drifts[1] < 2 ** 5.5, drifts
+    assert 2**3.5 < drifts[0] / drifts[1] < 2**5.5, drifts
 
 
 def test_damper_only_dissipates_with_contact_and_no_side_friction():
-    params = P.replace(mu=0.0, t_dwell=100.0, t_end=0.6)   # no capture: pure flight + contact
+    params = P.replace(mu=0.0, t_dwell=100.0, t_end=0.6)  # no capture: pure flight + contact
     # tilted, wheels slightly above the ground and falling
     x0 = jnp.array([0.05, 0.01, -0.05, 0.0, 0.8, 0.5])
     der, c, cat = _flight_run(params, x0, 0.6)
@@ -168,7 +193,7 @@ def test_three_state_variant_never_flies_and_reports_its_energy_loss():
     r = sj.simulate(P.replace(flight=False), **FIG3)
     assert r.time_in_state["N"] == 0.0
     assert r.outcome in ("stable", "overturned", "jackknifed", "flight_excluded", "undecided")
-    assert r.energy_jumps < 0      # the instant switches are dissipative (docs/model.md §5)
+    assert r.energy_jumps < 0  # the instant switches are dissipative (docs/model.md §5)
 
 
 def test_start_near_ground_is_state_B():
@@ -184,14 +209,19 @@ def test_start_below_ground_is_refused():
 
 
 def test_batch_equals_simulate():
-    pts = [(-0.2, 0.0, 0.1, 1.0), (-0.3, 0.5, 0.0, 2.0), (-0.1, -1.0, -0.1, 0.6),
-           (-0.25, 0.0, 0.2, 1.5)]
+    pts = [
+        (-0.2, 0.0, 0.1, 1.0),
+        (-0.3, 0.5, 0.0, 2.0),
+        (-0.1, -1.0, -0.1, 0.6),
+        (-0.25, 0.0, 0.2, 1.5),
+    ]
     b, o, s, v = (np.array(a) for a in zip(*pts))
     params = P.replace(v=v, t_end=3.0)
     res = run_batch(params, b, o, s, batch_size=4)
     for i, (bi, oi, si, vi) in enumerate(pts):
-        r = sj.simulate(P.replace(v=vi, t_end=3.0), mode="L", beta0=bi, omega0=oi, psi0=si,
-                        record=False)
+        r = sj.simulate(
+            P.replace(v=vi, t_end=3.0), mode="L", beta0=bi, omega0=oi, psi0=si, record=False
+        )
         assert sj.OUTCOMES[res["outcome"][i]] == r.outcome
         if not math.isnan(r.t_outcome):
             assert res["t_outcome"][i] == pytest.approx(r.t_outcome, abs=1e-12)

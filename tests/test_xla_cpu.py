@@ -2,6 +2,7 @@
 number, and each does on XLA:CPU what it is there for (so that a JAX release on which it no
 longer does shows here).  The XLA flags are tested in tests/test_runtime.py, the hoisting in
 tests/test_hoisting.py, the small buffers in tests/test_small_buffers.py."""
+
 from __future__ import annotations
 
 import jax
@@ -15,10 +16,12 @@ from suitcase_jax.integrate import xla_cpu
 from suitcase_jax.model.derived import derive
 from suitcase_jax.model.states import LEFT, rhs_N_t, rhs_one_wheel_t
 
-P9 = Params(e=0.135, f=0.06, m=7.2)              # the Fig. 9 suitcase
-STORE_APPLIES = \
-    xla_cpu._version(xla_cpu.STORE_SHARED[0]) <= xla_cpu._version(jaxlib.__version__) \
+P9 = Params(e=0.135, f=0.06, m=7.2)  # the Fig. 9 suitcase
+STORE_APPLIES = (
+    xla_cpu._version(xla_cpu.STORE_SHARED[0])
+    <= xla_cpu._version(jaxlib.__version__)
     < xla_cpu._version(xla_cpu.STORE_SHARED[1])
+)
 
 
 def test_keep_is_the_identity_bit_for_bit():
@@ -26,7 +29,7 @@ def test_keep_is_the_identity_bit_for_bit():
     flushed to zero, as by every arithmetic operation of XLA:CPU (it computes with FTZ/DAZ:
     x * 1.0 flushes them too), so a kept value reads the same to every later operation."""
     normal = jnp.array([0.0, -0.0, -3.5e-308, 1.0 / 3.0, -7.25e300, jnp.inf, -jnp.inf, jnp.nan])
-    tiny = jnp.array([1e-310, -2.0 ** -1074])
+    tiny = jnp.array([1e-310, -(2.0**-1074)])
     bits = lambda a: np.asarray(a).view(np.int64)  # noqa: E731
     keep = jax.jit(lambda a, o: xla_cpu.keep(o, (a, (a, a))))
     for x in (normal, tiny):
@@ -38,11 +41,13 @@ def test_keep_is_the_identity_bit_for_bit():
 
 def test_the_store_hook_is_a_pytree_of_exactly_one():
     share = jax.vmap(lambda dt: xla_cpu.Store((dt == dt).astype(jnp.float64)))(
-        jnp.array([1e-3, 5e-4]))
+        jnp.array([1e-3, 5e-4])
+    )
     assert np.array_equal(np.asarray(share.one), [1.0, 1.0])
     leaves, tree = jax.tree_util.tree_flatten(share)
-    assert len(leaves) == 1 and isinstance(jax.tree_util.tree_unflatten(tree, leaves),
-                                           xla_cpu.Store)
+    assert len(leaves) == 1 and isinstance(
+        jax.tree_util.tree_unflatten(tree, leaves), xla_cpu.Store
+    )
 
 
 def _compiled_batched_rhs(rhs, stored):
@@ -54,6 +59,7 @@ def _compiled_batched_rhs(rhs, stored):
         def lane(xi, dt):
             share = xla_cpu.Store((dt == dt).astype(jnp.float64)) if stored else None
             return rhs(P9, derive(P9), tuple(xi[i] for i in range(6)), share)
+
         return jax.vmap(lane)(x, dts)
 
     return jax.jit(batch).lower(X, jnp.full(128, 1e-3)).compile().as_text()
@@ -66,11 +72,13 @@ def test_stored_shared_values_compute_the_pose_trigonometry_once(state):
     instead of 6 on jaxlib 0.10).  With the hook each is computed once."""
     if not STORE_APPLIES:
         pytest.skip(f"the seam stores nothing on jaxlib {jaxlib.__version__}")
-    rhs = {"N": lambda p, der, x, s: rhs_N_t(p, der, x, (True, False), s).dx,
-           "L": lambda p, der, x, s: rhs_one_wheel_t(p, der, x, (False, True), LEFT, s).dx}[state]
+    rhs = {
+        "N": lambda p, der, x, s: rhs_N_t(p, der, x, (True, False), s).dx,
+        "L": lambda p, der, x, s: rhs_one_wheel_t(p, der, x, (False, True), LEFT, s).dx,
+    }[state]
     trig = lambda text: text.count(" sine(") + text.count(" cosine(")  # noqa: E731
     kept, plain = _compiled_batched_rhs(rhs, True), _compiled_batched_rhs(rhs, False)
-    n_angles = 3 if state == "N" else 2       # N: yaw, pitch, roll; L: beta, psi
+    n_angles = 3 if state == "N" else 2  # N: yaw, pitch, roll; L: beta, psi
     # (+1 in N: the angle rates' tan(pitch), which XLA expands into a sine over a cosine)
     assert trig(kept) <= 2 * n_angles + (state == "N")
     assert trig(plain) >= 2 * trig(kept)
@@ -79,13 +87,16 @@ def test_stored_shared_values_compute_the_pose_trigonometry_once(state):
 @pytest.mark.parametrize("state", ["N", "L"])
 def test_the_store_changes_no_number(state):
     X = np.random.default_rng(5).uniform(-0.3, 0.3, (64, 6))
-    rhs = {"N": lambda x, s: rhs_N_t(P9, derive(P9), x, (True, True), s),
-           "L": lambda x, s: rhs_one_wheel_t(P9, derive(P9), x, (False, True), LEFT, s)}[state]
+    rhs = {
+        "N": lambda x, s: rhs_N_t(P9, derive(P9), x, (True, True), s),
+        "L": lambda x, s: rhs_one_wheel_t(P9, derive(P9), x, (False, True), LEFT, s),
+    }[state]
 
     def run(stored):
         def lane(x):
             share = xla_cpu.Store((x[0] == x[0]).astype(jnp.float64)) if stored else None
             return rhs(tuple(x[i] for i in range(6)), share)
+
         return jax.jit(jax.vmap(lane))(jnp.asarray(X))
 
     for a, b in zip(jax.tree_util.tree_leaves(run(True)), jax.tree_util.tree_leaves(run(False))):

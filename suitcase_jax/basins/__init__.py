@@ -14,15 +14,30 @@ fractal measures of boundaries.
 * `edge` — edge tracking by bisection: a long trajectory on the basin boundary;
 * `fractal` — basin entropy, boundary basin entropy and the uncertainty exponent of a map.
 """
+
 from __future__ import annotations
 
-from .refine import (Brackets, ColumnBrackets, RefinedBoundary, column_brackets, is_stable,
-                     refine_brackets, refine_map)
+from .refine import (
+    Brackets,
+    ColumnBrackets,
+    RefinedBoundary,
+    column_brackets,
+    is_stable,
+    refine_brackets,
+    refine_map,
+)
 
-__all__ = ["Brackets", "ColumnBrackets", "RefinedBoundary", "column_brackets", "is_stable",
-           "refine_brackets", "refine_map"]
+__all__ = [
+    "Brackets",
+    "ColumnBrackets",
+    "RefinedBoundary",
+    "column_brackets",
+    "is_stable",
+    "refine_brackets",
+    "refine_map",
+]
 
-from .quadtree import QuadtreeResult, refine_quadtree  # noqa: E402
+from .quadtree import QuadtreeResult, refine_quadtree
 
 __all__ += ["QuadtreeResult", "refine_quadtree"]
 
@@ -31,14 +46,42 @@ from .fractal import basin_entropy, uncertainty_exponent  # noqa: E402
 __all__ += ["basin_entropy", "uncertainty_exponent"]
 
 
-from .fractions import (Sampling, clopper_pearson, load_fractions_config,  # noqa: E402
-                        parse_sampling, plot_fractions, run_fractions, wilson)
+from .fractions import (  # noqa: E402
+    Sampling,
+    clopper_pearson,
+    load_fractions_config,
+    parse_sampling,
+    plot_fractions,
+    run_fractions,
+    wilson,
+)
 
-__all__ += ["Sampling", "clopper_pearson", "load_fractions_config", "parse_sampling",
-           "plot_fractions", "run_fractions", "wilson"]
+__all__ += [
+    "Sampling",
+    "clopper_pearson",
+    "load_fractions_config",
+    "parse_sampling",
+    "plot_fractions",
+    "run_fractions",
+    "wilson",
+]
 
-from .edge import (EdgeError, EdgeTrack, PolarSaddleSystem, SuitcaseSystem, bisect,  # noqa: E402
-                   bisect_start, edge_track)
+from .edge import (  # noqa: E402
+    EdgeError,
+    EdgeTrack,
+    PolarSaddleSystem,
+    SuitcaseSystem,
+    bisect,
+    bisect_start,
+    edge_track,
+)
 
-__all__ += ["EdgeError", "EdgeTrack", "PolarSaddleSystem", "SuitcaseSystem", "bisect",
-            "bisect_start", "edge_track"]
+__all__ += [
+    "EdgeError",
+    "EdgeTrack",
+    "PolarSaddleSystem",
+    "SuitcaseSystem",
+    "bisect",
+    "bisect_start",
+    "edge_track",
+]

@@ -9,10 +9,11 @@ non-stable speed keeps the lowest crossing (the *first* loss of stability), and 
 band thinner than the grid step can be missed.  `basin_fraction` gives, per design, the share
 of a set of perturbations that end stable.
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -39,8 +40,14 @@ class CriticalSpeed:
     rounds: int
 
 
-def critical_speed(classify: Callable[[np.ndarray], np.ndarray], designs, v_grid,
-                   tol: float = 1e-2, *, stable: Sequence[int] = (STABLE,)) -> CriticalSpeed:
+def critical_speed(
+    classify: Callable[[np.ndarray], np.ndarray],
+    designs,
+    v_grid,
+    tol: float = 1e-2,
+    *,
+    stable: Sequence[int] = (STABLE,),
+) -> CriticalSpeed:
     """v* of each design (rows of `designs`, (nd, p)); ``classify`` gets rows
     ``[design..., v]``; `v_grid`: ascending speeds of the coarse scan; `tol` in m/s."""
     tol = check_tol(tol)
@@ -66,20 +73,31 @@ def critical_speed(classify: Callable[[np.ndarray], np.ndarray], designs, v_grid
         j = first[idx]
         a = np.concatenate([designs[idx], v[j - 1][:, None]], axis=1)
         b = np.concatenate([designs[idx], v[j][:, None]], axis=1)
-        br = refine_brackets(classify, a, b, codes[idx, j - 1], codes[idx, j], tol,
-                             stable=stable)
+        br = refine_brackets(classify, a, b, codes[idx, j - 1], codes[idx, j], tol, stable=stable)
         lo[idx], hi[idx] = br.lo[:, -1], br.hi[:, -1]
         vstar[idx] = 0.5 * (lo[idx] + hi[idx])
         outcome[idx] = br.lab_hi
         evaluations += br.evaluations
         rounds = br.rounds
-    return CriticalSpeed(vstar=vstar, lo=lo, hi=hi, status=status, outcome=outcome,
-                         evaluations=evaluations, rounds=rounds)
+    return CriticalSpeed(
+        vstar=vstar,
+        lo=lo,
+        hi=hi,
+        status=status,
+        outcome=outcome,
+        evaluations=evaluations,
+        rounds=rounds,
+    )
 
 
-def basin_fraction(classify: Callable[[np.ndarray], np.ndarray], designs, perturbations, *,
-                   stable: Sequence[int] = (STABLE,), exclude: Sequence[int] = ()
-                   ) -> np.ndarray:
+def basin_fraction(
+    classify: Callable[[np.ndarray], np.ndarray],
+    designs,
+    perturbations,
+    *,
+    stable: Sequence[int] = (STABLE,),
+    exclude: Sequence[int] = (),
+) -> np.ndarray:
     """Share of the `perturbations` (rows (npert, q)) that end stable, per design (nd, p):
     one classifier call over all rows ``[design..., perturbation...]``.  Outcomes in `exclude`
     (codes) are left out of the denominator (NaN if nothing is left)."""

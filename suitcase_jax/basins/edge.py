@@ -20,11 +20,13 @@ condition (beta0, or any segment of starts).  docs/basins_edge.md explains the c
 Every classification is a batch of `sections` states (one engine batch for the suitcase):
 a round shrinks the bracket by a factor sections + 1 instead of 2.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -42,24 +44,25 @@ class EdgeError(RuntimeError):
     as `track` (else `track` is None): e.g. a hybrid boundary where the pair splits at a
     transition threshold ends the tracking, and what was tracked before is still a result.
     """
-    track: "EdgeTrack | None" = None
+
+    track: EdgeTrack | None = None
 
 
 # --------------------------------------------------------------------------- generic
 @dataclasses.dataclass
 class Segment:
-    t: np.ndarray              # times of the recorded states (from the restart to the split)
-    states: list               # the A-side member's states at those times
-    separation: np.ndarray     # distance of the pair at those times
-    eps: float                 # distance of the pair at the restart
-    states_b: list | None = None   # the B-side member's states (same sample indices)
+    t: np.ndarray  # times of the recorded states (from the restart to the split)
+    states: list  # the A-side member's states at those times
+    separation: np.ndarray  # distance of the pair at those times
+    eps: float  # distance of the pair at the restart
+    states_b: list | None = None  # the B-side member's states (same sample indices)
 
 
 @dataclasses.dataclass
 class EdgeTrack:
     segments: list[Segment]
-    bisections: int            # classification rounds in all
-    classified: int            # states classified in all
+    bisections: int  # classification rounds in all
+    classified: int  # states classified in all
 
     @property
     def t(self) -> np.ndarray:
@@ -85,8 +88,12 @@ class EdgeTrack:
                 ld = np.log(d)
             inc, dt = np.diff(ld), np.diff(s.t)
             mid = np.minimum(d[:-1], d[1:])
-            ok = (np.isfinite(inc) & (np.abs(inc) < jump) & (mid > lo * max(s.eps, 1e-300))
-                  & (np.maximum(d[:-1], d[1:]) < hi * np.nanmax(d[np.isfinite(d)])))
+            ok = (
+                np.isfinite(inc)
+                & (np.abs(inc) < jump)
+                & (mid > lo * max(s.eps, 1e-300))
+                & (np.maximum(d[:-1], d[1:]) < hi * np.nanmax(d[np.isfinite(d)]))
+            )
             num += float(inc[ok].sum())
             den += float(dt[ok].sum())
         return num / den if den > 0 else math.nan
@@ -111,8 +118,16 @@ class System:
         raise NotImplementedError
 
 
-def bisect(system: System, a, b, eps: float, *, sections: int = 8, max_rounds: int = 80,
-           check_ends: bool = True):
+def bisect(
+    system: System,
+    a,
+    b,
+    eps: float,
+    *,
+    sections: int = 8,
+    max_rounds: int = 80,
+    check_ends: bool = True,
+):
     """Shrink the bracket (a -> label 0, b -> label 1) until distance(a, b) <= eps.
 
     Returns (a, b, rounds, classified).  With `check_ends`, the first round classifies the two
@@ -123,10 +138,11 @@ def bisect(system: System, a, b, eps: float, *, sections: int = 8, max_rounds: i
     first = check_ends
     while system.distance(a, b) > eps:
         if rounds >= max_rounds:
-            raise EdgeError(f"bisection did not reach eps={eps:g} in {max_rounds} rounds "
-                            f"(distance {system.distance(a, b):.3g})")
-        s = (np.linspace(0.0, 1.0, sections) if first
-             else np.linspace(0.0, 1.0, sections + 2)[1:-1])
+            raise EdgeError(
+                f"bisection did not reach eps={eps:g} in {max_rounds} rounds "
+                f"(distance {system.distance(a, b):.3g})"
+            )
+        s = np.linspace(0.0, 1.0, sections) if first else np.linspace(0.0, 1.0, sections + 2)[1:-1]
         pts = [system.interp(a, b, float(si)) for si in s]
         if any(p is None for p in pts):
             raise EdgeError("bisection: the bracket's states cannot be interpolated")
@@ -141,22 +157,36 @@ def bisect(system: System, a, b, eps: float, *, sections: int = 8, max_rounds: i
             full_l = [0, *lab, 1]
         cands = [i for i, x in enumerate(full_l) if x == 1 and 0 in full_l[:i]]
         if not cands:
-            raise EdgeError(f"bisection: no change from label 0 to 1 among {full_l} "
-                            f"at s = {np.round(full_s, 4).tolist()}")
+            raise EdgeError(
+                f"bisection: no change from label 0 to 1 among {full_l} "
+                f"at s = {np.round(full_s, 4).tolist()}"
+            )
         hi = cands[0]
         lo = max(i for i in range(hi) if full_l[i] == 0)
         if not first and (lo, hi) == (0, len(full_l) - 1):
-            raise EdgeError(f"bisection: every state between the bracket's ends is undecided "
-                            f"({full_l}): classify them for longer (classify_time)")
+            raise EdgeError(
+                f"bisection: every state between the bracket's ends is undecided "
+                f"({full_l}): classify them for longer (classify_time)"
+            )
         a, b = full_p[lo], full_p[hi]
         first = False
     return a, b, rounds, classified
 
 
-def edge_track(system: System, a, b, *, eps: float = 1e-10, delta: float = 1e-3,
-               horizon: float = 20.0, t_total: float = 50.0, max_restarts: int = 50,
-               sections: int = 8, back: int = 0,
-               progress: Callable[[str], None] | None = None) -> EdgeTrack:
+def edge_track(
+    system: System,
+    a,
+    b,
+    *,
+    eps: float = 1e-10,
+    delta: float = 1e-3,
+    horizon: float = 20.0,
+    t_total: float = 50.0,
+    max_restarts: int = 50,
+    sections: int = 8,
+    back: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> EdgeTrack:
     """Edge tracking from the bracket (a ends on A, b on B); see the module docstring.
 
     Each restart integrates the pair for up to `horizon` (a pair that never separates within
@@ -166,18 +196,44 @@ def edge_track(system: System, a, b, *, eps: float = 1e-10, delta: float = 1e-3,
     """
     a, b, r, c = bisect(system, a, b, eps, sections=sections, check_ends=True)
     segments: list[Segment] = []
-    counts = [r, c]                      # bisection rounds, states classified
+    counts = [r, c]  # bisection rounds, states classified
     try:
-        _follow(system, a, b, segments, eps, delta, horizon, t_total, max_restarts, sections,
-                back, progress, counts)
+        _follow(
+            system,
+            a,
+            b,
+            segments,
+            eps,
+            delta,
+            horizon,
+            t_total,
+            max_restarts,
+            sections,
+            back,
+            progress,
+            counts,
+        )
     except EdgeError as exc:
         exc.track = EdgeTrack(segments, *counts) if segments else None
         raise
     return EdgeTrack(segments, *counts)
 
 
-def _follow(system, a, b, segments, eps, delta, horizon, t_total, max_restarts, sections, back,
-            progress, counts):
+def _follow(
+    system,
+    a,
+    b,
+    segments,
+    eps,
+    delta,
+    horizon,
+    t_total,
+    max_restarts,
+    sections,
+    back,
+    progress,
+    counts,
+):
     """edge_track's restarts: appends to `segments`, adds to counts = [rounds, classified]."""
     total = 0.0
     for _ in range(max_restarts):
@@ -191,17 +247,22 @@ def _follow(system, a, b, segments, eps, delta, horizon, t_total, max_restarts, 
         while j > 0 and system.interp(xa[j], xb[j], 0.5) is None:
             j -= 1
         if j == 0:
-            raise EdgeError(f"the pair separated (distance {d[min(k, n - 1)]:.3g}) before "
-                            "any interpolable state after the restart")
+            raise EdgeError(
+                f"the pair separated (distance {d[min(k, n - 1)]:.3g}) before "
+                "any interpolable state after the restart"
+            )
         d0 = float(d[0])
         ts = np.asarray(ta, dtype=np.float64)
-        ts = ts - ts[0] + total           # edge time (a suitcase row's own time is the same)
-        segments.append(Segment(t=ts[:j], states=list(xa[:j]), separation=d[:j], eps=d0,
-                                states_b=list(xb[:j])))
+        ts = ts - ts[0] + total  # edge time (a suitcase row's own time is the same)
+        segments.append(
+            Segment(t=ts[:j], states=list(xa[:j]), separation=d[:j], eps=d0, states_b=list(xb[:j]))
+        )
         total = float(ts[j])
         if progress:
-            progress(f"segment {len(segments)}: t {ta[0]:.3f} -> {ta[j]:.3f} "
-                     f"(pair {d0:.2g} -> {d[j]:.2g}), edge time {total:.2f}")
+            progress(
+                f"segment {len(segments)}: t {ta[0]:.3f} -> {ta[j]:.3f} "
+                f"(pair {d0:.2g} -> {d[j]:.2g}), edge time {total:.2f}"
+            )
         if total >= t_total:
             break
         a, b, r, c = bisect(system, xa[j], xb[j], eps, sections=sections, check_ends=True)
@@ -218,16 +279,25 @@ class PolarSaddleSystem(System):
     (label 1, r > r_hi): an analytic edge state for the tests.
     """
 
-    def __init__(self, omega: float = 2 * np.pi, k: float = 1.0, dt: float = 1e-2,
-                 r_lo: float = 0.2, r_hi: float = 1.8, t_max: float = 200.0):
+    def __init__(
+        self,
+        omega: float = 2 * np.pi,
+        k: float = 1.0,
+        dt: float = 1e-2,
+        r_lo: float = 0.2,
+        r_hi: float = 1.8,
+        t_max: float = 200.0,
+    ):
         self.omega, self.k, self.dt = omega, k, dt
         self.r_lo, self.r_hi, self.t_max = r_lo, r_hi, t_max
 
     def rhs(self, x):
         r = np.hypot(x[..., 0], x[..., 1])
-        g = self.k * (r - 1.0) * (2.0 - r)       # r'/r
-        return np.stack([g * x[..., 0] - self.omega * x[..., 1],
-                         g * x[..., 1] + self.omega * x[..., 0]], axis=-1)
+        g = self.k * (r - 1.0) * (2.0 - r)  # r'/r
+        return np.stack(
+            [g * x[..., 0] - self.omega * x[..., 1], g * x[..., 1] + self.omega * x[..., 0]],
+            axis=-1,
+        )
 
     def step(self, x):
         h = self.dt
@@ -245,8 +315,7 @@ class PolarSaddleSystem(System):
             x = self.step(x)
             t += self.dt
             r = np.hypot(x[:, 0], x[:, 1])
-            lab = np.where(lab < 0, np.where(r < self.r_lo, 0, np.where(r > self.r_hi, 1, -1)),
-                           lab)
+            lab = np.where(lab < 0, np.where(r < self.r_lo, 0, np.where(r > self.r_hi, 1, -1)), lab)
         return lab
 
     def trajectory(self, state, horizon):
@@ -277,30 +346,42 @@ class SuitcaseSystem(System):
     (`LaneState.interp`).
     """
 
-    def __init__(self, params, mode: str = "L", *, classify_time: float = 20.0,
-                 batch_size: int = 8, chunk_steps: int = 500):
+    def __init__(
+        self,
+        params,
+        mode: str = "L",
+        *,
+        classify_time: float = 20.0,
+        batch_size: int = 8,
+        chunk_steps: int = 500,
+    ):
         self.params, self.mode = params, mode
         self.classify_time = float(classify_time)
         self.batch_size, self.chunk_steps = batch_size, chunk_steps
 
     def start(self, beta0, omega0=0.0, psi0=0.0) -> list[LaneState]:
         b = np.atleast_1d(np.asarray(beta0, dtype=np.float64))
-        return LaneState.start(self.params, self.mode, b, omega0, psi0,
-                               batch_size=self.batch_size).lanes()
+        return LaneState.start(
+            self.params, self.mode, b, omega0, psi0, batch_size=self.batch_size
+        ).lanes()
 
     def t_of(self, s: LaneState) -> float:
         return float(s.t[0])
 
     def _label(self, outcome: np.ndarray) -> np.ndarray:
         out = np.asarray(outcome)
-        return np.where(out == STABLE, 0, np.where((out == OVERTURNED) | (out == JACKKNIFED),
-                                                   1, UNDECIDED_LABEL))
+        return np.where(
+            out == STABLE,
+            0,
+            np.where((out == OVERTURNED) | (out == JACKKNIFED), 1, UNDECIDED_LABEL),
+        )
 
     def classify(self, states):
         lanes = LaneState.stack(states)
         t0 = float(lanes.t.max())
         final = lanes.until(_limit(t0 + self.classify_time)).advance(
-            batch_size=self.batch_size, chunk_steps=self.chunk_steps, devices=1)
+            batch_size=self.batch_size, chunk_steps=self.chunk_steps, devices=1
+        )
         return self._label(final.results()["outcome"])
 
     def trajectory(self, state, horizon):
@@ -327,13 +408,21 @@ def _limit(t: float) -> float:
     return round(float(math.ceil(t)), 6)
 
 
-def bisect_start(system: SuitcaseSystem, beta_a: float, beta_b: float, eps: float = 1e-14, *,
-                 omega0: float = 0.0, psi0: float = 0.0, sections: int = 8):
+def bisect_start(
+    system: SuitcaseSystem,
+    beta_a: float,
+    beta_b: float,
+    eps: float = 1e-14,
+    *,
+    omega0: float = 0.0,
+    psi0: float = 0.0,
+    sections: int = 8,
+):
     """Bisect the initial tilt: (a, b) LaneStates at time 0 closer than eps, a stable, b not."""
+
     class OnStart(System):
         def classify(self, betas):
-            return system.classify(system.start(np.asarray(betas, dtype=np.float64), omega0,
-                                                psi0))
+            return system.classify(system.start(np.asarray(betas, dtype=np.float64), omega0, psi0))
 
         def distance(self, a, b):
             return abs(float(a) - float(b))
@@ -352,15 +441,28 @@ def history_of(system: SuitcaseSystem, states: Sequence[LaneState]) -> tuple[dic
     return LaneState.stack(states).history()
 
 
-def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | None = None,
-                tail: float = 0.5, tol: float = 1e-3, max_per_period: int = 4) -> dict[str, Any]:
+def periodicity(
+    t,
+    events: list[dict],
+    *,
+    event: str = "liftoff",
+    wheel: str | None = None,
+    tail: float = 0.5,
+    tol: float = 1e-3,
+    max_per_period: int = 4,
+) -> dict[str, Any]:
     """The period of the record from successive `event`s (of `wheel`) over its last `tail`
     share: the smallest m (crossings per period, up to `max_per_period`) for which the time
     from crossing i to crossing i + m is constant within relative `tol` (else the m with the
     smallest spread).  Returns period, spread (relative std), m, n (periods counted), the
     crossing times and the periods."""
-    times = np.array([e["t"] for e in events if e["event"] == event
-                      and (wheel is None or e.get("wheel") == wheel)])
+    times = np.array(
+        [
+            e["t"]
+            for e in events
+            if e["event"] == event and (wheel is None or e.get("wheel") == wheel)
+        ]
+    )
     t = np.asarray(t)
     if t.size:
         times = times[times >= t[0] + (1 - tail) * (t[-1] - t[0])]
@@ -371,26 +473,46 @@ def periodicity(t, events: list[dict], *, event: str = "liftoff", wheel: str | N
         p = times[m:] - times[:-m]
         spread = float(p.std() / p.mean())
         if best is None or spread < best["spread"] * 0.5:
-            best = {"n": int(p.size), "period": float(p.mean()), "spread": spread, "m": m,
-                    "periods": p, "times": times}
+            best = {
+                "n": int(p.size),
+                "period": float(p.mean()),
+                "spread": spread,
+                "m": m,
+                "periods": p,
+                "times": times,
+            }
         if spread < tol:
             break
     if best is None:
-        return {"n": int(times.size), "period": math.nan, "spread": math.nan, "m": 0,
-                "times": times, "periods": np.zeros(0)}
+        return {
+            "n": int(times.size),
+            "period": math.nan,
+            "spread": math.nan,
+            "m": 0,
+            "times": times,
+            "periods": np.zeros(0),
+        }
     return best
 
 
-def section_crossings(system: "SuitcaseSystem", states: Sequence[LaneState], wheel: int = 0
-                      ) -> np.ndarray:
+def section_crossings(
+    system: SuitcaseSystem, states: Sequence[LaneState], wheel: int = 0
+) -> np.ndarray:
     """Indices of the rows just after the contact element of `wheel` (0 = L, 1 = R) let go
     (a release: a step that meets the event ends at it, so the row is on the section)."""
     fl = LaneState.stack(states).contacts[:, wheel]
     return np.flatnonzero(fl[:-1] & ~fl[1:]) + 1
 
 
-def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int = 0,
-                       per_period: int = 1, lo: float = 1e3, hi: float = 0.3):
+def section_multiplier(
+    system: SuitcaseSystem,
+    track: EdgeTrack,
+    *,
+    wheel: int = 0,
+    per_period: int = 1,
+    lo: float = 1e3,
+    hi: float = 0.3,
+):
     """The unstable multiplier of the return map, by finite differences on a Poincaré
     section: at each crossing k of the section (a release of `wheel`) the pair's distance
     d_k = max |x_a - x_b| (each member at its own crossing); the pair differs along the
@@ -407,8 +529,12 @@ def section_multiplier(system: "SuitcaseSystem", track: EdgeTrack, *, wheel: int
         k = min(ia.size, ib.size)
         if k < 3:
             continue
-        d = np.array([np.abs(seg.states[i].x[0] - seg.states_b[j].x[0]).max()
-                      for i, j in zip(ia[:k], ib[:k])])
+        d = np.array(
+            [
+                np.abs(seg.states[i].x[0] - seg.states_b[j].x[0]).max()
+                for i, j in zip(ia[:k], ib[:k])
+            ]
+        )
         for n, dk in enumerate(d):
             pts.append((g, n, float(dk)))
         ok = (d > lo * max(seg.eps, 1e-300)) & (d < hi * seg.separation.max())
@@ -431,21 +557,32 @@ def describe_orbit(hist: dict, events: list[dict], t0: float, period: float) -> 
     t = hist["t"]
     sel = (t >= t0) & (t <= t0 + period)
     segs = [(a, b, s) for a, b, s in state_segments(t[sel], hist["state"][sel])]
-    ev = [e for e in events if t0 <= e["t"] <= t0 + period
-          and (e["event"] in ("liftoff", "capture") or e.get("impact"))]
+    ev = [
+        e
+        for e in events
+        if t0 <= e["t"] <= t0 + period and (e["event"] in ("liftoff", "capture") or e.get("impact"))
+    ]
     return {
         "roll_amplitude": float(np.nanmax(np.abs(hist["alpha"][sel]))),
         "roll_range": (float(np.nanmin(hist["alpha"][sel])), float(np.nanmax(hist["alpha"][sel]))),
         "heading_range": (float(np.nanmin(hist["chi"][sel])), float(np.nanmax(hist["chi"][sel]))),
         "states": [(STATES[s], round(b - a, 4)) for a, b, s in segs],
-        "events": [(round(e["t"] - t0, 4), e["event"] if not e.get("impact") else "impact",
-                    e.get("wheel", ""), e.get("to", "")) for e in ev],
+        "events": [
+            (
+                round(e["t"] - t0, 4),
+                e["event"] if not e.get("impact") else "impact",
+                e.get("wheel", ""),
+                e.get("to", ""),
+            )
+            for e in ev
+        ],
     }
 
 
 # --------------------------------------------------------------------------- plot
-def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | None = None,
-              fig=None):
+def plot_edge(
+    track: EdgeTrack, hist: dict, *, title: str = "", period: float | None = None, fig=None
+):
     """The edge trajectory: roll and heading over time over the motion-state strip, and the
     pair's separation (log) with the restarts.  Returns the figure."""
     import matplotlib.pyplot as plt  # lazy: matplotlib and the plot package (~0.12 s)
@@ -463,8 +600,13 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
     axs[1].set_ylabel("heading χ [deg]")
     shade_states(axs[2], t, hist["state"])
     # the strip's key: the states it shows, by colour
-    axs[2].legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize="small",
-                  frameon=False, handlelength=1.0)
+    axs[2].legend(
+        loc="center left",
+        bbox_to_anchor=(1.0, 0.5),
+        fontsize="small",
+        frameon=False,
+        handlelength=1.0,
+    )
     axs[2].set_yticks([])
     axs[2].set_ylabel("state", rotation=0, ha="right", va="center")
     for seg in track.segments:
@@ -474,8 +616,9 @@ def plot_edge(track: EdgeTrack, hist: dict, *, title: str = "", period: float | 
     axs[3].set_ylabel("pair distance")
     axs[3].set_xlabel("t [s]")
     if period:
-        axs[0].set_title(f"{title}  (period {period:.4f} s)" if title else
-                         f"period {period:.4f} s", fontsize=9)
+        axs[0].set_title(
+            f"{title}  (period {period:.4f} s)" if title else f"period {period:.4f} s", fontsize=9
+        )
     elif title:
         axs[0].set_title(title, fontsize=9)
     for ax in axs[:2]:
@@ -497,12 +640,18 @@ def save_track(path, track: EdgeTrack, system: SuitcaseSystem | None = None, **m
         extra["consts"] = first.consts[0]
     if all(seg.states_b for seg in track.segments):
         extra["states_b"] = arrays([x for seg in track.segments for x in seg.states_b])
-    np.savez_compressed(path, t=track.t, states=arrays(track.states), seg_start=seg_start,
-                        **extra,
-                        separation=np.concatenate([s.separation for s in track.segments]),
-                        eps=np.array([s.eps for s in track.segments]),
-                        bisections=track.bisections, classified=track.classified,
-                        **{k: np.asarray(v) for k, v in meta.items()})
+    np.savez_compressed(
+        path,
+        t=track.t,
+        states=arrays(track.states),
+        seg_start=seg_start,
+        **extra,
+        separation=np.concatenate([s.separation for s in track.segments]),
+        eps=np.array([s.eps for s in track.segments]),
+        bisections=track.bisections,
+        classified=track.classified,
+        **{k: np.asarray(v) for k, v in meta.items()},
+    )
 
 
 def load_track(path, rows: bool = True, system: SuitcaseSystem | None = None) -> EdgeTrack:
@@ -517,8 +666,10 @@ def load_track(path, rows: bool = True, system: SuitcaseSystem | None = None) ->
         elif system is not None:
             consts = system.start(0.0)[0].consts
         else:
-            raise ValueError(f"{path}: no constant row stored (an older file): pass the "
-                             "system it was tracked with, or track again")
+            raise ValueError(
+                f"{path}: no constant row stored (an older file): pass the "
+                "system it was tracked with, or track again"
+            )
 
     def wrap(arr):
         return [LaneState(consts, r[None]) if rows else r for r in arr]
@@ -526,14 +677,26 @@ def load_track(path, rows: bool = True, system: SuitcaseSystem | None = None) ->
     segs = []
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         sb = wrap(z["states_b"][a:b]) if "states_b" in z.files else None
-        segs.append(Segment(t=z["t"][a:b], states=wrap(z["states"][a:b]),
-                            separation=z["separation"][a:b],
-                            eps=float(z["eps"][i]), states_b=sb))
+        segs.append(
+            Segment(
+                t=z["t"][a:b],
+                states=wrap(z["states"][a:b]),
+                separation=z["separation"][a:b],
+                eps=float(z["eps"][i]),
+                states_b=sb,
+            )
+        )
     return EdgeTrack(segs, int(z["bisections"]), int(z["classified"]))
 
 
-def pair_growth(system: System, a, b, horizon: float, window: tuple[float, float] = (2e-3, 3e-2),
-                jump: float = 0.2):
+def pair_growth(
+    system: System,
+    a,
+    b,
+    horizon: float,
+    window: tuple[float, float] = (2e-3, 3e-2),
+    jump: float = 0.2,
+):
     """The separation rate of a pair started on the edge (e.g. a restart's bracket), measured
     where the distance is *macroscopic* (inside `window`), beyond the tracking's delta.
 
@@ -549,8 +712,12 @@ def pair_growth(system: System, a, b, horizon: float, window: tuple[float, float
     with np.errstate(divide="ignore", invalid="ignore"):
         inc = np.diff(np.log(d))
     lo_, hi_ = window
-    ok = (np.isfinite(inc) & (np.abs(inc) < jump) & (np.minimum(d[:-1], d[1:]) > lo_)
-          & (np.maximum(d[:-1], d[1:]) < hi_))
+    ok = (
+        np.isfinite(inc)
+        & (np.abs(inc) < jump)
+        & (np.minimum(d[:-1], d[1:]) > lo_)
+        & (np.maximum(d[:-1], d[1:]) < hi_)
+    )
     # only up to the first time the pair leaves the window for good
     if ok.any():
         last = np.flatnonzero(d > hi_)
@@ -568,9 +735,8 @@ def pair_multiplier(t, d, period: float, window: tuple[float, float] = (1e-3, 5e
     t = np.asarray(t, dtype=np.float64)
     d = np.asarray(d, dtype=np.float64)
     k = np.floor((t - t[0]) / period).astype(int)
-    n = int(k.max())                       # the last, incomplete period is left out
-    M = np.array([np.nanmax(np.where(np.isfinite(d[k == i]), d[k == i], np.nan))
-                  for i in range(n)])
+    n = int(k.max())  # the last, incomplete period is left out
+    M = np.array([np.nanmax(np.where(np.isfinite(d[k == i]), d[k == i], np.nan)) for i in range(n)])
     lo, hi = window
     ok = (M[:-1] > lo) & (M[:-1] < hi) & (M[1:] > lo) & (M[1:] < hi)
     if not ok.any():

@@ -6,27 +6,38 @@ taken from the sweep config `cfg` (its fixed parameters and initial conditions).
 one `run_batch` over all rows, with per-lane parameters: all brackets of a bisection round in
 one batch.  It counts the trajectories it ran and the time they took.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from .. import batch
 from ..errors import UserError
-from ..model.params import FIELDS, Params, ParamError
+from ..model.params import FIELDS, ParamError, Params
 from ..sweep.config import INITIAL_NAMES, SweepConfig
 
 
 class EngineClassifier:
-    def __init__(self, cfg: SweepConfig, names: Sequence[str], *, devices=None,
-                 batch_size: int | None = None, chunk_steps: int | None = None,
-                 fixed: Mapping[str, Any] | None = None):
+    def __init__(
+        self,
+        cfg: SweepConfig,
+        names: Sequence[str],
+        *,
+        devices=None,
+        batch_size: int | None = None,
+        chunk_steps: int | None = None,
+        fixed: Mapping[str, Any] | None = None,
+    ):
         bad = [n for n in names if n not in FIELDS and n not in INITIAL_NAMES]
         if bad:
-            raise UserError(f"unknown coordinate {bad[0]!r}: use a Params field or one of "
-                            f"{', '.join(INITIAL_NAMES)}")
+            raise UserError(
+                f"unknown coordinate {bad[0]!r}: use a Params field or one of "
+                f"{', '.join(INITIAL_NAMES)}"
+            )
         self.cfg = cfg
         self.names = tuple(names)
         self.devices = devices
@@ -48,8 +59,10 @@ class EngineClassifier:
         """(params, beta0, omega0, angle0) of the rows of `points` (m, len(names))."""
         points = np.asarray(points, dtype=np.float64)
         if points.ndim != 2 or points.shape[1] != len(self.names):
-            raise UserError(f"points of shape {points.shape}: expected (m, {len(self.names)}) "
-                            f"columns {', '.join(self.names)}")
+            raise UserError(
+                f"points of shape {points.shape}: expected (m, {len(self.names)}) "
+                f"columns {', '.join(self.names)}"
+            )
         m = points.shape[0]
         fields = dict(self.fields)
         col = {n: points[:, i] for i, n in enumerate(self.names)}
@@ -62,8 +75,9 @@ class EngineClassifier:
             if name in col:
                 return col[name]
             if name not in self.initial:
-                raise UserError(f"initial condition {name} is neither a coordinate nor fixed "
-                                "in the config")
+                raise UserError(
+                    f"initial condition {name} is neither a coordinate nor fixed in the config"
+                )
             return np.full(m, float(self.initial[name]))
 
         return params, ic("beta0"), ic("omega0"), ic(self.angle)
@@ -75,9 +89,16 @@ class EngineClassifier:
         t0 = time.perf_counter()
         try:
             params, b, o, s = self.inputs(points)
-            res = batch.run_batch(params, b, o, mode=self.cfg.mode, batch_size=self.batch_size,
-                                  chunk_steps=self.chunk_steps, devices=self.devices,
-                                  **{self.angle: s})
+            res = batch.run_batch(
+                params,
+                b,
+                o,
+                mode=self.cfg.mode,
+                batch_size=self.batch_size,
+                chunk_steps=self.chunk_steps,
+                devices=self.devices,
+                **{self.angle: s},
+            )
         except ParamError as exc:
             raise UserError(" ".join(str(exc).split())) from None
         self.wall_s += time.perf_counter() - t0

@@ -28,12 +28,13 @@ two intervals: the regression's (t quantile times its standard error; the points
 correlated, so this is too narrow) and a block bootstrap (the map cut into blocks, the pair
 counts of resampled blocks refitted; the one to quote).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -57,29 +58,40 @@ class Classes:
 
     def describe(self) -> str:
         return " | ".join(
-            f"{n}" + (f" ({'+'.join(OUTCOMES[c] for c in cs)})"
-                      if len(cs) > 1 or (len(cs) == 1 and OUTCOMES[cs[0]] != n) else "")
-            for n, cs in zip(self.names, self.codes))
+            f"{n}"
+            + (
+                f" ({'+'.join(OUTCOMES[c] for c in cs)})"
+                if len(cs) > 1 or (len(cs) == 1 and OUTCOMES[cs[0]] != n)
+                else ""
+            )
+            for n, cs in zip(self.names, self.codes)
+        )
 
 
-def parse_classes(spec: str | Sequence[str] = "stable,unstable",
-                  present: Sequence[int] | None = None) -> Classes:
+def parse_classes(
+    spec: str | Sequence[str] = "stable,unstable", present: Sequence[int] | None = None
+) -> Classes:
     """``"stable,unstable"`` (default), ``"all"`` (each outcome of `present`, or every outcome),
     or a comma list of outcome names, ``+``-joined groups, and ``unstable`` (every outcome
     other than stable)."""
     if isinstance(spec, str):
         text = spec.strip()
         if text == "all":
-            got = sorted(set(int(c) for c in present)) if present is not None else \
-                list(range(len(OUTCOMES)))
+            got = (
+                sorted(set(int(c) for c in present))
+                if present is not None
+                else list(range(len(OUTCOMES)))
+            )
             got = [c for c in got if 0 <= c < len(OUTCOMES)]
             return Classes(tuple(OUTCOMES[c] for c in got), tuple((c,) for c in got))
         items = [s.strip() for s in text.split(",")]
     else:
         items = [str(s).strip() for s in spec]
     if not items or any(not s for s in items):
-        raise UserError(f"--classes {spec!r}: give a comma list of outcome names (e.g. "
-                        "stable,unstable or jackknifed,overturned) or 'all'")
+        raise UserError(
+            f"--classes {spec!r}: give a comma list of outcome names (e.g. "
+            "stable,unstable or jackknifed,overturned) or 'all'"
+        )
     names: list[str] = []
     codes: list[tuple[int, ...]] = []
     used: set[int] = set()
@@ -91,13 +103,14 @@ def parse_classes(spec: str | Sequence[str] = "stable,unstable",
             for part in item.split("+"):
                 part = part.strip()
                 if part not in OUTCOMES:
-                    raise UserError(f"--classes: unknown outcome {part!r}; known: "
-                                    f"{', '.join(OUTCOMES)}, unstable, all")
+                    raise UserError(
+                        f"--classes: unknown outcome {part!r}; known: "
+                        f"{', '.join(OUTCOMES)}, unstable, all"
+                    )
                 group.append(OUTCOMES.index(part))
         dup = used.intersection(group)
         if dup:
-            raise UserError(f"--classes {spec!r}: outcome {OUTCOMES[min(dup)]!r} is in two "
-                            "classes")
+            raise UserError(f"--classes {spec!r}: outcome {OUTCOMES[min(dup)]!r} is in two classes")
         used.update(group)
         names.append(item)
         codes.append(tuple(group))
@@ -118,20 +131,19 @@ def labels_from_codes(codes: np.ndarray, classes: Classes) -> np.ndarray:
 def _check_labels(labels) -> np.ndarray:
     lab = np.asarray(labels)
     if lab.dtype.kind not in "iu" or lab.ndim < 1:
-        raise UserError(f"labels must be an integer array, got {lab.dtype} of shape "
-                        f"{lab.shape}")
+        raise UserError(f"labels must be an integer array, got {lab.dtype} of shape {lab.shape}")
     return lab.astype(np.int64)
 
 
 # --------------------------------------------------------------------------- basin entropy
 @dataclasses.dataclass
 class BasinEntropy:
-    box: int                      # cells per box side
+    box: int  # cells per box side
     n_classes: int
-    n_boxes: int                  # boxes holding a labelled cell
-    n_boundary: int               # boxes holding more than one class
+    n_boxes: int  # boxes holding a labelled cell
+    n_boundary: int  # boxes holding more than one class
     S_b: float
-    S_bb: float                   # NaN if no box holds two classes
+    S_bb: float  # NaN if no box holds two classes
     S_b_ci: tuple[float, float]
     S_bb_ci: tuple[float, float]
     confidence: float
@@ -163,10 +175,13 @@ def box_entropies(labels, box: int) -> tuple[np.ndarray, np.ndarray]:
     lab = lab.reshape(shape)
     nd = lab.ndim // 2
     lab = lab.transpose(list(range(0, 2 * nd, 2)) + list(range(1, 2 * nd, 2)))
-    lab = lab.reshape(-1, box ** nd)                       # (boxes, cells per box)
+    lab = lab.reshape(-1, box**nd)  # (boxes, cells per box)
     n_cls = int(lab.max()) + 1 if lab.size and lab.max() >= 0 else 0
-    counts = np.stack([(lab == k).sum(axis=1) for k in range(n_cls)], axis=1) if n_cls else \
-        np.zeros((lab.shape[0], 0), int)
+    counts = (
+        np.stack([(lab == k).sum(axis=1) for k in range(n_cls)], axis=1)
+        if n_cls
+        else np.zeros((lab.shape[0], 0), int)
+    )
     tot = counts.sum(axis=1)
     keep = tot > 0
     p = counts[keep] / tot[keep, None]
@@ -175,8 +190,9 @@ def box_entropies(labels, box: int) -> tuple[np.ndarray, np.ndarray]:
     return s, (counts[keep] > 0).sum(axis=1) > 1
 
 
-def basin_entropy(labels, box: int = 5, *, n_boot: int = 2000, confidence: float = 0.95,
-                  seed: int = 0) -> BasinEntropy:
+def basin_entropy(
+    labels, box: int = 5, *, n_boot: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> BasinEntropy:
     """S_b and S_bb of a label map with boxes of `box` cells per axis (module doc), with
     bootstrap intervals over the boxes."""
     s, bnd = box_entropies(labels, box)
@@ -197,9 +213,17 @@ def basin_entropy(labels, box: int = 5, *, n_boot: int = 2000, confidence: float
         j = rng.integers(0, sbb_pop.size, size=(n_boot, sbb_pop.size))
         m = sbb_pop[j].mean(axis=1)
         S_bb_ci = (float(np.quantile(m, q[0])), float(np.quantile(m, q[1])))
-    return BasinEntropy(box=int(box), n_classes=n_cls, n_boxes=int(s.size),
-                        n_boundary=int(bnd.sum()), S_b=S_b, S_bb=S_bb, S_b_ci=S_b_ci,
-                        S_bb_ci=S_bb_ci, confidence=confidence)
+    return BasinEntropy(
+        box=int(box),
+        n_classes=n_cls,
+        n_boxes=int(s.size),
+        n_boundary=int(bnd.sum()),
+        S_b=S_b,
+        S_bb=S_bb,
+        S_b_ci=S_b_ci,
+        S_bb_ci=S_bb_ci,
+        confidence=confidence,
+    )
 
 
 # --------------------------------------------------------------------------- uncertainty
@@ -262,11 +286,11 @@ def pair_counts(labels, eps: Sequence[int], axes=None, *, block: int | None = No
 
 @dataclasses.dataclass
 class Uncertainty:
-    eps: np.ndarray               # cells
-    f: np.ndarray                 # fraction of eps-uncertain pairs
+    eps: np.ndarray  # cells
+    f: np.ndarray  # fraction of eps-uncertain pairs
     n_pairs: np.ndarray
     n_differ: np.ndarray
-    fit: np.ndarray               # bool: the points the fit used (f > 0)
+    fit: np.ndarray  # bool: the points the fit used (f > 0)
     alpha: float
     intercept: float
     stderr: float
@@ -297,9 +321,16 @@ def _slopes(logx: np.ndarray, logy: np.ndarray) -> np.ndarray:
     return (logy - logy.mean(axis=1, keepdims=True)) @ xm / (xm @ xm)
 
 
-def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
-                         confidence: float = 0.95, n_boot: int = 2000,
-                         block: int | None = None, seed: int = 0) -> Uncertainty:
+def uncertainty_exponent(
+    labels,
+    eps: Sequence[int] | None = None,
+    axes=None,
+    *,
+    confidence: float = 0.95,
+    n_boot: int = 2000,
+    block: int | None = None,
+    seed: int = 0,
+) -> Uncertainty:
     """f(eps) on the label map and the fit f ~ eps^alpha with its intervals (module doc).
 
     ``axes``: the axes the pairs run along (default all, pooled); ``eps``: cell distances
@@ -320,8 +351,10 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
         f = np.where(t > 0, d / np.maximum(t, 1), np.nan)
     use = (d > 0) & (t > 0)
     if use.sum() < 3:
-        raise UserError("fewer than three distances with an uncertain pair: the map has no "
-                        "boundary between the classes to measure")
+        raise UserError(
+            "fewer than three distances with an uncertain pair: the map has no "
+            "boundary between the classes to measure"
+        )
     lx, ly = np.log(e[use].astype(float)), np.log(f[use])
     reg = stats.linregress(lx, ly)
     tq = stats.t.ppf((1 + confidence) / 2, use.sum() - 2)
@@ -340,11 +373,23 @@ def uncertainty_exponent(labels, eps: Sequence[int] | None = None, axes=None, *,
     if ok.sum() >= 10:
         sl = _slopes(lx, np.log(fb[ok]))
         ci_b = (float(np.quantile(sl, q[0])), float(np.quantile(sl, q[1])))
-    return Uncertainty(eps=e, f=f, n_pairs=t, n_differ=d, fit=use, alpha=float(reg.slope),
-                       intercept=float(reg.intercept),
-                       stderr=float(reg.stderr), r2=float(reg.rvalue ** 2), ci_regression=ci_reg,
-                       ci_bootstrap=ci_b, confidence=confidence,
-                       axes=_axes_arg(axes, lab.ndim), block=blk, n_blocks=nb)
+    return Uncertainty(
+        eps=e,
+        f=f,
+        n_pairs=t,
+        n_differ=d,
+        fit=use,
+        alpha=float(reg.slope),
+        intercept=float(reg.intercept),
+        stderr=float(reg.stderr),
+        r2=float(reg.rvalue**2),
+        ci_regression=ci_reg,
+        ci_bootstrap=ci_b,
+        confidence=confidence,
+        axes=_axes_arg(axes, lab.ndim),
+        block=blk,
+        n_blocks=nb,
+    )
 
 
 # --------------------------------------------------------------------------- results files
@@ -385,9 +430,12 @@ def parse_window(items: Sequence[str] | None) -> dict[str, tuple[float, float]]:
     return out
 
 
-def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stable,unstable",
-                   window: dict[str, tuple[float, float]] | None = None,
-                   sel: dict | None = None) -> LabelMap:
+def load_label_map(
+    path: str | os.PathLike,
+    classes: str | Sequence[str] = "stable,unstable",
+    window: dict[str, tuple[float, float]] | None = None,
+    sel: dict | None = None,
+) -> LabelMap:
     """The outcome map of a results file as labels: `sel` fixes axes (AXIS: value), `window`
     cuts ranges of the others; the remaining axes (of more than one value) are the map's."""
     # lazy: suitcase_jax.plot imports matplotlib (+0.15 s on 1.35 s, python -X importtime)
@@ -396,19 +444,24 @@ def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stab
     ds = open_results(path)
     try:
         if "outcome" not in ds:
-            raise UserError(f"{os.fspath(path)!r} has no variable 'outcome': not a results "
-                            "file of a sweep")
+            raise UserError(
+                f"{os.fspath(path)!r} has no variable 'outcome': not a results file of a sweep"
+            )
         da = select(ds["outcome"], sel or {})
         for name, (lo, hi) in (window or {}).items():
             if name not in da.dims:
-                raise UserError(f"--window axis {name!r} is not an axis of the map; its axes: "
-                                f"{', '.join(map(str, da.dims))}")
+                raise UserError(
+                    f"--window axis {name!r} is not an axis of the map; its axes: "
+                    f"{', '.join(map(str, da.dims))}"
+                )
             v = np.asarray(da[name].values, float)
             tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
             keep = np.flatnonzero((v >= lo - tol) & (v <= hi + tol))
             if keep.size < 2:
-                raise UserError(f"--window {name}={lo:g}:{hi:g} holds {keep.size} value(s) of "
-                                f"{name} ({v.min():g} .. {v.max():g}); a map needs two or more")
+                raise UserError(
+                    f"--window {name}={lo:g}:{hi:g} holds {keep.size} value(s) of "
+                    f"{name} ({v.min():g} .. {v.max():g}); a map needs two or more"
+                )
             da = da.isel({name: keep})
         for d in list(da.dims):
             if da.sizes[d] == 1:
@@ -417,14 +470,22 @@ def load_label_map(path: str | os.PathLike, classes: str | Sequence[str] = "stab
             raise UserError("the selection leaves no axis with more than one value")
         codes = outcome_codes(da)
         present = np.unique(codes[codes >= 0])
-        cl = classes if isinstance(classes, Classes) else parse_classes(classes,
-                                                                          present.tolist())
+        cl = classes if isinstance(classes, Classes) else parse_classes(classes, present.tolist())
         labels = labels_from_codes(codes, cl)
         coords = {str(d): np.asarray(da[d].values, float) for d in da.dims}
-        attrs = {k: ds.attrs[k] for k in ("config_sha256", "sweep_name", "suitcase_jax_version",
-                                          "jax_version") if k in ds.attrs}
-        return LabelMap(labels=labels, codes=codes, dims=tuple(map(str, da.dims)), coords=coords,
-                        classes=cl, source=os.fspath(path),
-                        attrs=attrs)
+        attrs = {
+            k: ds.attrs[k]
+            for k in ("config_sha256", "sweep_name", "suitcase_jax_version", "jax_version")
+            if k in ds.attrs
+        }
+        return LabelMap(
+            labels=labels,
+            codes=codes,
+            dims=tuple(map(str, da.dims)),
+            coords=coords,
+            classes=cl,
+            source=os.fspath(path),
+            attrs=attrs,
+        )
     finally:
         ds.close()

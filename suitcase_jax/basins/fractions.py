@@ -11,6 +11,7 @@ Reproducibility: each parameter point has its own numpy Generator, spawned from 
 same uniforms whatever the round size: the samples of a point are the same sequence for any
 `round_size`, and do not depend on which other points are still sampling.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -19,8 +20,9 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -35,8 +37,18 @@ from ..schema import long_name_of, units_of
 from ..sweep.config import read_toml, resolve_config
 
 INTERVALS = ("wilson", "clopper-pearson")
-SAMPLING_KEYS = ("seed", "halfwidth", "confidence", "interval", "round_size", "max_samples",
-                 "beta0", "omega0", "psi0", "chi0")
+SAMPLING_KEYS = (
+    "seed",
+    "halfwidth",
+    "confidence",
+    "interval",
+    "round_size",
+    "max_samples",
+    "beta0",
+    "omega0",
+    "psi0",
+    "chi0",
+)
 VAR_KEYS = ("dist", "low", "high", "mean", "std")
 DISTS = ("fixed", "uniform", "normal")
 FILE_FORMAT = "suitcase_jax.fractions/1"
@@ -92,7 +104,7 @@ def interval(k, n, confidence: float = 0.95, method: str = "wilson"):
 def samples_for_halfwidth(halfwidth: float, p: float = 0.5, confidence: float = 0.95) -> int:
     """Normal-approximation sample count for a half-width at fraction p (9604 for 0.01, 0.5)."""
     z = _z(confidence)
-    return int(math.ceil(z * z * p * (1 - p) / halfwidth ** 2))
+    return int(math.ceil(z * z * p * (1 - p) / halfwidth**2))
 
 
 # --------------------------------------------------------------------------- sampling spec
@@ -100,6 +112,7 @@ def samples_for_halfwidth(halfwidth: float, p: float = 0.5, confidence: float = 
 class Variable:
     """One sampled initial condition: fixed (value), uniform (low, high) or normal (mean, std,
     optionally truncated to [low, high])."""
+
     name: str
     dist: str
     value: float = math.nan
@@ -136,7 +149,7 @@ class Variable:
 
 @dataclasses.dataclass(frozen=True)
 class Sampling:
-    variables: tuple[Variable, ...]      # beta0, omega0, and psi0 or chi0, in that order
+    variables: tuple[Variable, ...]  # beta0, omega0, and psi0 or chi0, in that order
     seed: int
     halfwidth: float = 0.01
     confidence: float = 0.95
@@ -155,10 +168,15 @@ class Sampling:
         return {v.name: v.transform(u[:, j]) for j, v in enumerate(self.variables)}
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "halfwidth": self.halfwidth, "confidence": self.confidence,
-                "interval": self.interval, "round_size": self.round_size,
-                "max_samples": self.max_samples,
-                "distribution": {v.name: v.to_dict() for v in self.variables}}
+        return {
+            "seed": self.seed,
+            "halfwidth": self.halfwidth,
+            "confidence": self.confidence,
+            "interval": self.interval,
+            "round_size": self.round_size,
+            "max_samples": self.max_samples,
+            "distribution": {v.name: v.to_dict() for v in self.variables},
+        }
 
 
 def _num(key: str, x: Any) -> float:
@@ -179,26 +197,34 @@ def parse_variable(name: str, spec: Any) -> Variable:
         return Variable(name=name, dist="fixed", value=_num(key, spec))
     for k in spec:
         if k not in VAR_KEYS:
-            raise UserError(f"sampling: unknown key {key}.{k} = {spec[k]!r}; known: "
-                            f"{', '.join(VAR_KEYS)} (uniform: low, high; normal: mean, std "
-                            "and optional low, high)")
+            raise UserError(
+                f"sampling: unknown key {key}.{k} = {spec[k]!r}; known: "
+                f"{', '.join(VAR_KEYS)} (uniform: low, high; normal: mean, std "
+                "and optional low, high)"
+            )
     dist = spec.get("dist", "normal" if ("mean" in spec or "std" in spec) else "uniform")
     if dist not in ("uniform", "normal"):
-        raise UserError(f"sampling: {key}.dist = {dist!r} must be uniform or normal "
-                        "(a fixed value is a plain number)")
+        raise UserError(
+            f"sampling: {key}.dist = {dist!r} must be uniform or normal "
+            "(a fixed value is a plain number)"
+        )
     if dist == "uniform":
         extra = [k for k in ("mean", "std") if k in spec]
         if extra:
-            raise UserError(f"sampling: {key}.{extra[0]} = {spec[extra[0]]!r} does not belong "
-                            "to a uniform distribution (low, high)")
+            raise UserError(
+                f"sampling: {key}.{extra[0]} = {spec[extra[0]]!r} does not belong "
+                "to a uniform distribution (low, high)"
+            )
         for k in ("low", "high"):
             if k not in spec:
-                raise UserError(f"sampling: {key} (uniform) needs low and high; {key}.{k} is "
-                                "missing")
+                raise UserError(
+                    f"sampling: {key} (uniform) needs low and high; {key}.{k} is missing"
+                )
         low, high = _num(f"{key}.low", spec["low"]), _num(f"{key}.high", spec["high"])
         if not low < high:
-            raise UserError(f"sampling: {key}.low = {low:g} must be less than {key}.high = "
-                            f"{high:g}")
+            raise UserError(
+                f"sampling: {key}.low = {low:g} must be less than {key}.high = {high:g}"
+            )
         return Variable(name=name, dist="uniform", low=low, high=high)
     for k in ("mean", "std"):
         if k not in spec:
@@ -226,11 +252,13 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
     table.update({k: v for k, v in overrides.items() if v is not None})
     for k in table:
         if k not in SAMPLING_KEYS:
-            raise UserError(f"sampling: unknown key sampling.{k} = {table[k]!r}; known: "
-                            f"{', '.join(SAMPLING_KEYS)}")
+            raise UserError(
+                f"sampling: unknown key sampling.{k} = {table[k]!r}; known: "
+                f"{', '.join(SAMPLING_KEYS)}"
+            )
     if "psi0" in table and "chi0" in table:
         raise UserError("sampling: sampling.psi0 and sampling.chi0 are both given: give one")
-    angle = ("chi0" if "chi0" in table else "psi0" if "psi0" in table else cfg.angle_given)
+    angle = "chi0" if "chi0" in table else "psi0" if "psi0" in table else cfg.angle_given
     axes = {a.name: a for a in cfg.axes}
     variables = []
     for name in ("beta0", "omega0", angle):
@@ -238,8 +266,9 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
             variables.append(parse_variable(name, table[name]))
         elif name in axes:
             vals = axes[name].values
-            variables.append(Variable(name=name, dist="uniform", low=float(vals.min()),
-                                      high=float(vals.max())))
+            variables.append(
+                Variable(name=name, dist="uniform", low=float(vals.min()), high=float(vals.max()))
+            )
         elif name in cfg.initial:
             variables.append(Variable(name=name, dist="fixed", value=float(cfg.initial[name])))
         else:
@@ -249,7 +278,7 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise UserError(f"sampling: seed = {seed!r} must be a non-negative integer")
     else:
-        seed = int(np.random.SeedSequence().entropy % (2 ** 63))
+        seed = int(np.random.SeedSequence().entropy % (2**63))
     hw = _num("halfwidth", table.get("halfwidth", 0.01))
     if not 0 < hw < 0.5:
         raise UserError(f"sampling: halfwidth = {hw:g} must be in (0, 0.5)")
@@ -261,8 +290,15 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
         raise UserError(f"sampling: interval = {method!r} must be one of {', '.join(INTERVALS)}")
     rs = _posint("round_size", table.get("round_size", 1024))
     mx = _posint("max_samples", table.get("max_samples", 100_000))
-    return Sampling(variables=tuple(variables), seed=int(seed), halfwidth=hw, confidence=conf,
-                    interval=method, round_size=rs, max_samples=mx)
+    return Sampling(
+        variables=tuple(variables),
+        seed=int(seed),
+        halfwidth=hw,
+        confidence=conf,
+        interval=method,
+        round_size=rs,
+        max_samples=mx,
+    )
 
 
 def fraction_points(cfg) -> tuple[list, list[dict[str, Any]]]:
@@ -273,20 +309,21 @@ def fraction_points(cfg) -> tuple[list, list[dict[str, Any]]]:
         return [], [{}]
     grids = np.meshgrid(*[a.values for a in axes], indexing="ij")
     flat = [g.ravel() for g in grids]
-    return axes, [{a.name: flat[j][i].item() for j, a in enumerate(axes)}
-                  for i in range(flat[0].size)]
+    return axes, [
+        {a.name: flat[j][i].item() for j, a in enumerate(axes)} for i in range(flat[0].size)
+    ]
 
 
 # --------------------------------------------------------------------------- the loop
 @dataclasses.dataclass
 class FractionsResult:
-    axes: list                       # the parameter axes (sweep.config.Axis)
-    points: list[dict[str, Any]]     # parameter values of each point
-    counts: np.ndarray               # (points, len(OUTCOMES)) int64
-    n: np.ndarray                    # (points,) samples run
-    rounds: np.ndarray               # (points,) rounds run
-    converged: np.ndarray            # (points,) bool: the half-width was reached
-    samples: dict[str, np.ndarray]   # flat per sample: point, beta0, omega0, angle, outcome, ...
+    axes: list  # the parameter axes (sweep.config.Axis)
+    points: list[dict[str, Any]]  # parameter values of each point
+    counts: np.ndarray  # (points, len(OUTCOMES)) int64
+    n: np.ndarray  # (points,) samples run
+    rounds: np.ndarray  # (points,) rounds run
+    converged: np.ndarray  # (points,) bool: the half-width was reached
+    samples: dict[str, np.ndarray]  # flat per sample: point, beta0, omega0, angle, outcome, ...
     sampling: Sampling
     wall_s: float
     engine_s: float
@@ -307,9 +344,14 @@ def max_halfwidth(counts: np.ndarray, n: np.ndarray, sampling: Sampling) -> np.n
     return ((hi - lo) / 2.0).max(axis=1)
 
 
-def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
-                  progress: Callable[[str], None] | None = None, devices=None
-                  ) -> FractionsResult:
+def run_fractions(
+    cfg,
+    sampling: Sampling,
+    *,
+    engine: Callable | None = None,
+    progress: Callable[[str], None] | None = None,
+    devices=None,
+) -> FractionsResult:
     """Sample every parameter point of `cfg` in rounds until its half-width is reached.
 
     `engine(params, beta0, omega0, angle0, mode=..., batch_size=..., chunk_steps=...,
@@ -318,7 +360,7 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
     engine call per round covers all the points still sampling (the batches stay full).
     """
     if engine is None:
-        engine = batch.run_batch    # looked up at the call: tests replace batch.run_batch
+        engine = batch.run_batch  # looked up at the call: tests replace batch.run_batch
     t0 = time.perf_counter()
     axes, points = fraction_points(cfg)
     P = len(points)
@@ -331,8 +373,7 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
     converged = np.zeros(P, dtype=bool)
     active = np.ones(P, dtype=bool)
     names = [v.name for v in sampling.variables]
-    store: dict[str, list] = {k: [] for k in ("point", *names, "outcome", "t_outcome",
-                                              "max_roll")}
+    store: dict[str, list] = {k: [] for k in ("point", *names, "outcome", "t_outcome", "max_roll")}
     engine_s = 0.0
     while active.any():
         idx = np.flatnonzero(active)
@@ -345,9 +386,16 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
             fields[a.name] = np.asarray([points[i][a.name] for i in point])
         params = Params(**fields)
         t1 = time.perf_counter()
-        res = engine(params, ic["beta0"], ic["omega0"], mode=cfg.mode,
-                     batch_size=cfg.batch_size, chunk_steps=cfg.chunk_steps, devices=devices,
-                     **{sampling.angle_given: ic[sampling.angle_given]})
+        res = engine(
+            params,
+            ic["beta0"],
+            ic["omega0"],
+            mode=cfg.mode,
+            batch_size=cfg.batch_size,
+            chunk_steps=cfg.chunk_steps,
+            devices=devices,
+            **{sampling.angle_given: ic[sampling.angle_given]},
+        )
         engine_s += time.perf_counter() - t1
         out = np.asarray(res["outcome"]).astype(np.int64)
         np.add.at(counts, (point, out), 1)
@@ -363,13 +411,24 @@ def run_fractions(cfg, sampling: Sampling, *, engine: Callable | None = None,
         converged[idx] = hw <= sampling.halfwidth
         active[idx] = ~converged[idx] & (n[idx] < sampling.max_samples)
         if progress is not None:
-            progress(f"round {int(rounds.max())}: {int(n.sum())} samples, "
-                     f"{int(active.sum())} of {P} points still sampling, "
-                     f"widest half-width {float(hw.max()):.4f}")
+            progress(
+                f"round {int(rounds.max())}: {int(n.sum())} samples, "
+                f"{int(active.sum())} of {P} points still sampling, "
+                f"widest half-width {float(hw.max()):.4f}"
+            )
     samples = {k: np.concatenate(v) if v else np.zeros(0) for k, v in store.items()}
-    return FractionsResult(axes=axes, points=points, counts=counts, n=n, rounds=rounds,
-                           converged=converged, samples=samples, sampling=sampling,
-                           wall_s=time.perf_counter() - t0, engine_s=engine_s)
+    return FractionsResult(
+        axes=axes,
+        points=points,
+        counts=counts,
+        n=n,
+        rounds=rounds,
+        converged=converged,
+        samples=samples,
+        sampling=sampling,
+        wall_s=time.perf_counter() - t0,
+        engine_s=engine_s,
+    )
 
 
 # --------------------------------------------------------------------------- file
@@ -385,9 +444,10 @@ def to_dataset(res: FractionsResult, cfg=None):
     def grid(a, extra=()):
         return a.reshape(shape + tuple(extra))
 
-    coords = {a.name: (a.name, a.values, {"units": units_of(a.name),
-                                          "long_name": long_name_of(a.name)})
-              for a in res.axes}
+    coords = {
+        a.name: (a.name, a.values, {"units": units_of(a.name), "long_name": long_name_of(a.name)})
+        for a in res.axes
+    }
     coords["outcome"] = ("outcome", np.array(OUTCOMES, dtype=object))
     od = dims + ("outcome",)
     data = {
@@ -397,18 +457,26 @@ def to_dataset(res: FractionsResult, cfg=None):
         "upper": (od, grid(hi, (K,)), {"long_name": "upper confidence bound", "units": "1"}),
         "n_samples": (dims, grid(res.n), {"long_name": "samples run"}),
         "rounds": (dims, grid(res.rounds), {"long_name": "sampling rounds run"}),
-        "converged": (dims, grid(res.converged.astype(np.int8)),
-                      {"long_name": "requested half-width reached (1) or max_samples hit (0)"}),
+        "converged": (
+            dims,
+            grid(res.converged.astype(np.int8)),
+            {"long_name": "requested half-width reached (1) or max_samples hit (0)"},
+        ),
     }
     s = res.samples
     names = [v.name for v in res.sampling.variables]
-    data["sample_point"] = ("sample", s["point"].astype(np.int64),
-                            {"long_name": "flat (C-order) index of the sample's parameter point"})
+    data["sample_point"] = (
+        "sample",
+        s["point"].astype(np.int64),
+        {"long_name": "flat (C-order) index of the sample's parameter point"},
+    )
     for nm in names:
         data[f"sample_{nm}"] = ("sample", s[nm], {"units": units_of(nm)})
-    data["sample_outcome"] = ("sample", s["outcome"].astype(np.int8),
-                              {"flag_values": np.arange(K, dtype=np.int8),
-                               "flag_meanings": " ".join(OUTCOMES)})
+    data["sample_outcome"] = (
+        "sample",
+        s["outcome"].astype(np.int8),
+        {"flag_values": np.arange(K, dtype=np.int8), "flag_meanings": " ".join(OUTCOMES)},
+    )
     data["sample_t_outcome"] = ("sample", s["t_outcome"], {"units": "s"})
     data["sample_max_roll"] = ("sample", s["max_roll"], {"units": "rad"})
     ds = xr.Dataset(data, coords=coords)
@@ -444,21 +512,23 @@ def write_fractions(path: str | Path, ds, *, force: bool = False) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"cannot make the output folder {str(path.parent)!r}: "
-                        f"{os_cause(exc)}") from None
+        raise UserError(
+            f"cannot make the output folder {str(path.parent)!r}: {os_cause(exc)}"
+        ) from None
     with output_lock(path):
         if path.exists() and not force:
             raise UserError(f"output {str(path)!r} exists: use --force to overwrite it")
         tmp = path.with_name(path.name + ".partial")
         try:
-            if os.path.lexists(tmp):        # a killed writer's leftover, under the lock
+            if os.path.lexists(tmp):  # a killed writer's leftover, under the lock
                 tmp.unlink()
             ds.to_netcdf(tmp, engine="h5netcdf", invalid_netcdf=True)
             sync_file(tmp)
             os.replace(tmp, path)
         except OSError as exc:
-            raise UserError(f"cannot write {str(tmp)!r}: {os_cause(exc)}; nothing was kept") \
-                from None
+            raise UserError(
+                f"cannot write {str(tmp)!r}: {os_cause(exc)}; nothing was kept"
+            ) from None
         finally:
             if os.path.lexists(tmp):
                 with contextlib.suppress(OSError):
@@ -473,8 +543,7 @@ def open_fractions(path: str | Path):
 
 
 # --------------------------------------------------------------------------- plot
-def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=None,
-                   colors=None):
+def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=None, colors=None):
     """Fractions with their confidence bands against one parameter axis; returns the Axes.
 
     A second parameter axis gives one line (and band) per value of it."""
@@ -489,12 +558,15 @@ def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=Non
             raise UserError("the fractions file has no parameter axis to plot against")
         along = dims[0]
     if along not in dims:
-        raise UserError(f"axis {along!r} is not in the fractions file; axes: "
-                        f"{', '.join(dims) or '(none)'}")
+        raise UserError(
+            f"axis {along!r} is not in the fractions file; axes: {', '.join(dims) or '(none)'}"
+        )
     others = [d for d in dims if d != along]
     if len(others) > 1:
-        raise UserError(f"plot_fractions draws one line per value of at most one other axis; "
-                        f"the file has {', '.join(others)} besides {along}")
+        raise UserError(
+            f"plot_fractions draws one line per value of at most one other axis; "
+            f"the file has {', '.join(others)} besides {along}"
+        )
     for o in outcomes:
         if o not in list(ds["outcome"].values):
             raise UserError(f"unknown outcome {o!r}; known: {', '.join(OUTCOMES)}")
@@ -506,7 +578,7 @@ def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=Non
     for o in outcomes:
         sub = ds.sel(outcome=o)
         if others:
-            for j, val in enumerate(ds[others[0]].values):
+            for val in ds[others[0]].values:
                 lines.append((f"{o}, {others[0]} = {val:g}", sub.sel({others[0]: val})))
         else:
             lines.append((o, sub))
@@ -521,8 +593,11 @@ def plot_fractions(ds, along: str | None = None, *, outcomes=("stable",), ax=Non
     ax.set_ylabel("fraction of sampled starts")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(True, lw=0.3, alpha=0.5)
-    ax.set_title(f"{int(conf * 100)}% {ds.attrs.get('interval', 'wilson')} bands"
-                 + (f", target half-width {hw:g}" if math.isfinite(hw) else ""), fontsize=9)
+    ax.set_title(
+        f"{int(conf * 100)}% {ds.attrs.get('interval', 'wilson')} bands"
+        + (f", target half-width {hw:g}" if math.isfinite(hw) else ""),
+        fontsize=9,
+    )
     ax.legend(fontsize="small")
     return ax
 
@@ -537,14 +612,20 @@ def format_table(ds) -> str:
         r = flat.isel(pt=i)
         vals = " ".join(f"{float(r[d]):8.4g}" for d in dims)
         conv = "" if int(r["converged"]) else "  (max_samples reached)"
-        lines.append(f"{vals} {int(r['n_samples']):7d} {float(r['fraction']):7.4f}  "
-                     f"[{float(r['lower']):.4f}, {float(r['upper']):.4f}]{conv}")
+        lines.append(
+            f"{vals} {int(r['n_samples']):7d} {float(r['fraction']):7.4f}  "
+            f"[{float(r['lower']):.4f}, {float(r['upper']):.4f}]{conv}"
+        )
     return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- config
-def load_fractions_config(path: str | Path, overrides: list[str] | None = None,
-                          out: str | Path | None = None, **sampling_overrides: Any):
+def load_fractions_config(
+    path: str | Path,
+    overrides: list[str] | None = None,
+    out: str | Path | None = None,
+    **sampling_overrides: Any,
+):
     """A sweep config with a `[sampling]` table: (SweepConfig, Sampling).
 
     ``--set`` overrides that start with ``sampling.`` go to the sampling table, the others to
@@ -570,8 +651,12 @@ def load_fractions_config(path: str | Path, overrides: list[str] | None = None,
             rest.append(item)
     initial = raw.setdefault("initial", {})
     axes = raw.get("axes", {})
-    if isinstance(initial, dict) and "beta0" in table and "beta0" not in initial \
-            and not (isinstance(axes, dict) and "beta0" in axes):
-        initial["beta0"] = 0.0        # sampled: the sweep config only needs a placeholder
+    if (
+        isinstance(initial, dict)
+        and "beta0" in table
+        and "beta0" not in initial
+        and not (isinstance(axes, dict) and "beta0" in axes)
+    ):
+        initial["beta0"] = 0.0  # sampled: the sweep config only needs a placeholder
     cfg = resolve_config(raw, rest, default_name=Path(path).stem, out=out)
     return cfg, parse_sampling(table, cfg, **sampling_overrides)

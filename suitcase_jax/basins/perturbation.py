@@ -15,10 +15,11 @@ the smallest such radius over the rays.  A non-stable tongue thinner than the co
 be missed: the result is an upper bound on the true MFP restricted to the rays, exact to tol/2
 on the ray where it is found.
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -43,8 +44,11 @@ def default_directions(mode: str, n: int = 9) -> np.ndarray:
     """Rays in the (beta0/beta_ref, Omega0/Omega_ref) plane on the side the start state allows:
     beta0 <= 0 for state L (beta0 < 0 lifts the free wheel; beta0 > 0 would put it below the
     ground), beta0 >= 0 for R, every direction for B."""
-    lo, hi = {"L": (np.pi / 2, 3 * np.pi / 2), "R": (-np.pi / 2, np.pi / 2),
-              "B": (0.0, 2 * np.pi * (1 - 1 / max(int(n), 1)))}[str(mode).upper()]
+    lo, hi = {
+        "L": (np.pi / 2, 3 * np.pi / 2),
+        "R": (-np.pi / 2, np.pi / 2),
+        "B": (0.0, 2 * np.pi * (1 - 1 / max(int(n), 1))),
+    }[str(mode).upper()]
     return ray_directions(n, lo, hi)
 
 
@@ -71,11 +75,18 @@ class MFPResult:
     rounds: int
 
 
-def minimal_fatal_perturbation(classify: Callable[[np.ndarray], np.ndarray], cases,
-                               directions, s_max: float, *, n_coarse: int = 8,
-                               tol: float = 1e-3, names: Sequence[str] = ("beta0", "omega0"),
-                               refs: Mapping[str, float] | Sequence[float] | None = None,
-                               stable: Sequence[int] = (STABLE,)) -> MFPResult:
+def minimal_fatal_perturbation(
+    classify: Callable[[np.ndarray], np.ndarray],
+    cases,
+    directions,
+    s_max: float,
+    *,
+    n_coarse: int = 8,
+    tol: float = 1e-3,
+    names: Sequence[str] = ("beta0", "omega0"),
+    refs: Mapping[str, float] | Sequence[float] | None = None,
+    stable: Sequence[int] = (STABLE,),
+) -> MFPResult:
     """The MFP of each case (rows of `cases`, (nc, p), e.g. speeds as (nc, 1)).
 
     ``classify(rows)`` gets rows ``[case..., perturbation...]`` with the perturbation in
@@ -90,8 +101,10 @@ def minimal_fatal_perturbation(classify: Callable[[np.ndarray], np.ndarray], cas
         refs = [refs[n] for n in names]
     refs = np.asarray(refs, dtype=np.float64)
     if refs.shape != (len(names),) or not np.all(np.isfinite(refs) & (refs > 0)):
-        raise UserError(f"reference scales {refs.tolist()} must be one positive number per "
-                        f"perturbed value ({', '.join(names)})")
+        raise UserError(
+            f"reference scales {refs.tolist()} must be one positive number per "
+            f"perturbed value ({', '.join(names)})"
+        )
     cases = np.asarray(cases, dtype=np.float64)
     cases = cases[:, None] if cases.ndim == 1 else cases
     u = np.asarray(directions, dtype=np.float64)
@@ -135,8 +148,15 @@ def minimal_fatal_perturbation(classify: Callable[[np.ndarray], np.ndarray], cas
     outcome = np.full((nc, nr), -1, dtype=np.int64)
     rounds = 0
     if ci.size:
-        br = refine_brackets(lambda pts: classify(physical(pts)), lo, hi, lab_lo,
-                             codes[ci, ri, j], tol, stable=stable)
+        br = refine_brackets(
+            lambda pts: classify(physical(pts)),
+            lo,
+            hi,
+            lab_lo,
+            codes[ci, ri, j],
+            tol,
+            stable=stable,
+        )
         a = np.linalg.norm(br.lo[:, p:], axis=1)
         b = np.linalg.norm(br.hi[:, p:], axis=1)
         rlo[ci, ri], rhi[ci, ri] = a, b
@@ -148,14 +168,35 @@ def minimal_fatal_perturbation(classify: Callable[[np.ndarray], np.ndarray], cas
     ray = np.where(any_ray, np.argmin(np.where(np.isfinite(radius), radius, np.inf), axis=1), -1)
     mfp = np.where(any_ray, radius[np.arange(nc), np.maximum(ray, 0)], np.nan)
     point = np.where(any_ray[:, None], mfp[:, None] * u[np.maximum(ray, 0)] * refs, np.nan)
-    return MFPResult(names=names, refs=refs, directions=u, radius=radius, lo=rlo, hi=rhi,
-                     outcome=outcome, mfp=mfp, ray=ray, point=point, evaluations=evaluations,
-                     rounds=rounds)
+    return MFPResult(
+        names=names,
+        refs=refs,
+        directions=u,
+        radius=radius,
+        lo=rlo,
+        hi=rhi,
+        outcome=outcome,
+        mfp=mfp,
+        ray=ray,
+        point=point,
+        evaluations=evaluations,
+        rounds=rounds,
+    )
 
 
-def engine_mfp(cfg, speeds, directions=None, s_max: float = 4.0, *, n_coarse: int = 8,
-               tol: float = 1e-3, names: Sequence[str] = ("beta0", "omega0"), refs=None,
-               devices=None, batch_size=None) -> tuple[MFPResult, "object"]:
+def engine_mfp(
+    cfg,
+    speeds,
+    directions=None,
+    s_max: float = 4.0,
+    *,
+    n_coarse: int = 8,
+    tol: float = 1e-3,
+    names: Sequence[str] = ("beta0", "omega0"),
+    refs=None,
+    devices=None,
+    batch_size=None,
+) -> tuple[MFPResult, object]:
     """`minimal_fatal_perturbation` of the real engine as a function of v, for the config
     `cfg` (its fixed parameters; v and `names` replaced).  Returns (result, classifier)."""
     if directions is None:
@@ -163,6 +204,14 @@ def engine_mfp(cfg, speeds, directions=None, s_max: float = 4.0, *, n_coarse: in
             raise UserError("give directions for perturbations other than (beta0, omega0)")
         directions = default_directions(cfg.mode)
     clf = EngineClassifier(cfg, ("v",) + tuple(names), devices=devices, batch_size=batch_size)
-    res = minimal_fatal_perturbation(clf, np.asarray(speeds, float)[:, None], directions,
-                                     s_max, n_coarse=n_coarse, tol=tol, names=names, refs=refs)
+    res = minimal_fatal_perturbation(
+        clf,
+        np.asarray(speeds, float)[:, None],
+        directions,
+        s_max,
+        n_coarse=n_coarse,
+        tol=tol,
+        names=names,
+        refs=refs,
+    )
     return res, clf

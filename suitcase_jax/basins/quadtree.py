@@ -30,10 +30,11 @@ every crossing per fine column, and the *loop columns*: columns in which the sta
 the along axis, read from its first value (the config's ``start``), is not one interval
 beginning there (e.g. stable, unstable, stable again, unstable: the paper's "loop").
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -43,7 +44,7 @@ from .refine import check_tol, is_stable
 
 # evaluate(layer (m,), i (m,), j (m,)) -> outcome codes (m,): fine-lattice indices
 Evaluate = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-MAX_FINE_POINTS = 2 ** 62
+MAX_FINE_POINTS = 2**62
 
 
 def levels_for(values: np.ndarray, tol: float) -> int:
@@ -72,7 +73,7 @@ class LevelStats:
     level: int
     cells_refined: int
     sweeps: int
-    points: int            # new samples computed by this level
+    points: int  # new samples computed by this level
 
 
 @dataclasses.dataclass
@@ -106,7 +107,7 @@ class QuadtreeResult:
     call: np.ndarray
     c_layer: np.ndarray
     c_i: np.ndarray
-    c_j: np.ndarray              # fine index of the crossing's lower sample along y (index order)
+    c_j: np.ndarray  # fine index of the crossing's lower sample along y (index order)
     lo: np.ndarray
     hi: np.ndarray
     outcome_below: np.ndarray
@@ -117,7 +118,7 @@ class QuadtreeResult:
     stats: list[LevelStats]
     calls: int
     pad: int
-    refined: list[np.ndarray] = dataclasses.field(default_factory=list)   # (k, 3) per level
+    refined: list[np.ndarray] = dataclasses.field(default_factory=list)  # (k, 3) per level
 
     @property
     def nx(self) -> int:
@@ -161,8 +162,11 @@ class QuadtreeResult:
 
     @property
     def step_x(self) -> float:
-        return float(np.max(np.abs(np.diff(self.x_coarse)))) / (1 << self.levels_x) \
-            if self.x_coarse.size > 1 else 0.0
+        return (
+            float(np.max(np.abs(np.diff(self.x_coarse)))) / (1 << self.levels_x)
+            if self.x_coarse.size > 1
+            else 0.0
+        )
 
     @property
     def step_y(self) -> float:
@@ -194,8 +198,11 @@ class _Known:
         keys = np.asarray(keys, np.int64)
         pos = np.searchsorted(self.keys, keys)
         pos_c = np.minimum(pos, max(self.keys.size - 1, 0))
-        found = (pos < self.keys.size) & (self.keys[pos_c] == keys) if self.keys.size else \
-            np.zeros(keys.shape, bool)
+        found = (
+            (pos < self.keys.size) & (self.keys[pos_c] == keys)
+            if self.keys.size
+            else np.zeros(keys.shape, bool)
+        )
         codes = np.where(found, self.codes[pos_c] if self.keys.size else 0, -1)
         return found, codes
 
@@ -218,13 +225,21 @@ def check_pad(pad) -> int:
     return p
 
 
-def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.ndarray,
-                    tol_y: float, tol_x: float | None = None, *,
-                    stable: Sequence[int] = (STABLE,), pad: int = 1,
-                    max_sweeps: int = 1000,
-                    on_call: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
-                                       int], None] | None = None,
-                    log: Callable[[str], None] | None = None) -> QuadtreeResult:
+def refine_quadtree(
+    evaluate: Evaluate,
+    x: np.ndarray,
+    y: np.ndarray,
+    codes: np.ndarray,
+    tol_y: float,
+    tol_x: float | None = None,
+    *,
+    stable: Sequence[int] = (STABLE,),
+    pad: int = 1,
+    max_sweeps: int = 1000,
+    on_call: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int], None]
+    | None = None,
+    log: Callable[[str], None] | None = None,
+) -> QuadtreeResult:
     """Refine the class boundaries of the coarse maps `codes` (n_layers, nx0, ny0) (or
     (nx0, ny0): one layer) on coarse axes `x` (nx0,), `y` (ny0,), as the module doc says.
 
@@ -241,11 +256,14 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
     if codes.ndim == 2:
         codes = codes[None]
     if codes.ndim != 3 or codes.shape[1:] != (x.size, y.size):
-        raise UserError(f"coarse map of shape {codes.shape} does not match its axes "
-                        f"({x.size}, {y.size})")
+        raise UserError(
+            f"coarse map of shape {codes.shape} does not match its axes ({x.size}, {y.size})"
+        )
     if y.size < 2 or x.size < 2:
-        raise UserError(f"the coarse map has {x.size} x {y.size} values; the quadtree needs at "
-                        "least 2 along each axis")
+        raise UserError(
+            f"the coarse map has {x.size} x {y.size} values; the quadtree needs at "
+            "least 2 along each axis"
+        )
     nl, nx0, ny0 = codes.shape
     ly = levels_for(y, tol_y)
     if tol_x is None:
@@ -255,8 +273,9 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
     nx = (nx0 - 1) * (1 << lx) + 1
     ny = (ny0 - 1) * (1 << ly) + 1
     if float(nl) * nx * ny >= MAX_FINE_POINTS:
-        raise UserError(f"the fine lattice ({nl} x {nx} x {ny}) is too large: use a larger "
-                        "tolerance")
+        raise UserError(
+            f"the fine lattice ({nl} x {nx} x {ny}) is too large: use a larger tolerance"
+        )
     cls_stable = np.atleast_1d(np.asarray(stable)).ravel()
 
     def klass(c):
@@ -264,8 +283,9 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
 
     known = _Known()
     # level 0: the coarse map (negative codes = not computed: such points stay unknown)
-    L, Ii, Jj = np.meshgrid(np.arange(nl), np.arange(nx0) << lx, np.arange(ny0) << ly,
-                          indexing="ij")
+    L, Ii, Jj = np.meshgrid(
+        np.arange(nl), np.arange(nx0) << lx, np.arange(ny0) << ly, indexing="ij"
+    )
     keys0 = ((L * nx + Ii) * ny + Jj).ravel()
     c0 = codes.reshape(-1).astype(np.int64)
     ok = c0 >= 0
@@ -275,8 +295,7 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
     refined_cells: list[np.ndarray] = []
     n_levels = max(lx, ly)
     # candidate cells of level 0: every coarse cell; cell keys (layer, ci, cj) per level
-    Lc, Ic, Jc = np.meshgrid(np.arange(nl), np.arange(nx0 - 1), np.arange(ny0 - 1),
-                             indexing="ij")
+    Lc, Ic, Jc = np.meshgrid(np.arange(nl), np.arange(nx0 - 1), np.arange(ny0 - 1), indexing="ij")
     cand = np.stack([Lc.ravel(), Ic.ravel(), Jc.ravel()], 1).astype(np.int64)
     for lev in range(n_levels):
         sx = 1 << max(lx - lev, 0)
@@ -298,7 +317,7 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
             li = cells[:, 0][:, None]
             pi = cells[:, 1][:, None] * sx + OX[None, :]
             pj = cells[:, 2][:, None] * sy + OY[None, :]
-            return ((li * nx + pi) * ny + pj)
+            return (li * nx + pi) * ny + pj
 
         def mixed(cells):
             if not cells.shape[0]:
@@ -314,8 +333,10 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
                 return cells
             d = np.arange(-r, r + 1)
             DX, DY = np.meshgrid(d, d, indexing="ij")
-            out = cells[:, None, :] + np.stack([np.zeros(DX.size, np.int64), DX.ravel(),
-                                                DY.ravel()], 1)[None]
+            out = (
+                cells[:, None, :]
+                + np.stack([np.zeros(DX.size, np.int64), DX.ravel(), DY.ravel()], 1)[None]
+            )
             out = out.reshape(-1, 3)
             inb = (out[:, 1] >= 0) & (out[:, 1] < ncx) & (out[:, 2] >= 0) & (out[:, 2] < ncy)
             return out[inb]
@@ -344,8 +365,9 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
                 tl, ti, tj = _decode(todo, nx, ny)
                 oc = np.asarray(evaluate(tl, ti, tj)).astype(np.int64).reshape(-1)
                 if oc.shape != todo.shape:
-                    raise RuntimeError(f"evaluate returned {oc.shape[0]} codes for "
-                                       f"{todo.size} points")
+                    raise RuntimeError(
+                        f"evaluate returned {oc.shape[0]} codes for {todo.size} points"
+                    )
                 known.add(todo, oc, lev + 1, calls)
                 new_points += int(todo.size)
                 if on_call is not None:
@@ -357,14 +379,19 @@ def refine_quadtree(evaluate: Evaluate, x: np.ndarray, y: np.ndarray, codes: np.
         stats.append(LevelStats(lev, int(refined.size), sweeps, new_points))
         refined_cells.append(from_keys(refined))
         if log is not None:
-            log(f"level {lev + 1}/{n_levels}: {refined.size} cells refined in {sweeps} "
-                f"sweeps, {new_points} new trajectories")
+            log(
+                f"level {lev + 1}/{n_levels}: {refined.size} cells refined in {sweeps} "
+                f"sweeps, {new_points} new trajectories"
+            )
         # children of the refined cells: the candidates of the next level
         cells = from_keys(refined)
         fx = 2 if sx > 1 else 1
         fy = 2 if sy > 1 else 1
-        kids = [np.stack([cells[:, 0], cells[:, 1] * fx + a, cells[:, 2] * fy + b], 1)
-                for a in range(fx) for b in range(fy)]
+        kids = [
+            np.stack([cells[:, 0], cells[:, 1] * fx + a, cells[:, 2] * fy + b], 1)
+            for a in range(fx)
+            for b in range(fy)
+        ]
         cand = np.concatenate(kids) if kids else cells
     res = _finish(known, x, y, lx, ly, nl, nx, ny, calls, stats, pad, cls_stable)
     res.refined = refined_cells
@@ -377,7 +404,7 @@ def _finish(known: _Known, x, y, lx, ly, nl, nx, ny, calls, stats, pad, stable):
     # crossings: a sample and the one a fine step further along y, classes differing
     nxt = keys + 1
     found, c2 = known.lookup(nxt)
-    found &= (j + 1 < ny)
+    found &= j + 1 < ny
     differ = found & (is_stable(codes, stable) != is_stable(np.maximum(c2, 0), stable))
     a = np.nonzero(differ)[0]
     cl, ci, cj = lay[a], i[a], j[a]
@@ -388,11 +415,12 @@ def _finish(known: _Known, x, y, lx, ly, nl, nx, ny, calls, stats, pad, stable):
     hi = np.where(swap, ya, yb)
     below = np.where(swap, c2[a], codes[a])
     above = np.where(swap, codes[a], c2[a])
-    start_code = codes[a]                       # the code at the lower fine index
+    start_code = codes[a]  # the code at the lower fine index
     # order: layer, column, ascending y
     order = np.lexsort((lo, ci, cl))
     cl, ci, cj, lo, hi, below, above, start_code = (
-        q[order] for q in (cl, ci, cj, lo, hi, below, above, start_code))
+        q[order] for q in (cl, ci, cj, lo, hi, below, above, start_code)
+    )
     col = cl * nx + ci
     branch = np.zeros(col.size, np.int64)
     if col.size:
@@ -400,11 +428,32 @@ def _finish(known: _Known, x, y, lx, ly, nl, nx, ny, calls, stats, pad, stable):
         start = np.maximum.accumulate(np.where(first, np.arange(col.size), 0))
         branch = np.arange(col.size) - start
     ll, li = _loop_columns(col, cj, start_code, stable, nx)
-    return QuadtreeResult(x_coarse=x, y_coarse=y, levels_x=lx, levels_y=ly, n_layers=nl, layer=lay,
-                          i=i, j=j, code=codes, level=known.level, call=known.call,
-                          c_layer=cl, c_i=ci, c_j=cj, lo=lo, hi=hi, outcome_below=below,
-                          outcome_above=above, branch=branch, loop_layer=ll, loop_i=li, stats=stats,
-                          calls=calls, pad=pad)
+    return QuadtreeResult(
+        x_coarse=x,
+        y_coarse=y,
+        levels_x=lx,
+        levels_y=ly,
+        n_layers=nl,
+        layer=lay,
+        i=i,
+        j=j,
+        code=codes,
+        level=known.level,
+        call=known.call,
+        c_layer=cl,
+        c_i=ci,
+        c_j=cj,
+        lo=lo,
+        hi=hi,
+        outcome_below=below,
+        outcome_above=above,
+        branch=branch,
+        loop_layer=ll,
+        loop_i=li,
+        stats=stats,
+        calls=calls,
+        pad=pad,
+    )
 
 
 def _loop_columns(col, cj, code_start_side, stable, nx):
@@ -444,8 +493,9 @@ def _paint(res: QuadtreeResult, layer: int, stable) -> np.ndarray:
     level and painted over), and every sample its own class."""
     nx, ny = res.nx, res.ny
     if float(nx) * ny > 2e8:
-        raise UserError(f"painting a {nx} x {ny} lattice needs {nx * ny / 1e9:.1f} GB; "
-                        "use a coarser tolerance")
+        raise UserError(
+            f"painting a {nx} x {ny} lattice needs {nx * ny / 1e9:.1f} GB; use a coarser tolerance"
+        )
     keys = (res.layer * nx + res.i) * ny + res.j
     order = np.argsort(keys)
     skeys, scls = keys[order], is_stable(res.code[order], stable).astype(np.int8)

@@ -19,10 +19,11 @@ axis).  `refine_map` puts the two together.
 Nothing here knows the engine: `engine_classifier` (suitcase_jax.basins.engine) wraps
 `batch.run_batch`, and the tests use pure numpy functions.
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -62,10 +63,15 @@ class Brackets:
         """The crossing estimate: the midpoint of each bracket (n, d)."""
         return 0.5 * (self.lo + self.hi)
 
-    def copy(self) -> "Brackets":
-        return Brackets(lo=self.lo.copy(), hi=self.hi.copy(), lab_lo=self.lab_lo.copy(),
-                        lab_hi=self.lab_hi.copy(),
-                        rounds=self.rounds, evaluations=self.evaluations)
+    def copy(self) -> Brackets:
+        return Brackets(
+            lo=self.lo.copy(),
+            hi=self.hi.copy(),
+            lab_lo=self.lab_lo.copy(),
+            lab_hi=self.lab_hi.copy(),
+            rounds=self.rounds,
+            evaluations=self.evaluations,
+        )
 
 
 def make_brackets(lo, hi, lab_lo, lab_hi, stable: Sequence[int] = (STABLE,)) -> Brackets:
@@ -75,21 +81,27 @@ def make_brackets(lo, hi, lab_lo, lab_hi, stable: Sequence[int] = (STABLE,)) -> 
     if lo.ndim == 1:
         lo, hi = lo[:, None], hi[:, None]
     if lo.ndim != 2 or lo.shape != hi.shape:
-        raise UserError(f"bracket ends lo {lo.shape} and hi {hi.shape} must be (n,) or (n, d) "
-                        "arrays of one shape")
+        raise UserError(
+            f"bracket ends lo {lo.shape} and hi {hi.shape} must be (n,) or (n, d) "
+            "arrays of one shape"
+        )
     lab_lo = np.asarray(lab_lo).astype(np.int64).reshape(-1)
     lab_hi = np.asarray(lab_hi).astype(np.int64).reshape(-1)
     if lab_lo.shape != (lo.shape[0],) or lab_hi.shape != (lo.shape[0],):
-        raise UserError(f"bracket labels {lab_lo.shape}, {lab_hi.shape} must have one code per "
-                        f"bracket ({lo.shape[0]})")
+        raise UserError(
+            f"bracket labels {lab_lo.shape}, {lab_hi.shape} must have one code per "
+            f"bracket ({lo.shape[0]})"
+        )
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         raise UserError("bracket ends must be finite")
     same = is_stable(lab_lo, stable) == is_stable(lab_hi, stable)
     if same.any():
         i = int(np.nonzero(same)[0][0])
-        raise UserError(f"bracket {i} does not bracket a boundary: both ends are "
-                        f"{'stable' if is_stable(lab_lo[i], stable) else 'non-stable'} "
-                        f"(codes {lab_lo[i]}, {lab_hi[i]})")
+        raise UserError(
+            f"bracket {i} does not bracket a boundary: both ends are "
+            f"{'stable' if is_stable(lab_lo[i], stable) else 'non-stable'} "
+            f"(codes {lab_lo[i]}, {lab_hi[i]})"
+        )
     return Brackets(lo=lo.copy(), hi=hi.copy(), lab_lo=lab_lo, lab_hi=lab_hi)
 
 
@@ -109,9 +121,9 @@ def rounds_needed(width, tol: float) -> int:
     return 0 if w <= tol else int(np.ceil(np.log2(w / tol)))
 
 
-def bisect_round(br: Brackets, classify: Classify, tol: float,
-                 stable: Sequence[int] = (STABLE,)) -> tuple[np.ndarray, np.ndarray,
-                                                             np.ndarray]:
+def bisect_round(
+    br: Brackets, classify: Classify, tol: float, stable: Sequence[int] = (STABLE,)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One round: classify the midpoints of all brackets wider than `tol`, in one call.
 
     Returns (indices of the bisected brackets, their midpoints, the midpoints' codes) — what a
@@ -119,8 +131,11 @@ def bisect_round(br: Brackets, classify: Classify, tol: float,
     """
     active = np.nonzero(br.width > tol)[0]
     mid = 0.5 * (br.lo[active] + br.hi[active])
-    codes = np.asarray(classify(mid)).astype(np.int64).reshape(-1) if active.size else \
-        np.empty(0, np.int64)
+    codes = (
+        np.asarray(classify(mid)).astype(np.int64).reshape(-1)
+        if active.size
+        else np.empty(0, np.int64)
+    )
     if codes.shape != (active.size,):
         raise RuntimeError(f"classify returned {codes.shape[0]} codes for {active.size} points")
     apply_round(br, active, mid, codes, stable)
@@ -139,10 +154,19 @@ def apply_round(br: Brackets, active, mid, codes, stable: Sequence[int] = (STABL
     br.evaluations += int(active.size)
 
 
-def refine_brackets(classify: Classify, lo, hi, lab_lo, lab_hi, tol: float = 1e-3, *,
-                    stable: Sequence[int] = (STABLE,), max_rounds: int = 64,
-                    on_round: Callable[[Brackets, np.ndarray, np.ndarray, np.ndarray], None]
-                    | None = None, brackets: Brackets | None = None) -> Brackets:
+def refine_brackets(
+    classify: Classify,
+    lo,
+    hi,
+    lab_lo,
+    lab_hi,
+    tol: float = 1e-3,
+    *,
+    stable: Sequence[int] = (STABLE,),
+    max_rounds: int = 64,
+    on_round: Callable[[Brackets, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    brackets: Brackets | None = None,
+) -> Brackets:
     """Bisect every bracket to width <= `tol`, all brackets together, round by round.
 
     ``classify(points (m, d)) -> codes (m,)`` is called once per round with the midpoints of
@@ -186,8 +210,9 @@ class ColumnBrackets:
         return int(self.column.size)
 
 
-def column_brackets(axes: Sequence[np.ndarray], codes: np.ndarray, along: int,
-                    stable: Sequence[int] = (STABLE,)) -> ColumnBrackets:
+def column_brackets(
+    axes: Sequence[np.ndarray], codes: np.ndarray, along: int, stable: Sequence[int] = (STABLE,)
+) -> ColumnBrackets:
     """Every stable/non-stable change between neighbouring cells along axis `along`.
 
     ``axes``: the coordinate values of each axis of ``codes`` (an N-D array of outcome codes;
@@ -198,19 +223,21 @@ def column_brackets(axes: Sequence[np.ndarray], codes: np.ndarray, along: int,
     codes = np.asarray(codes)
     axes = [np.asarray(a, dtype=np.float64) for a in axes]
     if codes.ndim != len(axes) or tuple(a.size for a in axes) != codes.shape:
-        raise UserError(f"coarse map of shape {codes.shape} does not match its axes "
-                        f"{tuple(a.size for a in axes)}")
+        raise UserError(
+            f"coarse map of shape {codes.shape} does not match its axes "
+            f"{tuple(a.size for a in axes)}"
+        )
     if not 0 <= along < codes.ndim:
         raise UserError(f"axis index {along} out of range for a {codes.ndim}-D map")
     y = axes[along]
     order = np.argsort(y, kind="stable")
-    moved = np.moveaxis(codes, along, -1)[..., order]            # (..., ny), y ascending
+    moved = np.moveaxis(codes, along, -1)[..., order]  # (..., ny), y ascending
     other_shape = moved.shape[:-1]
     cols = moved.reshape(-1, y.size)
     st = is_stable(cols, stable)
     ok = cols >= 0
     change = (st[:, 1:] != st[:, :-1]) & ok[:, 1:] & ok[:, :-1]
-    col_idx, j = np.nonzero(change)                               # row-major: by column, then y
+    col_idx, j = np.nonzero(change)  # row-major: by column, then y
     branch = np.zeros(col_idx.size, dtype=np.int64)
     if col_idx.size:
         first = np.r_[True, col_idx[1:] != col_idx[:-1]]
@@ -226,10 +253,15 @@ def column_brackets(axes: Sequence[np.ndarray], codes: np.ndarray, along: int,
         lo[:, kk] = hi[:, kk] = a[m]
     ys = y[order]
     lo[:, along], hi[:, along] = ys[j], ys[j + 1]
-    return ColumnBrackets(column=col_idx.astype(np.int64), branch=branch,
-                          cell=order[j].astype(np.int64),
-                          lo=lo, hi=hi, lab_lo=cols[col_idx, j].astype(np.int64),
-                          lab_hi=cols[col_idx, j + 1].astype(np.int64))
+    return ColumnBrackets(
+        column=col_idx.astype(np.int64),
+        branch=branch,
+        cell=order[j].astype(np.int64),
+        lo=lo,
+        hi=hi,
+        lab_lo=cols[col_idx, j].astype(np.int64),
+        lab_hi=cols[col_idx, j + 1].astype(np.int64),
+    )
 
 
 @dataclasses.dataclass
@@ -268,15 +300,32 @@ def finish(cb: ColumnBrackets, br: Brackets, along: int) -> RefinedBoundary:
     hi = np.where(swap, a, b)
     below = np.where(swap, br.lab_hi, br.lab_lo)
     above = np.where(swap, br.lab_lo, br.lab_hi)
-    return RefinedBoundary(along=along, coords=br.location, location=0.5 * (lo + hi), lo=lo, hi=hi,
-                           outcome_below=below, outcome_above=above,
-                           column=cb.column, branch=cb.branch, evaluations=br.evaluations,
-                           rounds=br.rounds)
+    return RefinedBoundary(
+        along=along,
+        coords=br.location,
+        location=0.5 * (lo + hi),
+        lo=lo,
+        hi=hi,
+        outcome_below=below,
+        outcome_above=above,
+        column=cb.column,
+        branch=cb.branch,
+        evaluations=br.evaluations,
+        rounds=br.rounds,
+    )
 
 
-def refine_map(classify: Classify, axes: Sequence[np.ndarray], codes: np.ndarray, along: int,
-               tol: float = 1e-3, *, stable: Sequence[int] = (STABLE,), on_round=None,
-               brackets: Brackets | None = None) -> RefinedBoundary:
+def refine_map(
+    classify: Classify,
+    axes: Sequence[np.ndarray],
+    codes: np.ndarray,
+    along: int,
+    tol: float = 1e-3,
+    *,
+    stable: Sequence[int] = (STABLE,),
+    on_round=None,
+    brackets: Brackets | None = None,
+) -> RefinedBoundary:
     """Refine every crossing of every column of a coarse map along axis `along` to `tol`.
 
     ``classify`` gets full coordinate rows (m, len(axes)) in the map's axis order; only the
@@ -286,6 +335,7 @@ def refine_map(classify: Classify, axes: Sequence[np.ndarray], codes: np.ndarray
     cb = column_brackets(axes, codes, along, stable)
     if brackets is None:
         brackets = make_brackets(cb.lo, cb.hi, cb.lab_lo, cb.lab_hi, stable)
-    br = refine_brackets(classify, None, None, None, None, tol, stable=stable,
-                         on_round=on_round, brackets=brackets)
+    br = refine_brackets(
+        classify, None, None, None, None, tol, stable=stable, on_round=on_round, brackets=brackets
+    )
     return finish(cb, br, along)

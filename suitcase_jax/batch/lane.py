@@ -8,11 +8,13 @@ or `record` one lane step by step, read its `results()` (keyed by `RESULT_KEYS`)
 `history()` of recorded states, and look at a lane's time, motion state, contacts, status and
 coordinates, its distance to another state and the interpolation between two (edge tracking).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -45,8 +47,16 @@ RESULT_FIELDS: dict[str, tuple[str, int | None]] = {
     "final_state": ("mode", None),
 }
 #: the lane fields a state interpolates (`LaneState.interp`); the others are the A side's
-CONTINUOUS = ("t", "x", "clock", "since_lo", "energy_jumps", "max_roll", "max_heading",
-              "time_in_state")
+CONTINUOUS = (
+    "t",
+    "x",
+    "clock",
+    "since_lo",
+    "energy_jumps",
+    "max_roll",
+    "max_heading",
+    "time_in_state",
+)
 #: what two states must share to be joined (`LaneState.same_kind`)
 MUST_AGREE = ("mode", "flags", "status")
 # A constant row starts with the Params fields, one column each, in FIELD_NAMES order (the
@@ -92,26 +102,58 @@ class LaneState:
 
     # ------------------------------------------------------------------ making and running
     @classmethod
-    def start(cls, params: Params, mode: str, beta0, omega0=0.0, psi0=None, *, chi0=None,
-              batch_size=MIN_BATCH, check: bool = True, first: int = 0,
-              total: int | None = None) -> "LaneState":
+    def start(
+        cls,
+        params: Params,
+        mode: str,
+        beta0,
+        omega0=0.0,
+        psi0=None,
+        *,
+        chi0=None,
+        batch_size=MIN_BATCH,
+        check: bool = True,
+        first: int = 0,
+        total: int | None = None,
+    ) -> LaneState:
         """The starts (beta0[i], omega0[i], psi0[i] or chi0[i]) in motion state `mode` under
         params[i], validated (`inputs.prepare_rows`, which raises `ParamError` naming the first
         refused start; `check=False` skips the start-height check of starts checked before)."""
-        consts, rows = prepare_rows(params, mode, beta0, omega0, psi0, batch_size, chi0=chi0,
-                                    check=check, first=first, total=total)
+        consts, rows = prepare_rows(
+            params,
+            mode,
+            beta0,
+            omega0,
+            psi0,
+            batch_size,
+            chi0=chi0,
+            check=check,
+            first=first,
+            total=total,
+        )
         return cls(consts, rows)
 
-    def advance(self, *, batch_size=1024, chunk_steps=256, progress=None, stats=None,
-                devices=None) -> "LaneState":
+    def advance(
+        self, *, batch_size=1024, chunk_steps=256, progress=None, stats=None, devices=None
+    ) -> LaneState:
         """Every lane integrated to its outcome (or its time limit) in a batch of `batch_size`
         lanes on `devices` (`pool.run_rows`)."""
-        return LaneState(self.consts, run_rows(self.consts, self.rows, batch_size=batch_size,
-                                               chunk_steps=chunk_steps, progress=progress,
-                                               stats=stats, devices=devices))
+        return LaneState(
+            self.consts,
+            run_rows(
+                self.consts,
+                self.rows,
+                batch_size=batch_size,
+                chunk_steps=chunk_steps,
+                progress=progress,
+                stats=stats,
+                devices=devices,
+            ),
+        )
 
-    def record(self, chunk_steps: int = 500, keep: bool = True
-               ) -> tuple["LaneState", "LaneState | None"]:
+    def record(
+        self, chunk_steps: int = 500, keep: bool = True
+    ) -> tuple[LaneState, LaneState | None]:
         """One lane integrated alone to its outcome (or its time limit), its state kept after
         every step: (final state, the states after each step with the start first, or None
         unless `keep`).
@@ -147,7 +189,7 @@ class LaneState:
         rows = np.vstack(recs)
         return final, LaneState(np.broadcast_to(crow, (rows.shape[0], crow.size)), rows)
 
-    def until(self, t_end: float) -> "LaneState":
+    def until(self, t_end: float) -> LaneState:
         """The same states with the time limit t_end (absolute time): the constant rows of
         the same parameters with t_end replaced (the derived constants do not depend on it)."""
         consts = np.array(self.consts)
@@ -197,7 +239,7 @@ class LaneState:
     def __len__(self) -> int:
         return self.rows.shape[0]
 
-    def __getitem__(self, i) -> "LaneState":
+    def __getitem__(self, i) -> LaneState:
         """Lane i (as a one-lane state), or the lanes a slice or an index array picks."""
         sel = slice(i, i + 1) if isinstance(i, (int, np.integer)) else i
         if isinstance(i, (int, np.integer)) and not -len(self) <= i < len(self):
@@ -206,18 +248,19 @@ class LaneState:
             sel = slice(len(self) + i, len(self) + i + 1)
         return LaneState(self.consts[sel], self.rows[sel])
 
-    def lanes(self) -> list["LaneState"]:
+    def lanes(self) -> list[LaneState]:
         """The one-lane states, in order."""
         return [self[i] for i in range(len(self))]
 
     @staticmethod
-    def stack(states: Sequence["LaneState"]) -> "LaneState":
+    def stack(states: Sequence[LaneState]) -> LaneState:
         """The lanes of several states, in order, as one state."""
-        return LaneState(np.concatenate([s.consts for s in states]),
-                         np.concatenate([s.rows for s in states]))
+        return LaneState(
+            np.concatenate([s.consts for s in states]), np.concatenate([s.rows for s in states])
+        )
 
     # ------------------------------------------------------------------ comparing, joining
-    def same_kind(self, other: "LaneState", names: Sequence[str] = MUST_AGREE) -> bool:
+    def same_kind(self, other: LaneState, names: Sequence[str] = MUST_AGREE) -> bool:
         """One lane each, both running, in the same motion state (and, by default, with the
         same contact elements engaged)."""
         col = lane_columns()
@@ -227,7 +270,7 @@ class LaneState:
                 return False
         return int(a[col["status"]]) == RUNNING
 
-    def distance(self, other: "LaneState") -> float:
+    def distance(self, other: LaneState) -> float:
         """max |x_a - x_b| + |t_a - t_b| (rad, rad/s, s) of two one-lane states in the same
         motion state, both running; inf otherwise (contacts may differ: a pair touching down
         a step apart is close, not separated)."""
@@ -235,7 +278,7 @@ class LaneState:
             return math.inf
         return float(np.abs(self.x[0] - other.x[0]).max() + abs(self.t[0] - other.t[0]))
 
-    def interp(self, other: "LaneState", s: float) -> "LaneState | None":
+    def interp(self, other: LaneState, s: float) -> LaneState | None:
         """The state (1 - s) self + s other of two one-lane states of the same kind
         (`same_kind`): the continuous fields (CONTINUOUS) interpolated, the rest this
         state's, the cache recomputed (`programs.set_state`); None if they are not of the

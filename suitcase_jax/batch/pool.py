@@ -2,6 +2,7 @@
 (`run_stream`), a thread driving the devices' chunk program, finished lanes read out and
 refilled between chunks.
 """
+
 from __future__ import annotations
 
 import threading
@@ -17,24 +18,49 @@ from .inputs import batch_lanes, check_chunk_steps, resolve_devices
 from .programs import BLOCK, INNER, SLOW_BLOCK
 
 
-def run_rows(consts: np.ndarray, rows: np.ndarray, *, batch_size=1024, chunk_steps=256,
-             progress=None, block=BLOCK, slow_block=SLOW_BLOCK, stats=None,
-             devices=None) -> np.ndarray:
+def run_rows(
+    consts: np.ndarray,
+    rows: np.ndarray,
+    *,
+    batch_size=1024,
+    chunk_steps=256,
+    progress=None,
+    block=BLOCK,
+    slow_block=SLOW_BLOCK,
+    stats=None,
+    devices=None,
+) -> np.ndarray:
     """Integrate prepared lane rows to their outcomes; returns the final rows (n, width).
 
     One tile of `run_stream` (see there for the engine).  `stats`, a dict, receives the
     lane-slot counts of `schedule.batch_step`.
     """
     final = rows.copy()
-    for _, out in run_stream([(None, consts, rows)], batch_size=batch_size,
-                             chunk_steps=chunk_steps, progress=progress, block=block,
-                             slow_block=slow_block, stats=stats, devices=devices):
+    for _, out in run_stream(
+        [(None, consts, rows)],
+        batch_size=batch_size,
+        chunk_steps=chunk_steps,
+        progress=progress,
+        block=block,
+        slow_block=slow_block,
+        stats=stats,
+        devices=devices,
+    ):
         final = out
     return final
 
 
-def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=BLOCK,
-               slow_block=SLOW_BLOCK, stats=None, devices=None):
+def run_stream(
+    tiles,
+    *,
+    batch_size=1024,
+    chunk_steps=256,
+    progress=None,
+    block=BLOCK,
+    slow_block=SLOW_BLOCK,
+    stats=None,
+    devices=None,
+):
     """Integrate a stream of tiles; yields (key, final rows) as each tile completes.
 
     `tiles` is an iterable of (key, constant rows, lane rows) (`prepare_rows`), read lazily, a
@@ -53,9 +79,10 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
     chunk_steps = check_chunk_steps(chunk_steps)
     devs = resolve_devices(devices)
     B = batch_lanes(batch_size)
-    prog, shardings = programs.mesh_program(B, lane_width(), const_width(), min(int(block), B),
-                                   min(int(slow_block), B), INNER, devs)
-    rounds = -(-int(chunk_steps) // INNER)        # a round is up to INNER steps of a lane
+    prog, shardings = programs.mesh_program(
+        B, lane_width(), const_width(), min(int(block), B), min(int(slow_block), B), INNER, devs
+    )
+    rounds = -(-int(chunk_steps) // INNER)  # a round is up to INNER steps of a lane
     queue = _Queue(iter(tiles), progress)
     pool = _Pool(prog, shardings, B, len(devs), queue, rounds)
     thread = threading.Thread(target=pool.run, daemon=True)
@@ -72,13 +99,17 @@ def run_stream(tiles, *, batch_size=1024, chunk_steps=256, progress=None, block=
                 break
         if pool.error is not None:
             raise pool.error
-        if queue.open or not queue.exhausted:      # pragma: no cover - a bug, never silent
+        if queue.open or not queue.exhausted:  # pragma: no cover - a bug, never silent
             raise RuntimeError("run_stream: tiles left unfinished")
     finally:
-        queue.stop = True                  # generator closed, Ctrl-C or error: stop the devices
+        queue.stop = True  # generator closed, Ctrl-C or error: stop the devices
     if stats is not None:
-        stats.update(zip(("fast_slots", "fast_used", "slow_slots", "slow_used"),
-                         (int(c) for c in pool.counts)))
+        stats.update(
+            zip(
+                ("fast_slots", "fast_used", "slow_slots", "slow_used"),
+                (int(c) for c in pool.counts),
+            )
+        )
 
 
 class _Tile:
@@ -95,7 +126,7 @@ class _Queue:
 
     def __init__(self, tiles, progress):
         self.tiles, self.progress = tiles, progress
-        self.open: list[_Tile] = []          # tiles with trajectories not yet finished
+        self.open: list[_Tile] = []  # tiles with trajectories not yet finished
         self.completed: list[_Tile] = []
         self.exhausted = self.stop = False
         self.lock = threading.Lock()
@@ -133,7 +164,7 @@ class _Queue:
                 self.open.append(tile)
 
     def finish(self, tile: _Tile, idx: np.ndarray, rows: np.ndarray) -> None:
-        tile.out[idx] = rows                 # each trajectory is finished once
+        tile.out[idx] = rows  # each trajectory is finished once
         with self.lock:
             tile.remaining -= idx.size
             if tile.remaining == 0:
@@ -159,7 +190,7 @@ class _Pool:
     def run(self) -> None:
         try:
             self._run()
-        except BaseException as exc:      # re-raised by the consumer's thread
+        except BaseException as exc:  # noqa: BLE001 (any error, Ctrl-C included: re-raised by the consumer's thread)
             self.error = exc
             self.queue.stop = True
         finally:
@@ -169,7 +200,7 @@ class _Pool:
     def _run(self) -> None:
         status = lane_columns()["status"]
         put = lambda a: jax.device_put(a, self.rows_at)  # noqa: E731
-        tile = np.full(self.B, None, dtype=object)      # each lane's tile and index in it
+        tile = np.full(self.B, None, dtype=object)  # each lane's tile and index in it
         index = np.zeros(self.B, dtype=np.int64)
         lane_rows = lane_consts = None
 
@@ -180,11 +211,11 @@ class _Pool:
             free = free[np.lexsort((free // self.per_device, free % self.per_device))]
             taken = 0
             for t, idx in self.queue.take(free.size):
-                lanes = free[taken:taken + idx.size]
+                lanes = free[taken : taken + idx.size]
                 taken += idx.size
-                if lane_rows is None:                   # shapes from the first tile
+                if lane_rows is None:  # shapes from the first tile
                     lane_rows = np.repeat(t.rows[:1], self.B, axis=0)
-                    lane_rows[:, status] = UNDECIDED    # empty lanes: finished, never computed
+                    lane_rows[:, status] = UNDECIDED  # empty lanes: finished, never computed
                     lane_consts = np.repeat(t.consts[:1], self.B, axis=0)
                 tile[lanes], index[lanes] = t, idx
                 lane_rows[lanes] = t.rows[idx]

@@ -13,6 +13,7 @@ Imports sit at module top, except matplotlib and `suitcase_jax.plot` (which impo
 `build_parser` imports every sub-command module, so a top-level matplotlib would add 0.44 s
 (wall, 1.59 -> 2.04 s for ``import suitcase_jax.cli``) to commands that draw nothing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,10 @@ EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what `yes | head` gives
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="suitcase-jax", description="The towed two-wheeled suitcase: simulate one "
-        "trajectory, run a sweep, describe (info) or plot a results file.")
+        prog="suitcase-jax",
+        description="The towed two-wheeled suitcase: simulate one "
+        "trajectory, run a sweep, describe (info) or plot a results file.",
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in (simulate, run, info, plot, boundary, fractions, entropy):

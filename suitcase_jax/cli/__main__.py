@@ -1,4 +1,5 @@
 """``python -m suitcase_jax.cli ...``: the same as the ``suitcase-jax`` command."""
+
 import sys
 
 from . import main

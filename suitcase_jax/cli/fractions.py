@@ -1,4 +1,5 @@
 """``suitcase-jax fractions``: outcome fractions with confidence intervals, sampled."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,32 +23,69 @@ from ..sweep.runner import make_folders, remove_empty_folders
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "fractions", help="Monte-Carlo outcome fractions with confidence intervals per "
-                          "parameter value",
+        "fractions",
+        help="Monte-Carlo outcome fractions with confidence intervals per parameter value",
         description="Sample initial conditions from the config's [sampling] distribution at "
-                    "every value of its parameter axes (e.g. v) until the confidence interval "
-                    "of every outcome fraction has the requested half-width (docs/basins.md).")
+        "every value of its parameter axes (e.g. v) until the confidence interval "
+        "of every outcome fraction has the requested half-width (docs/basins.md).",
+    )
     p.add_argument("config", help="sweep config (TOML) with an optional [sampling] table")
-    p.add_argument("--halfwidth", type=float, default=None, metavar="H",
-                   help="target half-width of every interval (default sampling.halfwidth, "
-                        "else 0.01)")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default: "
-                   "sampling.seed, else a fresh one, recorded in the file)")
-    p.add_argument("--max-samples", type=int, default=None, metavar="N",
-                   help="stop a parameter value after N samples (default 100000)")
-    p.add_argument("--round-size", type=int, default=None, metavar="N",
-                   help="samples per value per round (default 1024)")
+    p.add_argument(
+        "--halfwidth",
+        type=float,
+        default=None,
+        metavar="H",
+        help="target half-width of every interval (default sampling.halfwidth, else 0.01)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed (default: sampling.seed, else a fresh one, recorded in the file)",
+    )
+    p.add_argument(
+        "--max-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="stop a parameter value after N samples (default 100000)",
+    )
+    p.add_argument(
+        "--round-size",
+        type=int,
+        default=None,
+        metavar="N",
+        help="samples per value per round (default 1024)",
+    )
     p.add_argument("--interval", choices=("wilson", "clopper-pearson"), default=None)
-    p.add_argument("--confidence", type=float, default=None, metavar="C",
-                   help="confidence level (default 0.95)")
-    p.add_argument("--out", metavar="PATH",
-                   help="results file (default: sweep.out of the config with _fractions.nc)")
-    p.add_argument("--plot", metavar="PNG", default=None,
-                   help="figure of the fractions with bands (default: next to the file)")
+    p.add_argument(
+        "--confidence",
+        type=float,
+        default=None,
+        metavar="C",
+        help="confidence level (default 0.95)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        help="results file (default: sweep.out of the config with _fractions.nc)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="PNG",
+        default=None,
+        help="figure of the fractions with bands (default: next to the file)",
+    )
     p.add_argument("--along", default=None, help="parameter axis of the plot (default: first)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value (as for run), sampling.KEY too")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value (as for run), sampling.KEY too",
+    )
     p.add_argument("--devices", default="all", metavar="all|N")
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=cmd_fractions)
@@ -59,9 +97,15 @@ def cmd_fractions(args: argparse.Namespace) -> int:
     except InputError as exc:
         raise UserError(f"--devices: {exc}") from None
     cfg, sampling = load_fractions_config(
-        args.config, args.overrides, halfwidth=args.halfwidth, seed=args.seed,
-        max_samples=args.max_samples, round_size=args.round_size, interval=args.interval,
-        confidence=args.confidence)
+        args.config,
+        args.overrides,
+        halfwidth=args.halfwidth,
+        seed=args.seed,
+        max_samples=args.max_samples,
+        round_size=args.round_size,
+        interval=args.interval,
+        confidence=args.confidence,
+    )
     out = Path(args.out) if args.out else cfg.out.with_name(cfg.out.stem + "_fractions.nc")
     out = check_output_path(out, "output", make_parents=True)
     if out.name.endswith(".partial"):
@@ -69,13 +113,15 @@ def cmd_fractions(args: argparse.Namespace) -> int:
     png = check_image_path(args.plot, "--plot") if args.plot else out.with_suffix(".png")
     made = make_folders(out.parent)
     try:
-        with output_lock(out):      # one writer per output, before the output is looked at
+        with output_lock(out):  # one writer per output, before the output is looked at
             if out.exists() and not args.force:
                 raise UserError(f"output {str(out)!r} exists: use --force to overwrite it")
             say = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
             if say:
-                say(f"seed {sampling.seed}; distribution "
-                    + ", ".join(f"{v.name}: {v.to_dict()}" for v in sampling.variables))
+                say(
+                    f"seed {sampling.seed}; distribution "
+                    + ", ".join(f"{v.name}: {v.to_dict()}" for v in sampling.variables)
+                )
             res = run_fractions(cfg, sampling, progress=say, devices=args.devices)
             ds = to_dataset(res, cfg)
             write_fractions(out, ds, force=args.force)
@@ -94,6 +140,7 @@ def cmd_fractions(args: argparse.Namespace) -> int:
     plt.close(ax.figure)
     tmp.replace(png)
     print(format_table(ds))
-    print(f"{int(res.n.sum())} samples in {res.wall_s:.1f} s (seed {sampling.seed}) -> {out}, "
-          f"{png}")
+    print(
+        f"{int(res.n.sum())} samples in {res.wall_s:.1f} s (seed {sampling.seed}) -> {out}, {png}"
+    )
     return 0

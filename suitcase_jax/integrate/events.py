@@ -26,6 +26,7 @@ coordinates), the state after it evaluated by the complete step (its one evaluat
 applied (`transition_apply`: refusals, energy change, clocks, counters).  Which outcome a step
 ends with is decided once, at its end, by `outcome.decide`.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -47,7 +48,7 @@ N_GUARDS = 8
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
 EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
 EPS_V = 1e-9  # m/s: a rest begins at |zdot| <= v_capture - EPS_V, ends at |zdot| >= v_capture:
-              # the wheel at a located rest's start is inside it
+# the wheel at a located rest's start is inside it
 # three-state variant (docs/model.md §5, v4): an instant switch may not raise E = kinetic +
 # gravity by more than SWITCH_GAIN_TOL (the bound on their number: outcome.MAX_SWITCHES)
 SWITCH_GAIN_TOL = 1e-9  # J
@@ -63,9 +64,9 @@ def rolling_in(mode):
 
 
 class Observed(NamedTuple):
-    z: jnp.ndarray       # (2,)
-    zdot: jnp.ndarray    # (2,)
-    F_raw: jnp.ndarray   # (2,)
+    z: jnp.ndarray  # (2,)
+    zdot: jnp.ndarray  # (2,)
+    F_raw: jnp.ndarray  # (2,)
     chi: jnp.ndarray
     alpha: jnp.ndarray
 
@@ -75,8 +76,13 @@ def observe_t(p, der, Q, omega) -> Observed:
     """`observe` of a tuple pose; the wheel fields are (L, R) tuples."""
     wl = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_L))
     wr = wheel_kinematics_t(p, der, Q, omega, V.v3(der.rho_R))
-    return Observed(z=(wl.z, wr.z), zdot=(wl.zdot, wr.zdot), F_raw=(wl.F_raw, wr.F_raw),
-                    chi=heading_t(Q), alpha=roll_angle(wl.z, wr.z, p.b))
+    return Observed(
+        z=(wl.z, wr.z),
+        zdot=(wl.zdot, wr.zdot),
+        F_raw=(wl.F_raw, wr.F_raw),
+        chi=heading_t(Q),
+        alpha=roll_angle(wl.z, wr.z, p.b),
+    )
 
 
 def observe(p, der, Q, omega) -> Observed:
@@ -94,6 +100,7 @@ def ground_force(mode, flags, here, ob):
 def guards_t(p, rolling, flags, N, ob, resting):
     """`guards` on tuples: rolling, flags, N, resting and the wheel fields of `ob` are (L, R)
     pairs."""
+
     def wheel(i):
         g_on = jnp.maximum(p.k * (ob.z[i] + EPS_Z), EPS_F - ob.F_raw[i])
         g_off = jnp.minimum(-p.k * ob.z[i], ob.F_raw[i])
@@ -104,8 +111,16 @@ def guards_t(p, rolling, flags, N, ob, resting):
         g = jnp.where(resting[i] & (speed < p.v_capture), 1.0, speed - p.v_capture + EPS_V)
         return jnp.where(rolling[i] | ~flags[i], 1.0, g)
 
-    return (wheel(0), wheel(1), jnp.where(rolling[0], N[0], 1.0), jnp.where(rolling[1], N[1], 1.0),
-            p.alpha_over - jnp.abs(ob.alpha), p.psi_max - jnp.abs(ob.chi), rest(0), rest(1))
+    return (
+        wheel(0),
+        wheel(1),
+        jnp.where(rolling[0], N[0], 1.0),
+        jnp.where(rolling[1], N[1], 1.0),
+        p.alpha_over - jnp.abs(ob.alpha),
+        p.psi_max - jnp.abs(ob.chi),
+        rest(0),
+        rest(1),
+    )
 
 
 def guards(p, mode, flags, N, ob, resting):
@@ -116,10 +131,15 @@ def guards(p, mode, flags, N, ob, resting):
 
 def map_state(p, der, target, Q, omega):
     """Coordinates of pose (Q, omega) in state `target` (projections: docs/model.md §5)."""
-    return jax.lax.switch(jnp.asarray(BRANCH)[target], (
-        lambda side: to_B(p, der, Q, omega),
-        lambda side: to_one_wheel(p, der, side, Q, omega),
-        lambda side: to_N(Q, omega)), jnp.clip(target - 1, 0, 1))
+    return jax.lax.switch(
+        jnp.asarray(BRANCH)[target],
+        (
+            lambda side: to_B(p, der, Q, omega),
+            lambda side: to_one_wheel(p, der, side, Q, omega),
+            lambda side: to_N(Q, omega),
+        ),
+        jnp.clip(target - 1, 0, 1),
+    )
 
 
 def _no_gain_switch(p, der, instant, target, mapped, here):
@@ -142,15 +162,16 @@ def _no_gain_switch(p, der, instant, target, mapped, here):
 class Plan(NamedTuple):
     """Which events apply and the state they lead to (`transition_plan`), before the state
     after a change is evaluated."""
-    moving: jnp.ndarray           # the state changes: the maps ran, `after` is evaluated
-    after_mode: jnp.ndarray       # the new state, its coordinates and contact flags
+
+    moving: jnp.ndarray  # the state changes: the maps ran, `after` is evaluated
+    after_mode: jnp.ndarray  # the new state, its coordinates and contact flags
     after_x: jnp.ndarray
     after_flags: jnp.ndarray
-    flags: jnp.ndarray            # contact flags after the toggles
-    lo: jnp.ndarray               # (2,) rolling wheels lifting off
-    rd: jnp.ndarray               # (2,) free wheels captured
-    instant: jnp.ndarray          # an instant L <-> R switch (three-state variant)
-    excluded: jnp.ndarray         # the three-state variant would have to enter flight
+    flags: jnp.ndarray  # contact flags after the toggles
+    lo: jnp.ndarray  # (2,) rolling wheels lifting off
+    rd: jnp.ndarray  # (2,) free wheels captured
+    instant: jnp.ndarray  # an instant L <-> R switch (three-state variant)
+    excluded: jnp.ndarray  # the three-state variant would have to enter flight
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
@@ -174,18 +195,20 @@ def transition_plan(p, der, d: Discrete, x, here, ob, mask, ready) -> Plan:
     lo_target = jnp.select(
         [mode == STATE_B, (mode == STATE_L) | (mode == STATE_R)],
         [jnp.where(lo[0] & lo[1], STATE_N, jnp.where(lo[0], STATE_R, STATE_L)), from_one],
-        STATE_N)
+        STATE_N,
+    )
     instant = lo_any & ~flight & (mode != STATE_B)
-    excluded = lo_any & ~flight & ((mode == STATE_B) & lo[0] & lo[1]
-                                    | instant & ~other_engaged)
+    excluded = lo_any & ~flight & ((mode == STATE_B) & lo[0] & lo[1] | instant & ~other_engaged)
     # 3. capture of resting free wheels (only at step ends; lift-off has priority)
     rd = ready & ~rolling & ~lo_any
     cap_target = jnp.select(
         [mode == STATE_N],
         [jnp.where(rd[0] & rd[1], STATE_B, jnp.where(rd[0], STATE_L, STATE_R))],
-        STATE_B)
+        STATE_B,
+    )
     cap_any = rd[0] | rd[1]
     target = jnp.where(lo_any, lo_target, jnp.where(cap_any, cap_target, mode))
+
     # 4. the new coordinates: from B to L/R nothing moves (beta = 0, Omega = 0, same psi);
     #    B -> N (both wheels lifting at once) maps the pose like any entry into N.  Only a
     #    lane whose state changes needs the maps, the state after and the energies: a real
@@ -199,22 +222,33 @@ def transition_plan(p, der, d: Discrete, x, here, ob, mask, ready) -> Plan:
 
     moving = target != mode
     tgt, x_new = jax.lax.cond(moving, moved, lambda _: (target, x), None)
-    return Plan(moving=moving, after_mode=tgt, after_x=x_new, after_flags=flags & ~rolling_in(tgt),
-                flags=flags, lo=lo, rd=rd, instant=instant, excluded=excluded)
+    return Plan(
+        moving=moving,
+        after_mode=tgt,
+        after_x=x_new,
+        after_flags=flags & ~rolling_in(tgt),
+        flags=flags,
+        lo=lo,
+        rd=rd,
+        instant=instant,
+        excluded=excluded,
+    )
 
 
 class Applied(NamedTuple):
     """The consequences of a transition (`transition_apply`)."""
+
     d: Discrete
     x: jnp.ndarray
-    tally: Tally               # its counters updated (impacts, lift-offs, captures, energy
-                               # jumps, instant switches)
-    excluded: jnp.ndarray      # the outcome rule `flight_excluded` holds (outcome.decide)
+    tally: Tally  # its counters updated (impacts, lift-offs, captures, energy
+    # jumps, instant switches)
+    excluded: jnp.ndarray  # the outcome rule `flight_excluded` holds (outcome.decide)
 
 
 @jax.jit  # trace cache (see model/states.py _b_forces_t)
-def transition_apply(p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan: Plan,
-                     after) -> Applied:
+def transition_apply(
+    p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan: Plan, after
+) -> Applied:
     """The consequences of the transition `plan`, with `after` the evaluation of the state
     after a change (read only where `plan.moving`): a capture or instant switch needs a
     positive normal force at the wheels that become rolling (else it is refused, or the
@@ -229,12 +263,14 @@ def transition_apply(p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan:
 
     def gained(_):
         ob_after = observe(p, der, after.Q, after.omega)
-        gain = (mechanical(p, der, after.Q, after.omega, ob_after.z)
-                - mechanical(p, der, here.Q, here.omega, ob.z))
+        gain = mechanical(p, der, after.Q, after.omega, ob_after.z) - mechanical(
+            p, der, here.Q, here.omega, ob.z
+        )
         return after.N, gain
 
-    N_after, gain = jax.lax.cond(plan.moving, gained,
-                                 lambda _: (jnp.zeros_like(here.N), jnp.zeros_like(x[0])), None)
+    N_after, gain = jax.lax.cond(
+        plan.moving, gained, lambda _: (jnp.zeros_like(here.N), jnp.zeros_like(x[0])), None
+    )
     target = plan.after_mode
     x_new = plan.after_x
     # wheels that become rolling: captured ones, or the other wheel of an instant switch
@@ -245,7 +281,7 @@ def transition_apply(p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan:
     projecting = (cap_any & ~lo_any) | instant
     refused = projecting & ~ok
     excluded = plan.excluded | (instant & ~ok)
-    keep = refused & ~instant | excluded   # refused capture: nothing changes but the clocks
+    keep = refused & ~instant | excluded  # refused capture: nothing changes but the clocks
     target = jnp.where(keep, mode, target)
     x_new = jnp.where(keep, x, x_new)
     flags_new = jnp.where(keep, flags, flags_new)
@@ -254,11 +290,18 @@ def transition_apply(p, der, d: Discrete, tally: Tally, x, here, ob, mask, plan:
     # rest flags: from |zdot| where an element engages now; a rest begins at guards 6, 7
     resting = jnp.where(engaged, jnp.abs(ob.zdot) < p.v_capture, d.resting | mask[6:8])
     since_lo = jnp.where(lo, 0.0, d.since_lo)
-    new = Discrete(mode=target.astype(jnp.int32), flags=flags_new, clock=clock,
-                   since_lo=since_lo, resting=resting)
+    new = Discrete(
+        mode=target.astype(jnp.int32),
+        flags=flags_new,
+        clock=clock,
+        since_lo=since_lo,
+        resting=resting,
+    )
     tally = tally._replace(
-        impacts=impacts, liftoffs=tally.liftoffs + jnp.sum(lo).astype(jnp.int32),
+        impacts=impacts,
+        liftoffs=tally.liftoffs + jnp.sum(lo).astype(jnp.int32),
         captures=tally.captures + accepted.astype(jnp.int32),
         energy_jumps=tally.energy_jumps + jnp.where(accepted, gain, 0.0),
-        switches=tally.switches + (instant & ~excluded).astype(jnp.int32))
+        switches=tally.switches + (instant & ~excluded).astype(jnp.int32),
+    )
     return Applied(d=new, x=x_new, tally=tally, excluded=excluded)

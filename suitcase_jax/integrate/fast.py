@@ -15,6 +15,7 @@ The step's first RK4 stage and start guards come from the lane's cache (`Lane.f0
 the end-point evaluation becomes the next step's cache, so each step evaluates its RHS four
 times instead of the complete step's six-plus (under vmap: times every branch).
 """
+
 from __future__ import annotations
 
 import functools
@@ -52,15 +53,15 @@ def _rk4_cached(rhs, x, k1, h):
         k, acc, _, _ = carry
         end = j == 3
         a = c[j] * h
-        point = tuple(jnp.where(end, xi + h * si, xi + a * ki)
-                      for xi, ki, si in zip(x, k, acc))
+        point = tuple(jnp.where(end, xi + h * si, xi + a * ki) for xi, ki, si in zip(x, k, acc))
         here = rhs(point)
         acc = tuple(jnp.where(end, s, s + w[j] * b) for s, b in zip(acc, here.dx))
         return here.dx, acc, point, here
 
     acc = tuple(float(STAGE_W[0]) * a for a in k1)
-    zero = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
-                                  jax.eval_shape(lambda: rhs(x)))
+    zero = jax.tree_util.tree_map(
+        lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(lambda: rhs(x))
+    )
     _, _, x1, end = jax.lax.fori_loop(0, 4, body, (k1, acc, x, zero))
     return x1, end
 
@@ -96,23 +97,44 @@ def fast_step(p, der, lane: Lane, flight: bool, share=None):
     g1 = guards_t(p, rolling, flags, e1.N, ob1, (d.resting[0], d.resting[1]))
     t2 = c.t + h
     elapsed = t2 - c.t
-    clock, since_lo, due, resting = zip(*(dwell(p, ~rolling[i], flags[i], ob1.F_raw[i],
-                                                  ob1.zdot[i], d.resting[i], d.clock[i],
-                                                  d.since_lo[i], elapsed) for i in range(2)))
+    clock, since_lo, due, resting = zip(
+        *(
+            dwell(
+                p,
+                ~rolling[i],
+                flags[i],
+                ob1.F_raw[i],
+                ob1.zdot[i],
+                d.resting[i],
+                d.clock[i],
+                d.since_lo[i],
+                elapsed,
+            )
+            for i in range(2)
+        )
+    )
     n_steps = c.n_steps + 1
-    reached, capped = time_limits(p, t2, n_steps)   # the complete step decides the outcome
+    reached, capped = time_limits(p, t2, n_steps)  # the complete step decides the outcome
     late = reached | capped
-    slow = (_any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])
-            | _any([g <= 0 for g in g1]) | _any(due) | late
-            | _any([~jnp.isfinite(a) for a in x1]))
+    slow = (
+        _any([lane.g0[i] <= 0 for i in range(lane.g0.shape[0])])
+        | _any([g <= 0 for g in g1])
+        | _any(due)
+        | late
+        | _any([~jnp.isfinite(a) for a in x1])
+    )
     st = jnp.stack
     tally = c.tally
     tis = st([tally.time_in_state[i] + jnp.where(mode == i, h, 0.0) for i in range(4)])
-    new = c._replace(t=t2, x=st(x1),
-                     d=d._replace(clock=st(clock), since_lo=st(since_lo), resting=st(resting)),
-                     tally=tally._replace(max_roll=jnp.maximum(tally.max_roll, jnp.abs(ob1.alpha)),
-                                          max_heading=jnp.maximum(tally.max_heading,
-                                                                  jnp.abs(ob1.chi)),
-                                          time_in_state=tis),
-                     n_steps=n_steps)
+    new = c._replace(
+        t=t2,
+        x=st(x1),
+        d=d._replace(clock=st(clock), since_lo=st(since_lo), resting=st(resting)),
+        tally=tally._replace(
+            max_roll=jnp.maximum(tally.max_roll, jnp.abs(ob1.alpha)),
+            max_heading=jnp.maximum(tally.max_heading, jnp.abs(ob1.chi)),
+            time_in_state=tis,
+        ),
+        n_steps=n_steps,
+    )
     return Lane(new, st([jnp.asarray(a, dtype=jnp.float64) for a in e1.dx]), st(g1)), slow

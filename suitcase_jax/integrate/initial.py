@@ -5,6 +5,7 @@ psi of Q = Rz(psi0) Rot(a, beta0).  Instead of psi0 the heading chi0 of that pos
 (psi0 is then solved for); exactly one of the two.  `angle_given` names which one an angle is
 ("psi0" or "chi0"; a static argument of the compiled start).  In state B both are the same.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -24,9 +25,11 @@ ANGLES = ("psi0", "chi0")  # the paper's L/R coordinate psi0, or the heading chi
 def resolve_angle(psi0=None, chi0=None):
     """(name, value) of the one angle given: psi0 (default 0 if neither) or chi0, never both."""
     if psi0 is not None and chi0 is not None:
-        raise ParamError(f"give either psi0 (the paper's L/R coordinate) or chi0 (the heading), "
-                         f"not both: got psi0={np.asarray(psi0).ravel()[:1].tolist()} and "
-                         f"chi0={np.asarray(chi0).ravel()[:1].tolist()}")
+        raise ParamError(
+            f"give either psi0 (the paper's L/R coordinate) or chi0 (the heading), "
+            f"not both: got psi0={np.asarray(psi0).ravel()[:1].tolist()} and "
+            f"chi0={np.asarray(chi0).ravel()[:1].tolist()}"
+        )
     return ("chi0", chi0) if chi0 is not None else ("psi0", 0.0 if psi0 is None else psi0)
 
 
@@ -39,7 +42,7 @@ def _start(p, der, mode, beta0, omega0, angle0, angle_given="psi0"):
     """Coordinates of a start in `mode` (static int) and its free wheel's index (None in B)."""
     _check_given(angle_given)
     if mode == STATE_B:
-        return jnp.zeros(6).at[1].set(angle0), None   # in B, psi = chi
+        return jnp.zeros(6).at[1].set(angle0), None  # in B, psi = chi
     side = LEFT if mode == STATE_L else RIGHT
     make = one_wheel_start if angle_given == "psi0" else one_wheel_start_heading
     return make(p, der, side, beta0, omega0, angle0), 1 - side
@@ -91,9 +94,13 @@ def fresh_discrete(mode, flags=None) -> Discrete:
     v_capture is flagged by its rest guard at the first step, an event at t = 0); `flags` (2,)
     bool: the free wheels' contact elements engaged (default none)."""
     flags = jnp.zeros(2, dtype=bool) if flags is None else jnp.asarray(flags, dtype=bool)
-    return Discrete(mode=jnp.asarray(mode, dtype=jnp.int32), flags=flags, clock=jnp.zeros(2),
-                    since_lo=jnp.full(2, NEVER, dtype=jnp.float64),
-                    resting=jnp.zeros(2, dtype=bool))
+    return Discrete(
+        mode=jnp.asarray(mode, dtype=jnp.int32),
+        flags=flags,
+        clock=jnp.zeros(2),
+        since_lo=jnp.full(2, NEVER, dtype=jnp.float64),
+        resting=jnp.zeros(2, dtype=bool),
+    )
 
 
 def state_carry(x, mode, flags=None) -> Carry:
@@ -107,19 +114,34 @@ def state_carry(x, mode, flags=None) -> Carry:
     """
     # strong dtypes: the chunk's output matches
     f64 = lambda a: jnp.asarray(a, dtype=jnp.float64)  # noqa: E731
-    i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)    # noqa: E731
+    i32 = lambda a: jnp.asarray(a, dtype=jnp.int32)  # noqa: E731
     outcome = Outcome(status=i32(RUNNING), t_out=f64(jnp.nan), overturn_side=i32(0))
-    tally = Tally(impacts=jnp.zeros(2, jnp.int32), liftoffs=i32(0), captures=i32(0),
-                  energy_jumps=f64(0.0), switches=i32(0), max_roll=f64(0.0),
-                  max_heading=f64(0.0), time_in_state=jnp.zeros(4))
-    return Carry(t=f64(0.0), x=f64(x), d=fresh_discrete(mode, flags), outcome=outcome,
-                 tally=tally, n_steps=i32(0))
+    tally = Tally(
+        impacts=jnp.zeros(2, jnp.int32),
+        liftoffs=i32(0),
+        captures=i32(0),
+        energy_jumps=f64(0.0),
+        switches=i32(0),
+        max_roll=f64(0.0),
+        max_heading=f64(0.0),
+        time_in_state=jnp.zeros(4),
+    )
+    return Carry(
+        t=f64(0.0),
+        x=f64(x),
+        d=fresh_discrete(mode, flags),
+        outcome=outcome,
+        tally=tally,
+        n_steps=i32(0),
+    )
 
 
 def start_error(mode, beta0, depth, z_capture, index=None, n=1) -> str:
     """The message refusing a start whose free wheel is `depth` m below the ground."""
     wheel = "right" if mode == STATE_L else "left"
     at = f" (trajectory {index} of {n})" if n > 1 and index is not None else ""
-    return (f"invalid initial condition beta0={beta0:g}{at}: in state {'LR'[mode - 1]} the "
-            f"{wheel} wheel starts {depth * 1e3:.3g} mm below the ground (more than "
-            f"z_capture={z_capture:g} m); use the opposite sign of beta0 or the other state")
+    return (
+        f"invalid initial condition beta0={beta0:g}{at}: in state {'LR'[mode - 1]} the "
+        f"{wheel} wheel starts {depth * 1e3:.3g} mm below the ground (more than "
+        f"z_capture={z_capture:g} m); use the opposite sign of beta0 or the other state"
+    )

@@ -6,11 +6,12 @@ With the per-lane carry packed into a single row of a (lanes, width) array, each
 one gather or one scatter instead of one per field.  Integer and boolean fields travel as
 float64 (small integers and 0/1 are exact) and are cast back by the unravel functions.
 
-- `Lane`: the integrator's `Carry` (carry.py) plus the state's derivative `f0` and guard vector `g0` at the
-  current point (the next step's first RK4 stage and start guards, so the step-end RHS is
-  evaluated once per step, not three times).
+- `Lane`: the integrator's `Carry` (carry.py) plus the state's derivative `f0` and guard vector
+  `g0` at the current point (the next step's first RK4 stage and start guards, so the step-end
+  RHS is evaluated once per step, not three times).
 - constants: `(Params, Derived)` of the lane.
 """
+
 from __future__ import annotations
 
 import functools
@@ -31,8 +32,8 @@ from .initial import state_carry
 
 class Lane(NamedTuple):
     c: Carry
-    f0: jnp.ndarray   # (6,) derivative of the state at the current point
-    g0: jnp.ndarray   # (N_GUARDS,) guards at the current point
+    f0: jnp.ndarray  # (6,) derivative of the state at the current point
+    g0: jnp.ndarray  # (N_GUARDS,) guards at the current point
 
 
 def _raveller(shapes):
@@ -43,33 +44,36 @@ def _raveller(shapes):
 
     def ravel():
         flat, out["unravel"] = ravel_pytree(
-            jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes))
+            jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        )
         return flat
 
     return jax.eval_shape(ravel).shape[0], out["unravel"]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def lane_shapes() -> Lane:
     """A lane's fields as shapes and dtypes: those of a fresh carry (`initial.state_carry`,
     which every start returns) and of the cache `lane_cache` returns, f0 (6,) and g0
     (N_GUARDS,) float64 (tests/test_engine.py checks them against a traced start).  No RHS is
     traced: the traced start took ~1.6 s of every process."""
     c = jax.eval_shape(lambda: state_carry(jnp.zeros(6), 1))
-    return Lane(c, jax.ShapeDtypeStruct((6,), jnp.float64),
-                jax.ShapeDtypeStruct((N_GUARDS,), jnp.float64))
+    return Lane(
+        c, jax.ShapeDtypeStruct((6,), jnp.float64), jax.ShapeDtypeStruct((N_GUARDS,), jnp.float64)
+    )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lane_unravel():
     return _raveller(lane_shapes())
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _const_unravel():
     def example():
-        p = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=bool if isinstance(a, bool)
-                                                         else jnp.float64), Params())
+        p = jax.tree_util.tree_map(
+            lambda a: jnp.asarray(a, dtype=bool if isinstance(a, bool) else jnp.float64), Params()
+        )
         return p, derive(p)
 
     return _raveller(jax.eval_shape(example))
@@ -85,7 +89,7 @@ def _named_leaves(tree):
             yield name, value
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def lane_columns() -> dict[str, int | slice]:
     """Column (scalar field) or slice (vector field) of every named field of a lane row.
 
@@ -127,13 +131,13 @@ def unpack_const(row):
     return _const_unravel()[1](row)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _const_pieces(limit: int | None):
     """(pieces, treedef): the constant row cut into pieces of whole leaves, each at most
     `limit` bytes (None: one piece; a list of ((start, stop), unravel of that piece's leaves)),
     and the tree structure of (Params, Derived)."""
     example = jax.eval_shape(lambda: _const_unravel()[1](jnp.zeros(const_width())))
-    itemsize = jnp.dtype(jnp.float64).itemsize       # rows are float64 (`pack`)
+    itemsize = jnp.dtype(jnp.float64).itemsize  # rows are float64 (`pack`)
     pieces: list = []
     group: list = []
     start = stop = 0

@@ -9,6 +9,7 @@ that decides.  `time_limits` is the rule for the end of a lane's time, which the
 (`fast.fast_step`) also reads: a step that reaches t_end or the step cap goes to the complete
 step, which decides it.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -20,22 +21,23 @@ from ..model.states import b_forces
 from ..outcomes import OVERTURNED, RUNNING, STATE_B, UNDECIDED, outcome_code
 from .carry import Outcome
 
-STEP_CAP = 3        # a lane is unresolved after STEP_CAP * t_end / dt steps short of t_end
-STABLE_POINTS = 8   # extra headings between chi and 0 checked by the stability test
-MAX_SWITCHES = 50   # three-state variant: the (MAX_SWITCHES + 1)-th instant switch is `chatter`
+STEP_CAP = 3  # a lane is unresolved after STEP_CAP * t_end / dt steps short of t_end
+STABLE_POINTS = 8  # extra headings between chi and 0 checked by the stability test
+MAX_SWITCHES = 50  # three-state variant: the (MAX_SWITCHES + 1)-th instant switch is `chatter`
 
 
 class Rules(NamedTuple):
     """Whether each outcome's condition holds, in priority order (the first that holds
     decides)."""
-    overturned: jnp.ndarray       # |alpha| reached alpha_over (guard 4 applied)
-    jackknifed: jnp.ndarray       # |chi| reached psi_max (guard 5 applied)
+
+    overturned: jnp.ndarray  # |alpha| reached alpha_over (guard 4 applied)
+    jackknifed: jnp.ndarray  # |chi| reached psi_max (guard 5 applied)
     flight_excluded: jnp.ndarray  # the three-state variant would have to enter flight
-    chatter: jnp.ndarray          # more than MAX_SWITCHES instant switches
-    nonfinite: jnp.ndarray        # a NaN or Inf in the coordinates
-    stable: jnp.ndarray           # in B and cannot leave it (`stable_in_B`)
-    undecided: jnp.ndarray        # t_end reached
-    unresolved: jnp.ndarray       # the step cap reached short of t_end
+    chatter: jnp.ndarray  # more than MAX_SWITCHES instant switches
+    nonfinite: jnp.ndarray  # a NaN or Inf in the coordinates
+    stable: jnp.ndarray  # in B and cannot leave it (`stable_in_B`)
+    undecided: jnp.ndarray  # t_end reached
+    unresolved: jnp.ndarray  # the step cap reached short of t_end
 
 
 PRIORITY = tuple(outcome_code(name) for name in Rules._fields)
@@ -54,22 +56,46 @@ def stable_in_B(p, der, chi):
     return jnp.all(N > 0)
 
 
-def rules(p, der, before: Outcome, *, overturned, jackknifed, flight_excluded, switches, mode,
-          x, chi, t, n_steps) -> Rules:
+def rules(
+    p,
+    der,
+    before: Outcome,
+    *,
+    overturned,
+    jackknifed,
+    flight_excluded,
+    switches,
+    mode,
+    x,
+    chi,
+    t,
+    n_steps,
+) -> Rules:
     """The conditions at a step's end: the event's (overturn, jackknife, the variant's
     exclusion), the switch count, and the state at the end (motion state `mode`, coordinates
     `x`, heading `chi`, time `t`, steps taken).  The stability test runs only where the lane
     is in B and no earlier rule holds (a real branch where the step is not vmapped)."""
     chatter = switches > MAX_SWITCHES
-    in_B = ((mode == STATE_B) & (before.status == RUNNING)
-            & ~(overturned | jackknifed | flight_excluded | chatter))
-    stable = in_B & (jax.lax.cond(in_B, lambda: stable_in_B(p, der, chi),
-                                  lambda: jnp.asarray(False))
-                     | (jnp.abs(chi) <= p.psi_stable))
+    in_B = (
+        (mode == STATE_B)
+        & (before.status == RUNNING)
+        & ~(overturned | jackknifed | flight_excluded | chatter)
+    )
+    stable = in_B & (
+        jax.lax.cond(in_B, lambda: stable_in_B(p, der, chi), lambda: jnp.asarray(False))
+        | (jnp.abs(chi) <= p.psi_stable)
+    )
     reached, capped = time_limits(p, t, n_steps)
-    return Rules(overturned=overturned, jackknifed=jackknifed, flight_excluded=flight_excluded,
-                 chatter=chatter, nonfinite=~jnp.all(jnp.isfinite(x)), stable=stable,
-                 undecided=reached, unresolved=capped)
+    return Rules(
+        overturned=overturned,
+        jackknifed=jackknifed,
+        flight_excluded=flight_excluded,
+        chatter=chatter,
+        nonfinite=~jnp.all(jnp.isfinite(x)),
+        stable=stable,
+        undecided=reached,
+        unresolved=capped,
+    )
 
 
 def decide(before: Outcome, rules: Rules, t, roll) -> Outcome:
@@ -78,9 +104,9 @@ def decide(before: Outcome, rules: Rules, t, roll) -> Outcome:
     the overturn side from the roll angle (+1 left wheel up where roll > 0, else -1)."""
     status = jnp.select([before.status != RUNNING, *rules], [before.status, *PRIORITY], RUNNING)
     now = (before.status == RUNNING) & (status != RUNNING)
-    side = jnp.where(now & (status == OVERTURNED), jnp.where(roll > 0, 1, -1),
-                     before.overturn_side)
-    return Outcome(status=status.astype(jnp.int32),
-                   t_out=jnp.where(now, jnp.where(status == UNDECIDED, jnp.nan, t),
-                                   before.t_out),
-                   overturn_side=side.astype(jnp.int32))
+    side = jnp.where(now & (status == OVERTURNED), jnp.where(roll > 0, 1, -1), before.overturn_side)
+    return Outcome(
+        status=status.astype(jnp.int32),
+        t_out=jnp.where(now, jnp.where(status == UNDECIDED, jnp.nan, t), before.t_out),
+        overturn_side=side.astype(jnp.int32),
+    )

@@ -16,6 +16,7 @@ over the compacted lane indices (`jnp.nonzero(..., size=B)`), so a finished lane
 and a class with no lanes costs nothing.  A lane's numbers depend only on its own row: every
 block has the same static shape, and which other lanes share it does not matter.
 """
+
 from __future__ import annotations
 
 import jax
@@ -31,8 +32,7 @@ from .stepper import complete_step
 def _classes(mode, status):
     """(running, one wheel (L/R) and running, in flight (N) and running), elementwise."""
     running = status == RUNNING
-    return (running, running & ((mode == STATE_L) | (mode == STATE_R)),
-            running & (mode == STATE_N))
+    return (running, running & ((mode == STATE_L) | (mode == STATE_R)), running & (mode == STATE_N))
 
 
 def _over_blocks(mask, size, body, carry):
@@ -74,15 +74,17 @@ def _restack(scalars, like):
             out.append(scalars[k])
             k += 1
         else:
-            out.append(jnp.stack(scalars[k:k + leaf.shape[0]]))
+            out.append(jnp.stack(scalars[k : k + leaf.shape[0]]))
             k += leaf.shape[0]
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
 def _split(tree):
     """A pytree's vector and matrix leaves as (nested) tuples of scalars."""
+
     def split(a):
         return a if a.ndim == 0 else tuple(split(a[i]) for i in range(a.shape[0]))
+
     return jax.tree_util.tree_map(split, tree)
 
 
@@ -106,6 +108,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
     XLA defaults the block loops are compiled whole anyway (item 21); the split still runs
     faster there.
     """
+
     def one(crow, row):
         p, der = unpack_const(crow)
         der = _split(der)
@@ -119,8 +122,7 @@ def _fast_rows(consts, rows, flight, inner: int = 1):
             return flat, ok, n + ok.astype(jnp.int32)
 
         carry = (_scalars(like), jnp.asarray(True), jnp.asarray(0, jnp.int32))
-        flat, active, n = (body(0, carry) if inner == 1
-                           else jax.lax.fori_loop(0, inner, body, carry))
+        flat, active, n = body(0, carry) if inner == 1 else jax.lax.fori_loop(0, inner, body, carry)
         return pack(_restack(flat, like)), ~active, n
 
     return jax.vmap(one)(consts, rows)
@@ -149,11 +151,13 @@ def _complete_alone(crow, row, do, otherwise):
     dataflow executor (1.4-1.6x faster per complete step, the same numbers;
     docs/performance-log.md, item 20).
     """
+
     def run(pieces, row, otherwise):
         return _complete(*unpack_const_pieces(pieces), row)
 
-    return jax.lax.cond(do, run, lambda pieces, row, otherwise: otherwise,
-                        const_pieces(crow), row, otherwise)
+    return jax.lax.cond(
+        do, run, lambda pieces, row, otherwise: otherwise, const_pieces(crow), row, otherwise
+    )
 
 
 def _slow_rows(consts, rows):
@@ -192,9 +196,10 @@ def batch_step(consts, rows, block: int, slow_block: int, inner: int = 1):
             rows = rows.at[idx].set(new, mode="drop")
             need = need.at[jnp.where(slow, idx, n_lanes)].set(True, mode="drop")
             return rows, need, used + jnp.sum(jnp.where(idx < n_lanes, n, 0)).astype(used.dtype)
+
         return body
 
-    need = ~(one_wheel | flying) & running           # state B: always the complete step
+    need = ~(one_wheel | flying) & running  # state B: always the complete step
     used = jnp.asarray(0, jnp.int32)
     rows, need, used = _over_blocks(one_wheel, block, fast_body(False), (rows, need, used))
     rows, need, used = _over_blocks(flying, block, fast_body(True), (rows, need, used))
@@ -207,8 +212,14 @@ def batch_step(consts, rows, block: int, slow_block: int, inner: int = 1):
     n_one, n_fly, n_slow = (jnp.sum(m).astype(jnp.int64) for m in (one_wheel, flying, need))
     blocks = lambda k, size: -(-k // size) * size  # noqa: E731
 
-    counts = jnp.stack([(blocks(n_one, block) + blocks(n_fly, block)) * inner,
-                        used.astype(jnp.int64), blocks(n_slow, slow_block), n_slow])
+    counts = jnp.stack(
+        [
+            (blocks(n_one, block) + blocks(n_fly, block)) * inner,
+            used.astype(jnp.int64),
+            blocks(n_slow, slow_block),
+            n_slow,
+        ]
+    )
     return rows, counts
 
 
@@ -218,6 +229,7 @@ def run_steps(consts, rows, n_steps, block: int, slow_block: int, inner: int = 1
     `n_steps` may be a traced integer: one compiled program for every chunk length.  A while
     loop, not a fori_loop: a chunk whose lanes have all finished stops at once.
     """
+
     def advance(carry):
         r, counts = carry
         r, c = batch_step(consts, r, block, slow_block, inner)
@@ -253,20 +265,21 @@ def lane_step(crow, row):
         def run(r):
             new, slow = fast_step(p, der, unpack_lane(r), flight)
             return pack(new), slow
+
         return run
 
     def skip(slow):
         return lambda r: (r, jnp.asarray(slow))
 
     # 0: one wheel, 1: flight, 2: state B (always the complete step), 3: finished
-    trial, slow = jax.lax.switch(branch, [fast(False), fast(True), skip(True), skip(False)],
-                                 row)
+    trial, slow = jax.lax.switch(branch, [fast(False), fast(True), skip(True), skip(False)], row)
     return _complete_alone(crow, row, slow, trial)
 
 
 def record_lane(crow, row, n_steps: int):
     """`n_steps` steps of one lane (`lane_step`): (row, the rows after each step
     (n_steps, width))."""
+
     def body(r, _):
         r = lane_step(crow, r)
         return r, r

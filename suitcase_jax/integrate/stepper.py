@@ -35,6 +35,7 @@ of the three states' RHS instead of seven (XLA inlines every call: compile and l
 the number of RHS call sites; docs/performance-log.md item 24).  Same operations in the same order
 as straight-line code: the same numbers.
 """
+
 from __future__ import annotations
 
 import functools
@@ -47,8 +48,17 @@ import numpy as np
 from ..model.states import StateEval, evaluate, pose
 from ..outcomes import RUNNING
 from .carry import Carry, Discrete, Tally
-from .events import (N_GUARDS, Applied, Observed, Plan, guards, observe, rolling_in,
-                     transition_apply, transition_plan)
+from .events import (
+    N_GUARDS,
+    Applied,
+    Observed,
+    Plan,
+    guards,
+    observe,
+    rolling_in,
+    transition_apply,
+    transition_plan,
+)
 from .outcome import decide, rules
 from .rk4 import STAGE_C, STAGE_W, hermite
 
@@ -64,6 +74,7 @@ def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
     the normal forces (which need the full dynamics) interpolated linearly between the ends.
     Returns the far side of the final bracket, where the guard has crossed.
     """
+
     def phi(tau):
         s = tau / h
         Q, omega = pose(d.mode, p, der, hermite(x0, f0, x1, f1, h, s))
@@ -80,29 +91,42 @@ def _locate(p, der, d, x0, f0, x1, f1, g0, g1, fired, h):
         a, b, fa, fb, last, bisect = st
         width = b - a
         secant = b - fb * width / (fb - fa)
-        secant = jnp.clip(jnp.where(jnp.isfinite(secant), secant, a + 0.5 * width),
-                          a + 1e-3 * width, b - 1e-3 * width)
+        secant = jnp.clip(
+            jnp.where(jnp.isfinite(secant), secant, a + 0.5 * width),
+            a + 1e-3 * width,
+            b - 1e-3 * width,
+        )
         c = jnp.where(bisect, a + 0.5 * width, secant)
         fc = phi(c)
-        right = fc <= 0            # the crossing lies in (a, c]
+        right = fc <= 0  # the crossing lies in (a, c]
         # Illinois: halve the value kept at the end point that stays twice in a row
         fa_new = jnp.where(right, jnp.where(last == 1, 0.5 * fa, fa), fc)
         fb_new = jnp.where(right, fc, jnp.where(last == -1, 0.5 * fb, fb))
         a_new, b_new = jnp.where(right, a, c), jnp.where(right, c, b)
         # safeguard: a step that did not halve the bracket is followed by a bisection, so the
         # bracket shrinks at least by 2 every two iterations whatever the guard's shape
-        return (a_new, b_new, fa_new, fb_new, jnp.where(right, 1, -1),
-                (b_new - a_new) > 0.5 * width)
+        return (
+            a_new,
+            b_new,
+            fa_new,
+            fb_new,
+            jnp.where(right, 1, -1),
+            (b_new - a_new) > 0.5 * width,
+        )
 
-    _, b, *_ = jax.lax.fori_loop(0, LOCATE_ITERATIONS, body,
-                                 (jnp.zeros_like(h), h, fa, fb, jnp.asarray(0),
-                                  jnp.asarray(False)))
+    _, b, *_ = jax.lax.fori_loop(
+        0,
+        LOCATE_ITERATIONS,
+        body,
+        (jnp.zeros_like(h), h, fa, fb, jnp.asarray(0), jnp.asarray(False)),
+    )
     return b
 
 
 class _Point(NamedTuple):
     """Where the next evaluation is: state, coordinates, contact flags; `reuse`: the last
     evaluation is already that point's (or the next stage does not read it)."""
+
     mode: jnp.ndarray
     x: jnp.ndarray
     flags: jnp.ndarray
@@ -111,24 +135,27 @@ class _Point(NamedTuple):
 
 class _From(NamedTuple):
     """Where a transition starts (at the event, or at the step's end)."""
-    d: Discrete          # the discrete state
+
+    d: Discrete  # the discrete state
     tally: Tally
-    x: jnp.ndarray       # the coordinates
-    here: StateEval      # the evaluation there
+    x: jnp.ndarray  # the coordinates
+    here: StateEval  # the evaluation there
     ob: Observed
-    mask: jnp.ndarray    # (N_GUARDS,) the guards applied (none at the step's end)
+    mask: jnp.ndarray  # (N_GUARDS,) the guards applied (none at the step's end)
 
 
 class _Found(NamedTuple):
     """The outcome rules the event met (`outcome.rules` reads them at the step's end)."""
+
     overturned: jnp.ndarray
     jackknifed: jnp.ndarray
     flight_excluded: jnp.ndarray
-    roll: jnp.ndarray    # the roll angle at the event (the overturn side)
+    roll: jnp.ndarray  # the roll angle at the event (the overturn side)
 
 
 class _Sub(NamedTuple):
     """The lane after the step's event (or at its end, if none), before the step-end rules."""
+
     t: jnp.ndarray
     x: jnp.ndarray
     d: Discrete
@@ -138,20 +165,21 @@ class _Sub(NamedTuple):
 
 class _Work(NamedTuple):
     """The complete step between its stages (`complete_step`)."""
-    c: Carry             # the lane at the step's start
-    h: jnp.ndarray       # length of the trial step
-    at: _Point           # the next evaluation point
-    last: StateEval      # the latest evaluation
-    acc: jnp.ndarray     # RK4: the weighted sum of the stages so far
-    e0: StateEval        # at the step's start (the first stage)
-    tau: jnp.ndarray     # where the sub-step ends: at the event, else h
-    fired: jnp.ndarray   # (N_GUARDS,) guards that crossed inside the trial step
-    late: jnp.ndarray    # (N_GUARDS,) guards already violated at its start
-    at_tr: _From         # where the transition starts
+
+    c: Carry  # the lane at the step's start
+    h: jnp.ndarray  # length of the trial step
+    at: _Point  # the next evaluation point
+    last: StateEval  # the latest evaluation
+    acc: jnp.ndarray  # RK4: the weighted sum of the stages so far
+    e0: StateEval  # at the step's start (the first stage)
+    tau: jnp.ndarray  # where the sub-step ends: at the event, else h
+    fired: jnp.ndarray  # (N_GUARDS,) guards that crossed inside the trial step
+    late: jnp.ndarray  # (N_GUARDS,) guards already violated at its start
+    at_tr: _From  # where the transition starts
     plan: Plan
-    s: _Sub              # the lane after the event
-    out: Carry           # the step's result
-    g: jnp.ndarray       # (N_GUARDS,) guards at the result
+    s: _Sub  # the lane after the event
+    out: Carry  # the step's result
+    g: jnp.ndarray  # (N_GUARDS,) guards at the result
 
 
 # ----------------------------------------------------------------- the stages, in their order
@@ -160,8 +188,9 @@ def rk4_stage(p, der, i, w: _Work) -> _Work:
     k = w.last.dx
     acc = w.acc + jnp.asarray(STAGE_W)[i] * k
     x = w.c.x
-    point = jnp.where(i == 3, x + w.h * acc,
-                      x + jnp.asarray(STAGE_C)[jnp.minimum(i + 1, 3)] * w.h * k)
+    point = jnp.where(
+        i == 3, x + w.h * acc, x + jnp.asarray(STAGE_C)[jnp.minimum(i + 1, 3)] * w.h * k
+    )
     e0 = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), w.last, w.e0)
     return w._replace(acc=acc, e0=e0, at=w.at._replace(x=point))
 
@@ -177,14 +206,23 @@ def trial_end(p, der, w: _Work) -> _Work:
     h_safe = jnp.where(h > 0, h, 1.0)
     # the locator only where a guard fired (a real branch where the step is not vmapped)
     located = jax.lax.cond(
-        any_fired, lambda: _locate(p, der, d, x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe),
-        lambda: h_safe)
+        any_fired,
+        lambda: _locate(p, der, d, x, e0.dx, x1, e1.dx, g0, g1, fired, h_safe),
+        lambda: h_safe,
+    )
     tau = jnp.select([jnp.any(late), any_fired], [0.0, located], h)
-    x_ev = jnp.where(any_fired, hermite(x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
-                     jnp.where(jnp.any(late), x, x1))
+    x_ev = jnp.where(
+        any_fired,
+        hermite(x, e0.dx, x1, e1.dx, h_safe, tau / h_safe),
+        jnp.where(jnp.any(late), x, x1),
+    )
     # no event: the point is x1, whose evaluation is the last one
-    return w._replace(tau=tau, fired=fired, late=late,
-                      at=w.at._replace(x=x_ev, reuse=~(any_fired | jnp.any(late))))
+    return w._replace(
+        tau=tau,
+        fired=fired,
+        late=late,
+        at=w.at._replace(x=x_ev, reuse=~(any_fired | jnp.any(late))),
+    )
 
 
 def at_event(p, der, w: _Work):
@@ -196,19 +234,24 @@ def at_event(p, der, w: _Work):
     g_ev = guards(p, c.d.mode, c.d.flags, here.N, ob, c.d.resting)
     first = jnp.argmin(jnp.where(w.fired, g_ev, jnp.inf))
     mask = w.late | (w.fired & ((g_ev <= 0) | (jnp.arange(g_ev.shape[0]) == first)))
-    return (_From(d=c.d, tally=c.tally, x=w.at.x, here=here, ob=ob, mask=mask),
-            jnp.zeros(2, dtype=bool))
+    return (
+        _From(d=c.d, tally=c.tally, x=w.at.x, here=here, ob=ob, mask=mask),
+        jnp.zeros(2, dtype=bool),
+    )
 
 
 def after_event(p, der, w: _Work, a: Applied) -> _Work:
     """After the event's change: the lane at the event (the sub-step's end), its diagnostics,
     and the outcome rules it met; the step's end is evaluated next."""
     c, ob, mask = w.c, w.at_tr.ob, w.at_tr.mask
-    tally = a.tally._replace(max_roll=jnp.maximum(c.tally.max_roll, jnp.abs(ob.alpha)),
-                             max_heading=jnp.maximum(c.tally.max_heading, jnp.abs(ob.chi)),
-                             time_in_state=c.tally.time_in_state.at[c.d.mode].add(w.tau))
-    found = _Found(overturned=mask[4], jackknifed=mask[5], flight_excluded=a.excluded,
-                   roll=ob.alpha)
+    tally = a.tally._replace(
+        max_roll=jnp.maximum(c.tally.max_roll, jnp.abs(ob.alpha)),
+        max_heading=jnp.maximum(c.tally.max_heading, jnp.abs(ob.chi)),
+        time_in_state=c.tally.time_in_state.at[c.d.mode].add(w.tau),
+    )
+    found = _Found(
+        overturned=mask[4], jackknifed=mask[5], flight_excluded=a.excluded, roll=ob.alpha
+    )
     s = _Sub(t=c.t + w.tau, x=a.x, d=a.d, tally=tally, found=found)
     return w._replace(s=s, at=_Point(a.d.mode, a.x, a.d.flags, jnp.asarray(False)))
 
@@ -219,14 +262,24 @@ def at_step_end(p, der, w: _Work):
     s, here = w.s, w.last
     d = s.d
     ob = observe(p, der, here.Q, here.omega)
-    c0 = w.c.d   # the rest of the sub-step: the wheel's at its start (an event ends it)
-    clock, since_lo, due, resting = dwell(p, ~rolling_in(d.mode), d.flags, ob.F_raw, ob.zdot,
-                                          d.resting, d.clock, d.since_lo, s.t - w.c.t,
-                                          ~rolling_in(c0.mode) & c0.flags & c0.resting)
+    c0 = w.c.d  # the rest of the sub-step: the wheel's at its start (an event ends it)
+    clock, since_lo, due, resting = dwell(
+        p,
+        ~rolling_in(d.mode),
+        d.flags,
+        ob.F_raw,
+        ob.zdot,
+        d.resting,
+        d.clock,
+        d.since_lo,
+        s.t - w.c.t,
+        ~rolling_in(c0.mode) & c0.flags & c0.resting,
+    )
     d = d._replace(clock=clock, since_lo=since_lo, resting=resting)
-    return (_From(d=d, tally=s.tally, x=s.x, here=here, ob=ob,
-                  mask=jnp.zeros(N_GUARDS, dtype=bool)),
-            due & resting)
+    return (
+        _From(d=d, tally=s.tally, x=s.x, here=here, ob=ob, mask=jnp.zeros(N_GUARDS, dtype=bool)),
+        due & resting,
+    )
 
 
 def after_step_end(p, der, w: _Work, a: Applied) -> _Work:
@@ -235,11 +288,28 @@ def after_step_end(p, der, w: _Work, a: Applied) -> _Work:
     c, s = w.c, w.s
     n_steps = c.n_steps + 1
     found = s.found
-    r = rules(p, der, c.outcome, overturned=found.overturned, jackknifed=found.jackknifed,
-              flight_excluded=found.flight_excluded | a.excluded, switches=a.tally.switches,
-              mode=a.d.mode, x=a.x, chi=w.at_tr.ob.chi, t=s.t, n_steps=n_steps)
-    new = Carry(t=s.t, x=a.x, d=a.d, outcome=decide(c.outcome, r, s.t, found.roll),
-                tally=a.tally, n_steps=n_steps)
+    r = rules(
+        p,
+        der,
+        c.outcome,
+        overturned=found.overturned,
+        jackknifed=found.jackknifed,
+        flight_excluded=found.flight_excluded | a.excluded,
+        switches=a.tally.switches,
+        mode=a.d.mode,
+        x=a.x,
+        chi=w.at_tr.ob.chi,
+        t=s.t,
+        n_steps=n_steps,
+    )
+    new = Carry(
+        t=s.t,
+        x=a.x,
+        d=a.d,
+        outcome=decide(c.outcome, r, s.t, found.roll),
+        tally=a.tally,
+        n_steps=n_steps,
+    )
     running = c.outcome.status == RUNNING
     out = jax.tree_util.tree_map(lambda a, b: jnp.where(running, a, b), new, c)
     return w._replace(out=out, at=_Point(out.d.mode, out.x, out.d.flags, jnp.asarray(False)))
@@ -248,26 +318,42 @@ def after_step_end(p, der, w: _Work, a: Applied) -> _Work:
 def result(p, der, w: _Work) -> _Work:
     """The step's result: its guards (with its derivative: the lane's cache)."""
     here, d = w.last, w.out.d
-    return w._replace(g=guards(p, d.mode, d.flags, here.N, observe(p, der, here.Q, here.omega),
-                               d.resting))
+    return w._replace(
+        g=guards(p, d.mode, d.flags, here.N, observe(p, der, here.Q, here.omega), d.resting)
+    )
 
 
 # the complete step's stages in the order they happen (see the module docstring)
-STAGES = (("stage 1", rk4_stage), ("stage 2", rk4_stage), ("stage 3", rk4_stage),
-          ("stage 4", rk4_stage), ("trial end", trial_end), ("event", at_event),
-          ("after event", after_event), ("step end", at_step_end),
-          ("after step end", after_step_end), ("result", result))
+STAGES = (
+    ("stage 1", rk4_stage),
+    ("stage 2", rk4_stage),
+    ("stage 3", rk4_stage),
+    ("stage 4", rk4_stage),
+    ("trial end", trial_end),
+    ("event", at_event),
+    ("after event", after_event),
+    ("step end", at_step_end),
+    ("after step end", after_step_end),
+    ("result", result),
+)
 _STAGE = {name: i for i, (name, _) in enumerate(STAGES)}
 
 
 # ------------------------------------------------------- the loop's parts (one call site each)
 def _plan(p, der, i, w: _Work) -> _Work:
     """`at_event` or `at_step_end`, then the transition planned (one `transition_plan`)."""
-    at_tr, ready = jax.lax.cond(i == _STAGE["event"], functools.partial(at_event, p, der),
-                                functools.partial(at_step_end, p, der), w)
+    at_tr, ready = jax.lax.cond(
+        i == _STAGE["event"],
+        functools.partial(at_event, p, der),
+        functools.partial(at_step_end, p, der),
+        w,
+    )
     plan = transition_plan(p, der, at_tr.d, at_tr.x, at_tr.here, at_tr.ob, at_tr.mask, ready)
-    return w._replace(at_tr=at_tr, plan=plan,
-                      at=_Point(plan.after_mode, plan.after_x, plan.after_flags, ~plan.moving))
+    return w._replace(
+        at_tr=at_tr,
+        plan=plan,
+        at=_Point(plan.after_mode, plan.after_x, plan.after_flags, ~plan.moving),
+    )
 
 
 def _apply(p, der, i, w: _Work) -> _Work:
@@ -275,14 +361,25 @@ def _apply(p, der, i, w: _Work) -> _Work:
     change), then `after_event` or `after_step_end`."""
     f = w.at_tr
     a = transition_apply(p, der, f.d, f.tally, f.x, f.here, f.ob, f.mask, w.plan, w.last)
-    return jax.lax.cond(i == _STAGE["after event"], functools.partial(after_event, p, der),
-                        functools.partial(after_step_end, p, der), w, a)
+    return jax.lax.cond(
+        i == _STAGE["after event"],
+        functools.partial(after_event, p, der),
+        functools.partial(after_step_end, p, der),
+        w,
+        a,
+    )
 
 
 # each stage's part of the loop (stages that share a transition call share a part)
-_PART = {rk4_stage: rk4_stage, trial_end: lambda p, der, i, w: trial_end(p, der, w),
-         at_event: _plan, at_step_end: _plan, after_event: _apply, after_step_end: _apply,
-         result: lambda p, der, i, w: result(p, der, w)}
+_PART = {
+    rk4_stage: rk4_stage,
+    trial_end: lambda p, der, i, w: trial_end(p, der, w),
+    at_event: _plan,
+    at_step_end: _plan,
+    after_event: _apply,
+    after_step_end: _apply,
+    result: lambda p, der, i, w: result(p, der, w),
+}
 _PARTS = tuple(dict.fromkeys(_PART[f] for _, f in STAGES))
 # the loop part of each stage (NumPy: importing starts no backend)
 _POINTS = np.array([_PARTS.index(_PART[f]) for _, f in STAGES])
@@ -297,23 +394,41 @@ def start_work(p, der, c: Carry) -> _Work:
     t_end or a capture's instant, whichever is first) and the first RK4 point; every other
     field zero until its stage sets it."""
     dt = jnp.asarray(p.dt, dtype=jnp.float64)
-    t_stop = jnp.minimum(c.t + dt, p.t_end)   # the last step lands on t_end
-    t_stop = jnp.minimum(t_stop, capture_due(p, c))   # ... and a step on a capture's instant
+    t_stop = jnp.minimum(c.t + dt, p.t_end)  # the last step lands on t_end
+    t_stop = jnp.minimum(t_stop, capture_due(p, c))  # ... and a step on a capture's instant
     h = jnp.maximum(t_stop - c.t, 0.0)
     here = _zeros(jax.eval_shape(lambda: evaluate(c.d.mode, p, der, c.x, c.d.flags)))
     ob = _zeros(jax.eval_shape(lambda: observe(p, der, here.Q, here.omega)))
     mask = jnp.zeros(N_GUARDS, dtype=bool)
     at_tr = _From(d=c.d, tally=c.tally, x=c.x, here=here, ob=ob, mask=mask)
-    plan = _zeros(jax.eval_shape(lambda: transition_plan(p, der, c.d, c.x, here, ob, mask,
-                                                         mask[:2])))
+    plan = _zeros(
+        jax.eval_shape(lambda: transition_plan(p, der, c.d, c.x, here, ob, mask, mask[:2]))
+    )
     no = jnp.asarray(False)
-    sub = _Sub(t=c.t, x=c.x, d=c.d, tally=c.tally,
-               found=_Found(overturned=no, jackknifed=no, flight_excluded=no,
-                            roll=jnp.zeros_like(c.t)))
+    sub = _Sub(
+        t=c.t,
+        x=c.x,
+        d=c.d,
+        tally=c.tally,
+        found=_Found(overturned=no, jackknifed=no, flight_excluded=no, roll=jnp.zeros_like(c.t)),
+    )
     first = _Point(c.d.mode, c.x + STAGE_C[0] * h * jnp.zeros_like(c.x), c.d.flags, no)
-    return _Work(c=c, h=h, at=first, last=here, acc=jnp.zeros_like(c.x), e0=here,
-                 tau=jnp.zeros_like(h), fired=mask, late=mask, at_tr=at_tr, plan=plan, s=sub,
-                 out=c, g=jnp.zeros(N_GUARDS, dtype=c.x.dtype))
+    return _Work(
+        c=c,
+        h=h,
+        at=first,
+        last=here,
+        acc=jnp.zeros_like(c.x),
+        e0=here,
+        tau=jnp.zeros_like(h),
+        fired=mask,
+        late=mask,
+        at_tr=at_tr,
+        plan=plan,
+        s=sub,
+        out=c,
+        g=jnp.zeros(N_GUARDS, dtype=c.x.dtype),
+    )
 
 
 def run_stages(p, der, w: _Work, first: int = 0) -> _Work:
@@ -324,8 +439,9 @@ def run_stages(p, der, w: _Work, first: int = 0) -> _Work:
 
     def stage(i, w):
         at = w.at
-        last = jax.lax.cond(at.reuse, lambda: w.last,
-                            lambda: evaluate(at.mode, p, der, at.x, at.flags))
+        last = jax.lax.cond(
+            at.reuse, lambda: w.last, lambda: evaluate(at.mode, p, der, at.x, at.flags)
+        )
         return jax.lax.switch(jnp.asarray(_POINTS)[i], parts, i, w._replace(last=last))
 
     return jax.lax.fori_loop(first, len(STAGES), stage, w)
@@ -384,5 +500,6 @@ def lane_cache(p, der, c: Carry):
     with the lane so that a step needs no evaluation at its start (see `fast`).
     """
     here = evaluate(c.d.mode, p, der, c.x, c.d.flags)
-    return here.dx, guards(p, c.d.mode, c.d.flags, here.N, observe(p, der, here.Q, here.omega),
-                           c.d.resting)
+    return here.dx, guards(
+        p, c.d.mode, c.d.flags, here.N, observe(p, der, here.Q, here.omega), c.d.resting
+    )

@@ -11,12 +11,13 @@ Process-wide flags (XLA_FLAGS, read once when the backend starts) are written by
 (`keep`, `SMALL_BYTES`, `not_hoisted`) are asked for by the integrator through the functions
 below, which do nothing on another platform (`target_platform`).
 """
+
 from __future__ import annotations
 
 import contextlib
 import contextvars
+from collections.abc import MutableMapping
 from dataclasses import dataclass
-from typing import MutableMapping
 
 import jax
 import jax.numpy as jnp
@@ -33,13 +34,14 @@ def _version(text: str) -> tuple[int, ...]:
 @dataclass(frozen=True)
 class Flag:
     """One XLA flag the engine writes, for jaxlib versions in [since, until)."""
-    flag: str          # as written in XLA_FLAGS
-    since: str         # first jaxlib version it was measured on (inclusive)
-    until: str         # first jaxlib version it is not written for (exclusive)
-    why: str           # what it does for the engine
-    measured: str      # the measurement behind it
-    pinned_by: str     # the test that checks it
-    arch: str | None = None    # the only processor architecture it is for (None: any)
+
+    flag: str  # as written in XLA_FLAGS
+    since: str  # first jaxlib version it was measured on (inclusive)
+    until: str  # first jaxlib version it is not written for (exclusive)
+    why: str  # what it does for the engine
+    measured: str  # the measurement behind it
+    pinned_by: str  # the test that checks it
+    arch: str | None = None  # the only processor architecture it is for (None: any)
 
     @property
     def name(self) -> str:
@@ -47,46 +49,62 @@ class Flag:
 
     def applies(self, jaxlib_version: str, arch: str | None = None) -> bool:
         arch = arch or _machine()
-        return (_version(self.since) <= _version(jaxlib_version) < _version(self.until)
-                and (self.arch is None or self.arch == arch))
+        return _version(self.since) <= _version(jaxlib_version) < _version(self.until) and (
+            self.arch is None or self.arch == arch
+        )
 
 
 def _machine() -> str:
     import platform
+
     m = platform.machine().lower()
     return {"amd64": "x86_64"}.get(m, m)
 
 
 # (every loop below this many bytes accessed is compiled as one function; jaxlib 0.10 only)
 HOIST_BYTES = 10**15
-BACKEND_OPTIONS = (f"xla_cpu_small_while_loop_byte_threshold={HOIST_BYTES}",
-                   "xla_cpu_disable_loop_unrolling")
+BACKEND_OPTIONS = (
+    f"xla_cpu_small_while_loop_byte_threshold={HOIST_BYTES}",
+    "xla_cpu_disable_loop_unrolling",
+)
 
 FLAGS: tuple[Flag, ...] = (
-    Flag(flag="--xla_cpu_use_fusion_emitters=false", since="0.10.0", until="0.11.0",
-         why="XLA:CPU's newer fusion emitters (default since jaxlib 0.5) recompute a large "
-             "fusion's shared terms once per use: the flight RHS ran 15x slower with them",
-         measured="jaxlib 0.10.2, 64x64 Fig. 9 map warm: 1.17-1.31 s with the engine's flags, "
-                  "2.92-3.21 s without (issue 24); the flag does not exist in jaxlib 0.12 "
-                  "(XLA aborts: 'Unknown flag in XLA_FLAGS')",
-         pinned_by="tests/test_runtime.py::test_table_flags_are_known_to_the_running_xla"),
-    Flag(flag="--xla_cpu_max_isa=AVX", since="0.10.0", until="0.13.0", arch="x86_64",
-         why="no FMA contraction: a lane's last bits do not depend on how the program around "
-             "it was fused, so `simulate` equals a sweep lane, and a run on N devices a run "
-             "on one, bit for bit (a correctness flag: it costs speed)",
-         measured="jaxlib 0.10.2: ~15 % of engine throughput (docs/model.md choice 9). "
-                  "jaxlib 0.12.1 without it: t_outcome of a 40-lane batch differs between 1 "
-                  "and 2 devices in 27 lanes by up to 4.3e-5 s, `simulate` from the batch by "
-                  "up to 8.3e-8 in a state after 2 s; with it, 64 x 64 map warm CPU time "
-                  "2.12-2.13 s against 1.79-1.84 s (docs/performance-log.md, item 30)",
-         pinned_by="tests/test_engine.py (bit identity across devices and with simulate)"),
-    Flag(flag="--xla_backend_extra_options=" + ",".join(BACKEND_OPTIONS), since="0.10.0",
-         until="0.11.0",
-         why="every loop of a step compiled as one function (no per-kernel cost inside it); "
-             "LLVM's loop unrolling off (shorter compilation)",
-         measured="jaxlib 0.10.2: 64x64 map 2.2x faster on 2 devices, simulate 2.3-2.9x "
-                  "(docs/performance-log.md items 21, 28)",
-         pinned_by="tests/test_hoisting.py"),
+    Flag(
+        flag="--xla_cpu_use_fusion_emitters=false",
+        since="0.10.0",
+        until="0.11.0",
+        why="XLA:CPU's newer fusion emitters (default since jaxlib 0.5) recompute a large "
+        "fusion's shared terms once per use: the flight RHS ran 15x slower with them",
+        measured="jaxlib 0.10.2, 64x64 Fig. 9 map warm: 1.17-1.31 s with the engine's flags, "
+        "2.92-3.21 s without (issue 24); the flag does not exist in jaxlib 0.12 "
+        "(XLA aborts: 'Unknown flag in XLA_FLAGS')",
+        pinned_by="tests/test_runtime.py::test_table_flags_are_known_to_the_running_xla",
+    ),
+    Flag(
+        flag="--xla_cpu_max_isa=AVX",
+        since="0.10.0",
+        until="0.13.0",
+        arch="x86_64",
+        why="no FMA contraction: a lane's last bits do not depend on how the program around "
+        "it was fused, so `simulate` equals a sweep lane, and a run on N devices a run "
+        "on one, bit for bit (a correctness flag: it costs speed)",
+        measured="jaxlib 0.10.2: ~15 % of engine throughput (docs/model.md choice 9). "
+        "jaxlib 0.12.1 without it: t_outcome of a 40-lane batch differs between 1 "
+        "and 2 devices in 27 lanes by up to 4.3e-5 s, `simulate` from the batch by "
+        "up to 8.3e-8 in a state after 2 s; with it, 64 x 64 map warm CPU time "
+        "2.12-2.13 s against 1.79-1.84 s (docs/performance-log.md, item 30)",
+        pinned_by="tests/test_engine.py (bit identity across devices and with simulate)",
+    ),
+    Flag(
+        flag="--xla_backend_extra_options=" + ",".join(BACKEND_OPTIONS),
+        since="0.10.0",
+        until="0.11.0",
+        why="every loop of a step compiled as one function (no per-kernel cost inside it); "
+        "LLVM's loop unrolling off (shorter compilation)",
+        measured="jaxlib 0.10.2: 64x64 map 2.2x faster on 2 devices, simulate 2.3-2.9x "
+        "(docs/performance-log.md items 21, 28)",
+        pinned_by="tests/test_hoisting.py",
+    ),
 )
 
 
@@ -97,8 +115,9 @@ def engine_flags(jaxlib_version: str, platform: str = "cpu") -> tuple[Flag, ...]
     return tuple(f for f in FLAGS if f.applies(jaxlib_version))
 
 
-def write_flags(environ: MutableMapping[str, str], jaxlib_version: str,
-                platform: str = "cpu") -> tuple[str, ...]:
+def write_flags(
+    environ: MutableMapping[str, str], jaxlib_version: str, platform: str = "cpu"
+) -> tuple[str, ...]:
     """Add the engine's flags to environ["XLA_FLAGS"] (a flag whose name the user already set
     is left as the user set it); returns the engine's flags now in XLA_FLAGS: those written,
     and those already there exactly as the table has them (e.g. inherited from a parent
@@ -126,12 +145,16 @@ def planned_platform(jax_module=jax) -> str:
     chosen = (jax_module.config.jax_platforms or "").split(",")[0].strip().lower()
     if chosen:
         return "cuda" if chosen == "gpu" else chosen
-    for plugin, platform in (("jax_cuda13_plugin", "cuda"), ("jax_cuda12_plugin", "cuda"),
-                             ("jax_rocm60_plugin", "rocm"), ("libtpu", "tpu")):
+    for plugin, platform in (
+        ("jax_cuda13_plugin", "cuda"),
+        ("jax_cuda12_plugin", "cuda"),
+        ("jax_rocm60_plugin", "rocm"),
+        ("libtpu", "tpu"),
+    ):
         try:
             if importlib.util.find_spec(plugin) is not None:
                 return platform
-        except (ImportError, ValueError):   # pragma: no cover
+        except (ImportError, ValueError):  # pragma: no cover
             continue
     return "cpu"
 
@@ -183,8 +206,10 @@ def keep(one, values):
     (subnormals are flushed, as by every XLA:CPU operation), so the numbers do not change.
     `one` must be data XLA cannot see is 1 (`share_for`).
     """
+
     def div(v):
         return tuple(div(a) for a in v) if isinstance(v, tuple) else v / one
+
     return div(values)
 
 

@@ -27,6 +27,7 @@ Every dataset is created at full shape up front, filled with its fill value: NaN
 for integers, *without* a ``_FillValue`` attribute so that xarray keeps them integers.  Cells of
 tiles not yet done hold the fill value; ``done`` says which tiles are valid.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -85,8 +86,9 @@ def partial_path(path: str | Path) -> Path:
     return p.with_name(p.name + ".partial")
 
 
-def flat_range_selections(start: int, stop: int, shape: tuple[int, ...]
-                          ) -> Iterator[tuple[tuple[slice, ...], int, int]]:
+def flat_range_selections(
+    start: int, stop: int, shape: tuple[int, ...]
+) -> Iterator[tuple[tuple[slice, ...], int, int]]:
     """Cut the C-order flat range ``[start, stop)`` of an array of ``shape`` into hyperslabs.
 
     Yields ``(selection, a, b)``: ``arr[selection]`` (a box) holds the flat points ``a..b-1``
@@ -110,8 +112,11 @@ def flat_range_selections(start: int, stop: int, shape: tuple[int, ...]
             yield (slice(i0, i0 + 1),) + sel, a + i0 * inner, b + i0 * inner
         full0 = i0 + 1
     if i1 > full0:  # full rows
-        yield ((slice(full0, i1),) + tuple(slice(0, s) for s in shape[1:]),
-               full0 * inner, i1 * inner)
+        yield (
+            (slice(full0, i1),) + tuple(slice(0, s) for s in shape[1:]),
+            full0 * inner,
+            i1 * inner,
+        )
     if r1:  # partial tail row
         for sel, a, b in flat_range_selections(0, r1, shape[1:]):
             yield (slice(i1, i1 + 1),) + sel, a + i1 * inner, b + i1 * inner
@@ -137,14 +142,14 @@ def config_sha256(resolved: dict[str, Any]) -> str:
 
 def _flat_write(ds: h5py.Dataset, start: int, stop: int, data: np.ndarray) -> None:
     for sel, a, b in flat_range_selections(start, stop, ds.shape):
-        ds[sel] = data[a - start:b - start].reshape(selection_shape(sel))
+        ds[sel] = data[a - start : b - start].reshape(selection_shape(sel))
 
 
 def flat_read(ds: h5py.Dataset, start: int, stop: int) -> np.ndarray:
     """Points ``start..stop-1`` of the C-order flattened dataset (reads only those)."""
     out = np.empty(stop - start, dtype=ds.dtype)
     for sel, a, b in flat_range_selections(start, stop, ds.shape):
-        out[a - start:b - start] = ds[sel].ravel()
+        out[a - start : b - start] = ds[sel].ravel()
     return out
 
 
@@ -194,7 +199,7 @@ def build_identity(prov: dict[str, Any] | None = None) -> dict[str, str]:
 
 
 def identity_difference(stored: dict[str, Any], current: dict[str, str]) -> str:
-    """"" if ``stored`` equals ``current``, else the differences in one line:
+    """ "" if ``stored`` equals ``current``, else the differences in one line:
     ``xla_flags '--a' (file) vs '--b' (this run); ...`` (digests shortened)."""
     out = []
     for k in sorted(set(stored) | set(current)):
@@ -203,8 +208,10 @@ def identity_difference(stored: dict[str, Any], current: dict[str, str]) -> str:
             continue
         if k == "suitcase_jax_source":
             a, b = (str(x)[:12] if x is not None else x for x in (a, b))
-        out.append(f"{k} {'missing' if a is None else repr(a)} (file) vs "
-                   f"{'missing' if b is None else repr(b)} (this run)")
+        out.append(
+            f"{k} {'missing' if a is None else repr(a)} (file) vs "
+            f"{'missing' if b is None else repr(b)} (this run)"
+        )
     return "; ".join(out)
 
 
@@ -226,7 +233,7 @@ def identity_attrs(attrs, cfg, title: str, file_format: str) -> None:
     attrs["date_created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-MIN_CHUNK = 4096          # points per chunk of a result variable, at least (tiles may be tiny)
+MIN_CHUNK = 4096  # points per chunk of a result variable, at least (tiles may be tiny)
 
 
 def result_chunks(shape: tuple[int, ...], tile_size: int) -> tuple[int, ...]:
@@ -248,14 +255,14 @@ def _checked(**kw) -> dict[str, Any]:
     return dict(fletcher32=True, **kw)
 
 
-def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]
-           ) -> h5py.File:
+def create(
+    path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.ndarray]]
+) -> h5py.File:
     """Create the (partial) results file at ``path`` with every dataset at full shape.  The
     file must not exist (the caller removed an old one, under the output's lock)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    f = h5py.File(path, "w-", track_order=True, libver="earliest",
-                  userblock_size=USERBLOCK)
+    f = h5py.File(path, "w-", track_order=True, libver="earliest", userblock_size=USERBLOCK)
     try:
         # the whole file's room first (`reserve_space`): a full disk or a file-size limit is
         # an OSError of this call, before HDF5 has written more than its superblock
@@ -276,8 +283,11 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
                 c.attrs["flag_meanings"] = "false true"
             c.make_scale(ax.name)
             coords[ax.name] = c
-        tile = f.create_dataset("tile", data=np.arange(cfg.n_tiles, dtype=np.int32),
-                                **_checked(chunks=(min(cfg.n_tiles, 1 << 16),)))
+        tile = f.create_dataset(
+            "tile",
+            data=np.arange(cfg.n_tiles, dtype=np.int32),
+            **_checked(chunks=(min(cfg.n_tiles, 1 << 16),)),
+        )
         tile.attrs["long_name"] = "tile index (tiles of the C-order flattened grid)"
         tile.attrs["units"] = "1"
         tile.attrs["tile_size"] = np.int64(cfg.tile_size)
@@ -285,8 +295,9 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
 
         chunks = result_chunks(cfg.shape, cfg.tile_size)
         for v in schema.RESULTS:
-            ds = f.create_dataset(v.name, shape=cfg.shape, dtype=v.dtype, fillvalue=v.fill,
-                                  **_checked(chunks=chunks))
+            ds = f.create_dataset(
+                v.name, shape=cfg.shape, dtype=v.dtype, fillvalue=v.fill, **_checked(chunks=chunks)
+            )
             if np.dtype(v.dtype).kind == "f":
                 ds.attrs["_FillValue"] = np.asarray(v.fill, dtype=v.dtype)
             for k, val in v.attrs().items():
@@ -294,15 +305,21 @@ def create(path: str | Path, cfg, derived: dict[str, tuple[tuple[str, ...], np.n
             for i, ax in enumerate(cfg.axes):
                 ds.dims[i].attach_scale(coords[ax.name])
         for name, (dims, arr) in derived.items():
-            ds = f.create_dataset(name, data=np.asarray(arr, dtype=np.float64),
-                                  **_checked(chunks=True))
+            ds = f.create_dataset(
+                name, data=np.asarray(arr, dtype=np.float64), **_checked(chunks=True)
+            )
             meta = schema.DERIVED_FIELDS[name]
             ds.attrs["units"] = meta.units
             ds.attrs["long_name"] = meta.long_name
             for i, dn in enumerate(dims):
                 ds.dims[i].attach_scale(coords[dn])
-        done = f.create_dataset("done", shape=(cfg.n_tiles,), dtype=np.int8, fillvalue=0,
-                                **_checked(chunks=(min(cfg.n_tiles, 1 << 16),)))
+        done = f.create_dataset(
+            "done",
+            shape=(cfg.n_tiles,),
+            dtype=np.int8,
+            fillvalue=0,
+            **_checked(chunks=(min(cfg.n_tiles, 1 << 16),)),
+        )
         done.attrs["long_name"] = "tile finished and written"
         done.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
         done.attrs["flag_meanings"] = "pending done"
@@ -348,25 +365,40 @@ def layout_digest(f: h5py.File) -> str:
     """SHA-256 of everything in the file but the data: every object's name, kind, shape, type,
     chunks, filters, fill value, dimension scales and attributes, and the file's attributes
     (but `INTEGRITY_ATTR` itself).  The data have their per-chunk checksums."""
-    rec: list[Any] = [["/", {k: _plain(f.attrs[k]) for k in sorted(f.attrs)
-                             if k != INTEGRITY_ATTR}]]
+    rec: list[Any] = [
+        ["/", {k: _plain(f.attrs[k]) for k in sorted(f.attrs) if k != INTEGRITY_ATTR}]
+    ]
     names: list[str] = []
     f.visit(names.append)
     for name in sorted(names):
         obj = f[name]
         if isinstance(obj, h5py.Dataset):
             dims = [[str(s.name) for s in d.values()] for d in obj.dims]
-            rec.append([name, "dataset", list(obj.shape), obj.dtype.str,
-                        list(obj.chunks) if obj.chunks else None, bool(obj.fletcher32),
-                        obj.compression, _plain(obj.fillvalue), dims,
-                        {k: _plain(obj.attrs[k]) for k in sorted(obj.attrs)
-                         if k not in _REFERENCES}])
+            rec.append(
+                [
+                    name,
+                    "dataset",
+                    list(obj.shape),
+                    obj.dtype.str,
+                    list(obj.chunks) if obj.chunks else None,
+                    bool(obj.fletcher32),
+                    obj.compression,
+                    _plain(obj.fillvalue),
+                    dims,
+                    {k: _plain(obj.attrs[k]) for k in sorted(obj.attrs) if k not in _REFERENCES},
+                ]
+            )
         else:
-            rec.append([name, type(obj).__name__,
-                        {k: _plain(obj.attrs[k]) for k in sorted(obj.attrs)
-                         if k not in _REFERENCES}])
-    return hashlib.sha256(json.dumps(rec, sort_keys=True, separators=(",", ":"))
-                          .encode("utf-8")).hexdigest()
+            rec.append(
+                [
+                    name,
+                    type(obj).__name__,
+                    {k: _plain(obj.attrs[k]) for k in sorted(obj.attrs) if k not in _REFERENCES},
+                ]
+            )
+    return hashlib.sha256(
+        json.dumps(rec, sort_keys=True, separators=(",", ":")).encode("utf-8")
+    ).hexdigest()
 
 
 def seal(f: h5py.File) -> None:
@@ -379,8 +411,17 @@ class DamagedFile(Exception):
 
 
 # what reading a damaged HDF5 file can raise from h5py, numpy or json (besides UserError)
-READ_ERRORS = (OSError, KeyError, ValueError, TypeError, IndexError, RuntimeError,
-               OverflowError, UnicodeError, DamagedFile)
+READ_ERRORS = (
+    OSError,
+    KeyError,
+    ValueError,
+    TypeError,
+    IndexError,
+    RuntimeError,
+    OverflowError,
+    UnicodeError,
+    DamagedFile,
+)
 
 
 def damaged(path: str | Path, exc: BaseException | str, hint: str = "") -> Exception:
@@ -388,8 +429,10 @@ def damaged(path: str | Path, exc: BaseException | str, hint: str = "") -> Excep
     cause = exc if isinstance(exc, str) else " ".join(str(exc).split()) or type(exc).__name__
     if len(cause) > 300:
         cause = cause[:300] + "..."
-    return UserError(f"results file {str(path)!r} is damaged or not a valid suitcase_jax file: "
-                     f"{cause}" + (f"; {hint}" if hint else ""))
+    return UserError(
+        f"results file {str(path)!r} is damaged or not a valid suitcase_jax file: "
+        f"{cause}" + (f"; {hint}" if hint else "")
+    )
 
 
 def verify(f: h5py.File) -> None:
@@ -419,8 +462,10 @@ def verify(f: h5py.File) -> None:
         raise DamagedFile("its tile size does not match its config")
     for v in schema.RESULTS:
         if v.name in f and (f[v.name].shape != shape or f[v.name].dtype != v.dtype):
-            raise DamagedFile(f"variable {v.name} has shape {f[v.name].shape} "
-                              f"{f[v.name].dtype}, not {shape} {np.dtype(v.dtype)}")
+            raise DamagedFile(
+                f"variable {v.name} has shape {f[v.name].shape} "
+                f"{f[v.name].dtype}, not {shape} {np.dtype(v.dtype)}"
+            )
     if "outcome" not in f:
         raise DamagedFile("it has no outcome variable")
     d = f["done"]
@@ -443,37 +488,50 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
     try:
         f = h5py.File(path, "r")
     except OSError as exc:  # e.g. killed while the file was being created
-        raise UserError(f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}; "
-                        f"it cannot be resumed: {hint}") from None
+        raise UserError(
+            f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}; "
+            f"it cannot be resumed: {hint}"
+        ) from None
     try:
         fmt = f.attrs.get("file_format")
         if fmt in LEGACY_FORMATS:
-            raise UserError(f"cannot resume {str(path)!r}: it was written by an older "
-                            f"suitcase_jax (file format {fmt}, this one writes {FILE_FORMAT}); "
-                            f"{hint}")
+            raise UserError(
+                f"cannot resume {str(path)!r}: it was written by an older "
+                f"suitcase_jax (file format {fmt}, this one writes {FILE_FORMAT}); "
+                f"{hint}"
+            )
         if fmt != FILE_FORMAT or "done" not in f:
-            raise UserError(f"cannot resume {str(path)!r}: it is not a complete suitcase_jax "
-                            f"sweep file (was the run killed while creating it?); {hint}")
+            raise UserError(
+                f"cannot resume {str(path)!r}: it is not a complete suitcase_jax "
+                f"sweep file (was the run killed while creating it?); {hint}"
+            )
         verify(f)
-        outcome_counts(f)           # the done tiles' codes (and their chunks' checksums)
+        outcome_counts(f)  # the done tiles' codes (and their chunks' checksums)
         old = str(f.attrs.get("config_sha256", ""))
         if old != cfg.sha256:
             raise UserError(
                 f"cannot resume {str(path)!r}: its config hash {old[:12]} differs from this "
                 f"config's {cfg.sha256[:12]}; rerun with the original config, or with --force "
-                "to start over")
+                "to start over"
+            )
         if f["done"].shape != (cfg.n_tiles,):
-            raise UserError(f"cannot resume {str(path)!r}: it has {f['done'].shape[0]} tiles, "
-                            f"this config {cfg.n_tiles}")
+            raise UserError(
+                f"cannot resume {str(path)!r}: it has {f['done'].shape[0]} tiles, "
+                f"this config {cfg.n_tiles}"
+            )
         missing = [v.name for v in schema.RESULTS if v.name not in f]
         if missing:
-            raise UserError(f"cannot resume {str(path)!r}: it lacks the variable(s) "
-                            f"{', '.join(missing)} of this version's schema; {hint}")
+            raise UserError(
+                f"cannot resume {str(path)!r}: it lacks the variable(s) "
+                f"{', '.join(missing)} of this version's schema; {hint}"
+            )
         diff = identity_difference(json.loads(f.attrs["build_identity"]), build_identity())
         if diff:
-            raise UserError(f"cannot resume {str(path)!r}: it was written by another build "
-                            f"({diff}); its tiles and this run's could differ: resume with the "
-                            f"build that wrote it, or {hint}")
+            raise UserError(
+                f"cannot resume {str(path)!r}: it was written by another build "
+                f"({diff}); its tiles and this run's could differ: resume with the "
+                f"build that wrote it, or {hint}"
+            )
     except InputError:
         f.close()
         raise
@@ -487,8 +545,9 @@ def open_for_resume(path: str | Path, cfg) -> h5py.File:
     try:
         f = h5py.File(path, "r+")
     except OSError as exc:
-        raise UserError(f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}"
-                        ) from None
+        raise UserError(
+            f"cannot open {str(path)!r} to resume: {' '.join(str(exc).split())}"
+        ) from None
     try:
         dev = device_description()
         recorded = str(f.attrs.get("device", ""))
@@ -516,7 +575,7 @@ def seal_file(path: str | Path) -> None:
     with open(path, "r+b") as fh:
         fh.seek(USERBLOCK)
         if fh.read(len(HDF5_SIGNATURE)) != HDF5_SIGNATURE:
-            return                      # no user block: nothing to seal
+            return  # no user block: nothing to seal
         head = SEAL_MAGIC + b"sha256 " + _digest_after_userblock(fh).encode("ascii") + b"\n"
         fh.seek(0)
         fh.write(head.ljust(USERBLOCK, b"\0"))
@@ -530,12 +589,14 @@ def check_whole_file(path: str | Path) -> bool:
         head = fh.read(USERBLOCK)
         if not head.startswith(SEAL_MAGIC):
             return False
-        rest = head[len(SEAL_MAGIC):].split(b"\n", 1)[0]
+        rest = head[len(SEAL_MAGIC) :].split(b"\n", 1)[0]
         if not rest.startswith(b"sha256 ") or len(rest) != 7 + 64:
             return False
         if _digest_after_userblock(fh).encode("ascii") != rest[7:]:
-            raise DamagedFile("its contents do not match their recorded SHA-256 (damaged, or "
-                              "modified after it was written)")
+            raise DamagedFile(
+                "its contents do not match their recorded SHA-256 (damaged, or "
+                "modified after it was written)"
+            )
     return True
 
 
@@ -577,9 +638,14 @@ def probe_in_child(path: str | Path, what: str = "results file") -> None:
     timeout = 60 + size / 20e6
     env = {k: v for k, v in os.environ.items() if k != "PYTHONSTARTUP"}
     try:
-        proc = subprocess.run([sys.executable, "-I", "-c", _PROBE, os.fspath(path)],
-                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, timeout=timeout, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-I", "-c", _PROBE, os.fspath(path)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            timeout=timeout,
+            env=env,
+        )
     except subprocess.TimeoutExpired:
         raise DamagedFile(f"reading it did not finish in {timeout:.0f} s") from None
     if proc.returncode < 0:
@@ -598,8 +664,9 @@ def file_identity(f) -> tuple[int, int]:
     return st.st_dev, st.st_ino
 
 
-def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = None, *,
-                      seal: bool = False) -> None:
+def rename_into_place(
+    part: Path, out: Path, ident: tuple[int, int] | None = None, *, seal: bool = False
+) -> None:
     """fsync the closed partial file and rename it to `out` -- if `part` is still the file
     this run wrote (`ident`, from `file_identity`); a `UserError` (one line) if not, or if the
     rename fails (the partial file is then kept, complete: ``--resume`` renames it).  `seal`:
@@ -608,27 +675,32 @@ def rename_into_place(part: Path, out: Path, ident: tuple[int, int] | None = Non
     try:
         st = os.stat(part)
     except FileNotFoundError:
-        raise UserError(f"the partial file {str(part)!r} was removed during the run (its "
-                        f"folder {str(part.parent)!r} deleted?); the results are lost") from None
+        raise UserError(
+            f"the partial file {str(part)!r} was removed during the run (its "
+            f"folder {str(part.parent)!r} deleted?); the results are lost"
+        ) from None
     except OSError as exc:
         raise UserError(f"cannot find {str(part)!r} to rename it: {os_cause(exc)}") from None
     if ident is not None and (st.st_dev, st.st_ino) != tuple(ident):
-        raise UserError(f"{str(part)!r} is no longer the file this run wrote (replaced by "
-                        f"another process?); not renamed to {str(out)!r}")
+        raise UserError(
+            f"{str(part)!r} is no longer the file this run wrote (replaced by "
+            f"another process?); not renamed to {str(out)!r}"
+        )
     try:
         if seal:
             trim_to_eoa(part)
             seal_file(part)
-        sync_file(part)   # contents on disk before the rename makes the file "complete"
+        sync_file(part)  # contents on disk before the rename makes the file "complete"
         os.replace(part, out)
     except OSError as exc:
-        raise UserError(f"cannot rename {str(part)!r} to {str(out)!r}: {os_cause(exc)}; the "
-                        f"complete results are in {str(part)!r}: fix the cause and run "
-                        "again with --resume") from None
+        raise UserError(
+            f"cannot rename {str(part)!r} to {str(out)!r}: {os_cause(exc)}; the "
+            f"complete results are in {str(part)!r}: fix the cause and run "
+            "again with --resume"
+        ) from None
 
 
-def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np.ndarray]
-               ) -> None:
+def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np.ndarray]) -> None:
     """Write one tile's run_batch result, flush, then mark it done and flush again.
 
     The order matters for a kill at any point: the data reaches the file before the flag, so a
@@ -638,8 +710,8 @@ def write_tile(f: h5py.File, t: int, start: int, stop: int, result: dict[str, np
     for name, arr in schema.file_columns(result, stop - start).items():
         ds = f[name]
         _flat_write(ds, start, stop, np.asarray(arr).astype(ds.dtype, copy=False))
-    f.flush()            # the data first ...
-    f["done"][t] = 1     # ... then the flag
+    f.flush()  # the data first ...
+    f["done"][t] = 1  # ... then the flag
     f.flush()
 
 
@@ -709,8 +781,9 @@ def expected_size(f: h5py.File) -> int:
         ds = f[name]
         if not isinstance(ds, h5py.Dataset) or not ds.chunks:
             continue
-        k = int(np.prod([-(-int(n) // int(c)) for n, c in zip(ds.shape, ds.chunks)],
-                        dtype=np.int64))
+        k = int(
+            np.prod([-(-int(n) // int(c)) for n, c in zip(ds.shape, ds.chunks)], dtype=np.int64)
+        )
         n_chunks += k
         data += k * (int(np.prod(ds.chunks, dtype=np.int64)) * ds.dtype.itemsize + 4)
     now = os.fstat(f.id.get_vfd_handle()).st_size
@@ -757,8 +830,10 @@ def outcome_counts(f: h5py.File, *, chunk: int | None = None) -> dict[str, int]:
         bad = (vals < 0) | (vals >= len(OUTCOMES))
         if bad.any():
             i = int(np.argmax(bad))
-            raise DamagedFile(f"tile {int(t)} is marked done but point {a + i} has outcome "
-                              f"code {int(vals[i])} (codes are 0..{len(OUTCOMES) - 1})")
+            raise DamagedFile(
+                f"tile {int(t)} is marked done but point {a + i} has outcome "
+                f"code {int(vals[i])} (codes are 0..{len(OUTCOMES) - 1})"
+            )
         counts += np.bincount(vals.astype(np.int64), minlength=len(OUTCOMES))
     return {name: int(c) for name, c in zip(OUTCOMES, counts)}
 
@@ -778,8 +853,10 @@ def _static_lines(cfg) -> list[str]:
         return []
     sign = -1.0 if cfg["sweep"]["mode"] == "L" else 1.0
     combos = list(itertools.product(*axes.values()))
-    out = [f"  static limits in beta (state {cfg['sweep']['mode']}; beta_tip: C highest, "
-           "beta_over: |roll| = alpha_over):"]
+    out = [
+        f"  static limits in beta (state {cfg['sweep']['mode']}; beta_tip: C highest, "
+        "beta_over: |roll| = alpha_over):"
+    ]
     for vals in combos[:12]:
         g = {**fixed, **dict(zip(axes, vals))}
         alpha = float(g.pop("alpha_over"))
@@ -787,8 +864,10 @@ def _static_lines(cfg) -> list[str]:
         tip, over = sign * abs(beta_tip(**g)), sign * abs(beta_overturn(**g, alpha_over=alpha))
         where = ", ".join(f"{k}={v:g}" for k, v in zip(axes, vals))
         over_s = f"{over:.4f} rad" if np.isfinite(over) else "not reached"
-        out.append(f"    {where + ': ' if where else ''}beta_tip = {tip:.4f} rad "
-                   f"({np.degrees(tip):.1f} deg), beta_over = {over_s}")
+        out.append(
+            f"    {where + ': ' if where else ''}beta_tip = {tip:.4f} rad "
+            f"({np.degrees(tip):.1f} deg), beta_over = {over_s}"
+        )
     if len(combos) > 12:
         out.append(f"    ... ({len(combos) - 12} more geometries)")
     return out
@@ -884,33 +963,59 @@ def _describe(path: Path, f: h5py.File) -> str:
     complete = bool(done.all())
     lines = [f"{path}: sweep {cfg['sweep']['name']!r}, mode {cfg['sweep']['mode']}"]
     status = "complete" if complete else "partial"
-    lines.append(f"  status: {status}, {int(done.sum())} of {n_tiles} tiles done "
-                 f"(tile size {cfg['sweep']['tile_size']}, {n_points} points)")
+    lines.append(
+        f"  status: {status}, {int(done.sum())} of {n_tiles} tiles done "
+        f"(tile size {cfg['sweep']['tile_size']}, {n_points} points)"
+    )
     if not complete and not path.name.endswith(".partial"):
         lines.append("  warning: file is not complete but not named .partial")
     lines.append("  axes:")
     for ax in cfg["axes"]:
         vals = np.asarray(ax["values"], dtype=float)
-        lines.append(f"    {ax['name']:<10} {vals.size:>5} values  "
-                     f"{vals.min():g} .. {vals.max():g} {ax['units']}")
+        lines.append(
+            f"    {ax['name']:<10} {vals.size:>5} values  "
+            f"{vals.min():g} .. {vals.max():g} {ax['units']}"
+        )
     fixed = {**cfg["integration"], **cfg["initial"]}
-    lines.append("  fixed: " + ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) and
-                                         not isinstance(v, bool) else f"{k}={v}"
-                                         for k, v in fixed.items()))
-    geo = {k: cfg["params"][k] for k in ("l", "h", "b", "e", "f", "m", "v", "flight")
-           if k in cfg["params"]}
-    lines.append("  params: " + ", ".join(f"{k}={v}" for k, v in geo.items())
-                 + " (all in the recorded config)")
+    lines.append(
+        "  fixed: "
+        + ", ".join(
+            f"{k}={v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{k}={v}"
+            for k, v in fixed.items()
+        )
+    )
+    geo = {
+        k: cfg["params"][k]
+        for k in ("l", "h", "b", "e", "f", "m", "v", "flight")
+        if k in cfg["params"]
+    }
+    lines.append(
+        "  params: "
+        + ", ".join(f"{k}={v}" for k, v in geo.items())
+        + " (all in the recorded config)"
+    )
     angle = cfg.get("initial_angle")
-    lines.append("  initial angle: " + (
-        "psi0 given (the paper's L/R coordinate, Q = Rz(psi0) Rot(a, beta0))"
-        if angle == "psi0" else "chi0 given (the heading)" if angle == "chi0" else
-        "psi0 = the heading (a file of model v2-v3, config format 1)"))
+    lines.append(
+        "  initial angle: "
+        + (
+            "psi0 given (the paper's L/R coordinate, Q = Rz(psi0) Rot(a, beta0))"
+            if angle == "psi0"
+            else "chi0 given (the heading)"
+            if angle == "chi0"
+            else "psi0 = the heading (a file of model v2-v3, config format 1)"
+        )
+    )
     lines += _static_lines(cfg)
-    lines.append("  variables: " + ", ".join(
-        v.name + (f" [{v.units}]" if v.units not in (None, "1") else "")
-        for v in schema.RESULTS if v.name in f) + "; derived per point: " + (
-        ", ".join(d.name for d in schema.DERIVED if d.name in f) or "none"))
+    lines.append(
+        "  variables: "
+        + ", ".join(
+            v.name + (f" [{v.units}]" if v.units not in (None, "1") else "")
+            for v in schema.RESULTS
+            if v.name in f
+        )
+        + "; derived per point: "
+        + (", ".join(d.name for d in schema.DERIVED if d.name in f) or "none")
+    )
     counts = outcome_counts(f)
     total = sum(counts.values())
     lines.append(f"  outcomes ({total} trajectories done):")
@@ -921,8 +1026,10 @@ def _describe(path: Path, f: h5py.File) -> str:
     dt = a.get("dt")
     dt_s = f"{float(dt):g} s" if np.ndim(dt) == 0 else f"swept ({np.size(dt)} values)"
     lines.append("  provenance:")
-    lines.append(f"    suitcase_jax {a.get('suitcase_jax_version')}, jax "
-                 f"{a.get('jax_version')}, jax_enable_x64={bool(a.get('jax_enable_x64'))}")
+    lines.append(
+        f"    suitcase_jax {a.get('suitcase_jax_version')}, jax "
+        f"{a.get('jax_version')}, jax_enable_x64={bool(a.get('jax_enable_x64'))}"
+    )
     lines.append(f"    dt {dt_s}, device {a.get('device')}")
     if a.get("xla_flags"):
         lines.append(f"    XLA_FLAGS {a.get('xla_flags')}")
@@ -931,8 +1038,6 @@ def _describe(path: Path, f: h5py.File) -> str:
         src = json.loads(a["build_identity"]).get("suitcase_jax_source", "")
         lines.append(f"    build: suitcase_jax source sha256 {str(src)[:16]}")
     else:
-        lines.append(f"    (file format {a.get('file_format')}: no checksums, no build "
-                     "record)")
+        lines.append(f"    (file format {a.get('file_format')}: no checksums, no build record)")
     lines.append(f"    created {a.get('date_created')}")
     return "\n".join(lines)
-

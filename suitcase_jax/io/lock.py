@@ -18,6 +18,7 @@ Within one thread the lock is re-entrant: a function that takes it while its cal
 holds it for the same output (e.g. `fractions.write_fractions` under ``suitcase-jax
 fractions``) goes on under the caller's lock.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -31,10 +32,10 @@ from ..errors import UserError
 
 try:
     import fcntl
-except ImportError:         # pragma: no cover - Windows: no flock; runs are not serialised
-    fcntl = None            # type: ignore[assignment]
+except ImportError:  # pragma: no cover - Windows: no flock; runs are not serialised
+    fcntl = None  # type: ignore[assignment]
 
-_HELD: dict[tuple[str, int], int] = {}   # (lock path, thread) -> depth, in this process
+_HELD: dict[tuple[str, int], int] = {}  # (lock path, thread) -> depth, in this process
 _GUARD = threading.Lock()
 
 
@@ -77,7 +78,7 @@ def output_lock(out: str | os.PathLike, what: str = "output") -> Iterator[Path]:
             with _GUARD:
                 _HELD[key] -= 1
         return
-    if fcntl is None:       # pragma: no cover
+    if fcntl is None:  # pragma: no cover
         yield lp
         return
     fd = _acquire(lp, out, what)
@@ -90,7 +91,7 @@ def output_lock(out: str | os.PathLike, what: str = "output") -> Iterator[Path]:
             _HELD.pop(key, None)
         try:
             if _same_file(fd, lp):
-                os.unlink(lp)       # while still holding it (see the module)
+                os.unlink(lp)  # while still holding it (see the module)
         except OSError:
             pass
         os.close(fd)
@@ -102,19 +103,23 @@ def _acquire(lp: Path, out, what: str) -> int:
         try:
             fd = os.open(lp, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
         except OSError as exc:
-            raise UserError(f"cannot lock {what} {shown!r}: cannot create {str(lp)!r} "
-                            f"({exc.strerror or exc})") from None
+            raise UserError(
+                f"cannot lock {what} {shown!r}: cannot create {str(lp)!r} ({exc.strerror or exc})"
+            ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
             who = _holder(fd)
             os.close(fd)
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise UserError(f"{what} {shown!r} is being written by another run{who} "
-                                f"(it holds {str(lp)!r}); wait for it to end, or stop it "
-                                "first") from None
-            raise UserError(f"cannot lock {what} {shown!r} with {str(lp)!r}: "
-                            f"{exc.strerror or exc}") from None
+                raise UserError(
+                    f"{what} {shown!r} is being written by another run{who} "
+                    f"(it holds {str(lp)!r}); wait for it to end, or stop it "
+                    "first"
+                ) from None
+            raise UserError(
+                f"cannot lock {what} {shown!r} with {str(lp)!r}: {exc.strerror or exc}"
+            ) from None
         if not _same_file(fd, lp):  # removed (and maybe made again) since we opened it
             os.close(fd)
             continue
@@ -122,6 +127,6 @@ def _acquire(lp: Path, out, what: str) -> int:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         except OSError:
-            pass                    # the pid is only for the message
+            pass  # the pid is only for the message
         return fd
     raise UserError(f"cannot lock {what} {shown!r}: {str(lp)!r} keeps being replaced")

@@ -9,6 +9,7 @@ not a regular file (a folder, a FIFO, a device: opening a FIFO would wait for a 
 `os_cause` is the one-line cause of an `OSError` (errno name and text, also from h5py's long
 messages).
 """
+
 from __future__ import annotations
 
 import os
@@ -18,12 +19,14 @@ from pathlib import Path
 from ..errors import UserError
 
 
-def check_output_path(path: str | os.PathLike | None, what: str = "output", *,
-                      make_parents: bool = False) -> Path:
+def check_output_path(
+    path: str | os.PathLike | None, what: str = "output", *, make_parents: bool = False
+) -> Path:
     """Return ``path`` as a Path if a file can be written there; else raise `UserError`."""
     if path is None or not str(path).strip():
-        raise UserError(f"{what} path {'' if path is None else str(path)!r} is empty: give a "
-                        "file name")
+        raise UserError(
+            f"{what} path {'' if path is None else str(path)!r} is empty: give a file name"
+        )
     p = Path(path)
     shown = str(path)
     check_no_nul(shown, what)
@@ -36,8 +39,9 @@ def check_output_path(path: str | os.PathLike | None, what: str = "output", *,
             break
         ancestor = ancestor.parent
     if ancestor.exists() and not ancestor.is_dir():
-        raise UserError(f"{what} path {shown!r} is under {str(ancestor)!r}, which is a file, "
-                        "not a folder")
+        raise UserError(
+            f"{what} path {shown!r} is under {str(ancestor)!r}, which is a file, not a folder"
+        )
     if not ancestor.exists():
         raise UserError(f"{what} path {shown!r}: its folder {str(ancestor)!r} cannot be made")
     if ancestor != parent and not make_parents:
@@ -46,8 +50,10 @@ def check_output_path(path: str | os.PathLike | None, what: str = "output", *,
         fd, probe = tempfile.mkstemp(prefix=".suitcase_probe_", dir=ancestor)
     except OSError as exc:
         where = "its folder" if ancestor == parent else "the folder it would be made in"
-        raise UserError(f"cannot write {what} {shown!r}: {where} {str(ancestor)!r} is not "
-                        f"writable ({exc.strerror or exc})") from None
+        raise UserError(
+            f"cannot write {what} {shown!r}: {where} {str(ancestor)!r} is not "
+            f"writable ({exc.strerror or exc})"
+        ) from None
     os.close(fd)
     os.unlink(probe)
     return p
@@ -76,8 +82,13 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
     if stat.S_ISDIR(st.st_mode):
         raise UserError(f"{what} {shown!r} is a directory, not a file")
     if not stat.S_ISREG(st.st_mode):
-        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else
-                "a socket" if stat.S_ISSOCK(st.st_mode) else "a device")
+        kind = (
+            "a FIFO (named pipe)"
+            if stat.S_ISFIFO(st.st_mode)
+            else "a socket"
+            if stat.S_ISSOCK(st.st_mode)
+            else "a device"
+        )
         raise UserError(f"{what} {shown!r} is {kind}, not a regular file")
     return Path(shown)
 
@@ -114,8 +125,10 @@ def check_image_path(path, what: str) -> Path:
     kinds = FigureCanvasBase.get_supported_filetypes()
     ext = p.suffix[1:].lower()
     if ext not in kinds:
-        raise UserError(f"{what} {str(path)!r}: unknown image type {ext or '(no extension)'!r}; "
-                        f"use one of {', '.join(sorted(kinds))}")
+        raise UserError(
+            f"{what} {str(path)!r}: unknown image type {ext or '(no extension)'!r}; "
+            f"use one of {', '.join(sorted(kinds))}"
+        )
     return p
 
 
@@ -128,13 +141,17 @@ def check_animation_path(path, what: str) -> Path:
     p = check_output_path(path, what)
     ext = p.suffix[1:].lower()
     if ext not in ANIMATION_TYPES:
-        raise UserError(f"{what} {str(path)!r}: unknown animation type "
-                        f"{ext or '(no extension)'!r}; use .gif (Pillow) or .mp4 (needs ffmpeg)")
+        raise UserError(
+            f"{what} {str(path)!r}: unknown animation type "
+            f"{ext or '(no extension)'!r}; use .gif (Pillow) or .mp4 (needs ffmpeg)"
+        )
     if ext == "mp4":
         from matplotlib import animation
 
         if not animation.writers.is_available("ffmpeg"):
-            raise UserError(f"{what} {str(path)!r}: writing .mp4 needs ffmpeg, which matplotlib "
-                            "does not find (rcParams['animation.ffmpeg_path'] or PATH); write a "
-                            ".gif instead")
+            raise UserError(
+                f"{what} {str(path)!r}: writing .mp4 needs ffmpeg, which matplotlib "
+                "does not find (rcParams['animation.ffmpeg_path'] or PATH); write a "
+                ".gif instead"
+            )
     return p

@@ -5,6 +5,7 @@ at the located instants where the wheel touches down (z = 0) or where the force 
 (docs/model.md §3: F = max(0, -k z - c ż) while z < 0).  Inside a step the flag is frozen and
 the force is the smooth (unclipped) law, so RK4 sees a smooth right-hand side between events.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -15,18 +16,18 @@ from . import vec as V
 
 
 class WheelKinematics(NamedTuple):
-    rho: jnp.ndarray     # (3,) world vector A -> wheel
-    z: jnp.ndarray       # height above the ground
-    zdot: jnp.ndarray    # vertical velocity
-    slip: jnp.ndarray    # velocity along the axle direction y (ground frame)
-    F_raw: jnp.ndarray   # -k z - c zdot, the spring-damper law before clipping
+    rho: jnp.ndarray  # (3,) world vector A -> wheel
+    z: jnp.ndarray  # height above the ground
+    zdot: jnp.ndarray  # vertical velocity
+    slip: jnp.ndarray  # velocity along the axle direction y (ground frame)
+    F_raw: jnp.ndarray  # -k z - c zdot, the spring-damper law before clipping
 
 
 def wheel_kinematics_t(p, der, Q, omega, rho_ref) -> WheelKinematics:
     """As `wheel_kinematics`, with tuple Q, omega, rho_ref (and a tuple `rho`)."""
     rho = V.mv(Q, rho_ref)
-    vel = V.cross(omega, rho)                  # ground-frame velocity of the wheel point:
-    vel = (vel[0] + p.v, vel[1], vel[2])       # v e_x + omega x rho
+    vel = V.cross(omega, rho)  # ground-frame velocity of the wheel point:
+    vel = (vel[0] + p.v, vel[1], vel[2])  # v e_x + omega x rho
     z = p.h + rho[2]
     zdot = vel[2]
     slip = V.dot(vel, V.col(Q, 1))

@@ -3,6 +3,7 @@
 `derive` is a pure JAX function of the parameter pytree: it is evaluated once per lane (inside
 `vmap` for batches) and the result is carried, constant, through the integration.
 """
+
 from __future__ import annotations
 
 from typing import Any, NamedTuple
@@ -11,18 +12,18 @@ import jax.numpy as jnp
 
 
 class Derived(NamedTuple):
-    d: jnp.ndarray        # horizontal distance A -> axle, sqrt(l^2 - h^2)
-    rho_L: jnp.ndarray    # (3,) reference vector A -> left wheel
-    rho_R: jnp.ndarray    # (3,) reference vector A -> right wheel
-    rho_C: jnp.ndarray    # (3,) reference vector A -> centre of mass
-    a_L: jnp.ndarray      # (3,) unit rotation axis of state L, -rho_L/|rho_L|
-    a_R: jnp.ndarray      # (3,) unit rotation axis of state R
-    J: jnp.ndarray        # (3,) principal moments about C (axle, length, normal)
-    I_A: jnp.ndarray      # (3,3) reference inertia tensor about A
+    d: jnp.ndarray  # horizontal distance A -> axle, sqrt(l^2 - h^2)
+    rho_L: jnp.ndarray  # (3,) reference vector A -> left wheel
+    rho_R: jnp.ndarray  # (3,) reference vector A -> right wheel
+    rho_C: jnp.ndarray  # (3,) reference vector A -> centre of mass
+    a_L: jnp.ndarray  # (3,) unit rotation axis of state L, -rho_L/|rho_L|
+    a_R: jnp.ndarray  # (3,) unit rotation axis of state R
+    J: jnp.ndarray  # (3,) principal moments about C (axle, length, normal)
+    I_A: jnp.ndarray  # (3,3) reference inertia tensor about A
     I_A_inv: jnp.ndarray  # (3,3) its inverse
-    m_eff: jnp.ndarray    # effective vertical mass of the free wheel in state L
-    c: jnp.ndarray        # contact damping coefficient actually used
-    gvec: jnp.ndarray     # (3,) gravity vector (0, 0, -g)
+    m_eff: jnp.ndarray  # effective vertical mass of the free wheel in state L
+    c: jnp.ndarray  # contact damping coefficient actually used
+    gvec: jnp.ndarray  # (3,) gravity vector (0, 0, -g)
 
 
 def box_inertia(l, b, f, m):
@@ -45,8 +46,12 @@ def derive(p: Any) -> Derived:
     a_R = -rho_R / jnp.linalg.norm(rho_R)
     box = box_inertia(l, b, f, m)
     given = (p.J_axle, p.J_length, p.J_normal)
-    J = jnp.stack([jnp.where(jnp.isnan(jnp.asarray(gv, dtype=jnp.float64)), bx, gv)
-                   for gv, bx in zip(given, box)])
+    J = jnp.stack(
+        [
+            jnp.where(jnp.isnan(jnp.asarray(gv, dtype=jnp.float64)), bx, gv)
+            for gv, bx in zip(given, box)
+        ]
+    )
     ey = jnp.array([0.0, 1.0, 0.0])
     frame = jnp.stack([ey + 0 * u, u, n], axis=1)  # columns: principal axes in the body
     J_body = frame @ jnp.diag(J) @ frame.T
@@ -57,8 +62,20 @@ def derive(p: Any) -> Derived:
     c_given = jnp.asarray(p.c, dtype=jnp.float64)
     c = jnp.where(jnp.isnan(c_given), 2 * p.zeta * jnp.sqrt(k * m_eff), c_given)
     gvec = jnp.stack([zero, zero, -jnp.asarray(p.g, dtype=jnp.float64) + zero])
-    return Derived(d=d, rho_L=rho_L, rho_R=rho_R, rho_C=rho_C, a_L=a_L, a_R=a_R, J=J, I_A=I_A,
-                   I_A_inv=jnp.linalg.inv(I_A), m_eff=m_eff, c=c, gvec=gvec)
+    return Derived(
+        d=d,
+        rho_L=rho_L,
+        rho_R=rho_R,
+        rho_C=rho_C,
+        a_L=a_L,
+        a_R=a_R,
+        J=J,
+        I_A=I_A,
+        I_A_inv=jnp.linalg.inv(I_A),
+        m_eff=m_eff,
+        c=c,
+        gvec=gvec,
+    )
 
 
 # --------------------------------------------------------------------------- step resolution
@@ -79,20 +96,26 @@ def contact_rate(l, h, b, e, f, m, J_axle, J_length, J_normal, k, zeta, c):
     """
     import numpy as np
 
-    l, h, b, e, f, m, k, zeta, c = (np.asarray(x, dtype=float)
-                                    for x in (l, h, b, e, f, m, k, zeta, c))
+    l, h, b, e, f, m, k, zeta, c = (
+        np.asarray(x, dtype=float) for x in (l, h, b, e, f, m, k, zeta, c)
+    )
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         box = box_inertia(l, b, f, m)
-        J = [np.where(np.isnan(np.asarray(g, dtype=float)), bx, g)
-             for g, bx in zip((J_axle, J_length, J_normal), box)]
+        J = [
+            np.where(np.isnan(np.asarray(g, dtype=float)), bx, g)
+            for g, bx in zip((J_axle, J_length, J_normal), box)
+        ]
         d = np.sqrt(l**2 - h**2)
-        L = np.sqrt(d**2 + b**2 + h**2)                 # |rho_L|; a_L = (d, -b, h) / L
-        rcx = -d + (e * d - f * h) / l                  # rho_C = rho_W + e u + f n, y = 0
+        L = np.sqrt(d**2 + b**2 + h**2)  # |rho_L|; a_L = (d, -b, h) / L
+        rcx = -d + (e * d - f * h) / l  # rho_C = rho_W + e u + f n, y = 0
         rcz = -h + (e * h + f * d) / l
         a_rc = (d * rcx + h * rcz) / L
         # a_L in the principal frame (e_y, u, n): (-b / L, (d^2 + h^2) / (L l), 0)
-        aIa = (J[0] * (b / L) ** 2 + J[1] * ((d**2 + h**2) / (L * l)) ** 2
-               + m * (rcx**2 + rcz**2 - a_rc**2))
+        aIa = (
+            J[0] * (b / L) ** 2
+            + J[1] * ((d**2 + h**2) / (L * l)) ** 2
+            + m * (rcx**2 + rcz**2 - a_rc**2)
+        )
         m_eff = aIa / (2 * b * d / L) ** 2
         omega = np.sqrt(k / m_eff)
         c_used = np.where(np.isnan(c), 2 * zeta * np.sqrt(k * m_eff), c)

@@ -7,6 +7,7 @@ passive: while it pushes, d/dt(E) = -c zdot^2; while it is clipped (z < 0, F = 0
 zdot >= k|z|/c > 0) the stored part falls.  Counting the spring only while engaged would show a
 spurious jump of (1/2) k z^2 at every re-engagement below the ground.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp

@@ -5,6 +5,7 @@ a 3 x 3 `@` becomes a batched `dot` that XLA:CPU runs as one tiny matrix product
 that no fusion can cross, while sums of products fuse with the rest of the arithmetic into a
 few loops over the lanes.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -39,8 +40,9 @@ def mm(A, B):
 
 
 def cross(a, b):
-    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                      a[0] * b[1] - a[1] * b[0]])
+    return jnp.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def skew(w):
@@ -59,9 +61,11 @@ def rot_t(axis, angle):
 def rot_sc(axis, s, c1):
     """`rot_t` from s = sin(angle) and c1 = 1 - cos(angle)."""
     x, y, z = axis
-    return ((1 + c1 * (x * x - 1), c1 * x * y - s * z, c1 * x * z + s * y),
-            (c1 * y * x + s * z, 1 + c1 * (y * y - 1), c1 * y * z - s * x),
-            (c1 * z * x - s * y, c1 * z * y + s * x, 1 + c1 * (z * z - 1)))
+    return (
+        (1 + c1 * (x * x - 1), c1 * x * y - s * z, c1 * x * z + s * y),
+        (c1 * y * x + s * z, 1 + c1 * (y * y - 1), c1 * y * z - s * x),
+        (c1 * z * x - s * y, c1 * z * y + s * x, 1 + c1 * (z * z - 1)),
+    )
 
 
 def rot(axis, angle):
@@ -102,15 +106,23 @@ def zyx_t(yaw, pitch, roll):
 
 def zyx_trig(yaw, pitch, roll):
     """(cos, sin) of yaw, pitch and roll, in that order: what `zyx_cs` takes."""
-    return (jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch), jnp.cos(roll),
-            jnp.sin(roll))
+    return (
+        jnp.cos(yaw),
+        jnp.sin(yaw),
+        jnp.cos(pitch),
+        jnp.sin(pitch),
+        jnp.cos(roll),
+        jnp.sin(roll),
+    )
 
 
 def zyx_cs(cz, sz, cy, sy, cx, sx):
     """`zyx_t` from the cosines and sines of its angles."""
-    return ((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
-            (sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx),
-            (-sy, cy * sx, cy * cx))
+    return (
+        (cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
+        (sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx),
+        (-sy, cy * sx, cy * cx),
+    )
 
 
 def zyx_to_matrix(ang):
@@ -133,7 +145,7 @@ def zyx_rates_t(yaw, pitch, omega):
 
 def zyx_rates_cs(c, s, tan_pitch, cos_pitch, omega):
     """`zyx_rates_t` from cos(yaw), sin(yaw), tan(pitch) and cos(pitch)."""
-    w0 = c * omega[0] + s * omega[1]          # Rz(yaw)^T omega
+    w0 = c * omega[0] + s * omega[1]  # Rz(yaw)^T omega
     w1 = -s * omega[0] + c * omega[1]
     return (omega[2] + w0 * tan_pitch, w1, w0 / cos_pitch)
 

@@ -10,6 +10,7 @@ Optional fields (`c`, `J_axle`, `J_length`, `J_normal`) use NaN for "derive the 
 (damping from the ratio ζ, inertia from the box formula), so that a batch may mix given and
 derived values.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -60,8 +61,6 @@ FIELD_NAMES: tuple[str, ...] = tuple(FIELDS)
 OPTIONAL_NAN = ("J_axle", "J_length", "J_normal", "c")
 
 
-
-
 def _is_concrete(x: Any) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
@@ -92,12 +91,16 @@ def _as_float(name: str, value: Any) -> np.ndarray:
     try:
         return np.asarray(value, dtype=float)
     except OverflowError:
-        shown = (f"<an integer of {len(str(abs(value)))} digits>" if isinstance(value, int)
-                 else repr(value)[:80])
+        shown = (
+            f"<an integer of {len(str(abs(value)))} digits>"
+            if isinstance(value, int)
+            else repr(value)[:80]
+        )
         raise ParamError(f"invalid parameter {name}={shown}: too large for a float64") from None
     except (TypeError, ValueError):
-        raise ParamError(f"invalid parameter {name}={value!r}: must be a number (or an array "
-                         "of numbers)") from None
+        raise ParamError(
+            f"invalid parameter {name}={value!r}: must be a number (or an array of numbers)"
+        ) from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -200,8 +203,23 @@ def validate(p: Params) -> None:
         if n in OPTIONAL_NAN:
             continue
         _first_bad(n, x, ~np.isfinite(x), "must be a finite number")
-    for n in ("l", "h", "b", "m", "k", "g", "v_slip", "v_capture", "z_capture", "t_dwell",
-              "psi_stable", "alpha_over", "psi_max", "t_end", "dt"):
+    for n in (
+        "l",
+        "h",
+        "b",
+        "m",
+        "k",
+        "g",
+        "v_slip",
+        "v_capture",
+        "z_capture",
+        "t_dwell",
+        "psi_stable",
+        "alpha_over",
+        "psi_max",
+        "t_end",
+        "dt",
+    ):
         _first_bad(n, a[n], a[n] <= 0, "must be positive")
     for n in ("v", "zeta", "mu"):
         _first_bad(n, a[n], a[n] < 0, "must not be negative")
@@ -216,12 +234,20 @@ def validate(p: Params) -> None:
         _first_bad(n, a[n], a[n] <= 0, "inertia must be positive definite (moments > 0)")
         _first_bad(n, a[n], np.isinf(a[n]), "must be finite (or NaN for the box formula)")
     # triangle inequality of principal moments about C (physical inertia tensor)
-    J = [np.where(np.isnan(a[n]), box, a[n]) for n, box in zip(
-        ("J_axle", "J_length", "J_normal"), box_inertia(a["l"], a["b"], a["f"], a["m"]))]
+    J = [
+        np.where(np.isnan(a[n]), box, a[n])
+        for n, box in zip(
+            ("J_axle", "J_length", "J_normal"), box_inertia(a["l"], a["b"], a["f"], a["m"])
+        )
+    ]
     for i, n in enumerate(("J_axle", "J_length", "J_normal")):
         others = J[(i + 1) % 3] + J[(i + 2) % 3]
-        _first_bad(n, J[i], J[i] > others * (1 + 1e-12),
-                   "principal moments must satisfy the triangle inequality")
+        _first_bad(
+            n,
+            J[i],
+            J[i] > others * (1 + 1e-12),
+            "principal moments must satisfy the triangle inequality",
+        )
     _check_resolution(a)
 
 
@@ -231,9 +257,25 @@ def _check_resolution(a: dict[str, np.ndarray]) -> None:
     A step that cannot gives labels to an unresolved integration (a wheel centimetres in the
     ground under 10^9 N, reported as jackknifed), so it is refused, naming k, m_eff and dt.
     """
-    m_eff, omega, rate = contact_rate(*(a[n] for n in ("l", "h", "b", "e", "f", "m", "J_axle",
-                                                       "J_length", "J_normal", "k", "zeta",
-                                                       "c")))
+    m_eff, omega, rate = contact_rate(
+        *(
+            a[n]
+            for n in (
+                "l",
+                "h",
+                "b",
+                "e",
+                "f",
+                "m",
+                "J_axle",
+                "J_length",
+                "J_normal",
+                "k",
+                "zeta",
+                "c",
+            )
+        )
+    )
     dt = a["dt"]
     prod = dt * rate
     bad = ~(prod <= DT_RATE_MAX)  # NaN (a degenerate geometry) counts as unresolved too
@@ -244,11 +286,20 @@ def _check_resolution(a: dict[str, np.ndarray]) -> None:
     i = _first_index(bad)
     pick = lambda x: float(np.broadcast_to(x, shape)[i] if i is not None else x)  # noqa: E731
     k, me, om, r, d = pick(a["k"]), pick(m_eff), pick(omega), pick(rate), pick(dt)
-    what = (f"dt * omega = {d * r:.3g} > {DT_RATE_MAX:g} with omega = sqrt(k/m_eff) = "
-            f"{om:.4g} rad/s (k={k:g} N/m, m_eff={me:.4g} kg)") if r <= om * (1 + 1e-12) else (
-        f"dt * rate = {d * r:.3g} > {DT_RATE_MAX:g} with the overdamped contact's fastest rate "
-        f"{r:.4g} 1/s (c={pick(a['c']):g} N s/m, k={k:g} N/m, m_eff={me:.4g} kg, omega = "
-        f"sqrt(k/m_eff) = {om:.4g} rad/s)")
-    raise ParamError(f"invalid parameter dt={d:g}{_at(i, shape)}: the step does not resolve the "
-                     f"contact oscillation: {what}; use dt <= {DT_RATE_MAX / r:.3g} s or a "
-                     "softer contact")
+    what = (
+        (
+            f"dt * omega = {d * r:.3g} > {DT_RATE_MAX:g} with omega = sqrt(k/m_eff) = "
+            f"{om:.4g} rad/s (k={k:g} N/m, m_eff={me:.4g} kg)"
+        )
+        if r <= om * (1 + 1e-12)
+        else (
+            f"dt * rate = {d * r:.3g} > {DT_RATE_MAX:g} with the overdamped contact's fastest rate "
+            f"{r:.4g} 1/s (c={pick(a['c']):g} N s/m, k={k:g} N/m, m_eff={me:.4g} kg, omega = "
+            f"sqrt(k/m_eff) = {om:.4g} rad/s)"
+        )
+    )
+    raise ParamError(
+        f"invalid parameter dt={d:g}{_at(i, shape)}: the step does not resolve the "
+        f"contact oscillation: {what}; use dt <= {DT_RATE_MAX / r:.3g} s or a "
+        "softer contact"
+    )

@@ -20,6 +20,7 @@ The equation of motion about A (docs/model.md §2) is written once, in `_moment_
 Inside, vectors and matrices are tuples of scalars (`vec.py`: elementwise arithmetic that XLA
 fuses across lanes); the returned `StateEval` holds arrays.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -46,11 +47,11 @@ LEFT, RIGHT = 0, 1
 
 
 class StateEval(NamedTuple):
-    dx: jnp.ndarray       # (6,)
-    N: jnp.ndarray        # (2,) normal forces (N_L, N_R) of rolling wheels, 0 for free wheels
-    Lam: jnp.ndarray      # lateral no-slip multiplier (0 in N)
-    Q: jnp.ndarray        # (3,3)
-    omega: jnp.ndarray    # (3,)
+    dx: jnp.ndarray  # (6,)
+    N: jnp.ndarray  # (2,) normal forces (N_L, N_R) of rolling wheels, 0 for free wheels
+    Lam: jnp.ndarray  # lateral no-slip multiplier (0 in N)
+    Q: jnp.ndarray  # (3,3)
+    omega: jnp.ndarray  # (3,)
 
 
 EZ = (0.0, 0.0, 1.0)
@@ -58,8 +59,13 @@ EZ = (0.0, 0.0, 1.0)
 
 def as_arrays(ev: StateEval) -> StateEval:
     """A StateEval of tuples (the `*_t` right-hand sides) as arrays."""
-    return StateEval(dx=jnp.stack([jnp.asarray(a, dtype=jnp.float64) for a in ev.dx]),
-                     N=jnp.stack(ev.N), Lam=ev.Lam, Q=V.marr(ev.Q), omega=V.arr(ev.omega))
+    return StateEval(
+        dx=jnp.stack([jnp.asarray(a, dtype=jnp.float64) for a in ev.dx]),
+        N=jnp.stack(ev.N),
+        Lam=ev.Lam,
+        Q=V.marr(ev.Q),
+        omega=V.arr(ev.omega),
+    )
 
 
 def _state_eval(dx, N, Lam, Q, omega) -> StateEval:
@@ -77,10 +83,10 @@ def _moment_terms(p, der, Q, omega, share=None):
 
 def _free_moments(p, der, Q, omega, flags, free, share=None):
     """Sum of the contact moments of the wheels marked free (flags: contact on/off)."""
-    m_L, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_L), flags[LEFT] & free[LEFT],
-                                 share)
-    m_R, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_R), flags[RIGHT] & free[RIGHT],
-                                 share)
+    m_L, _ = free_wheel_moment_t(p, der, Q, omega, V.v3(der.rho_L), flags[LEFT] & free[LEFT], share)
+    m_R, _ = free_wheel_moment_t(
+        p, der, Q, omega, V.v3(der.rho_R), flags[RIGHT] & free[RIGHT], share
+    )
     return V.add(m_L, m_R)
 
 
@@ -107,10 +113,11 @@ def _b_forces_t(p, der, psi):
     Q = rotz_cs(c, s)
     omega = V.scale(psid, EZ)
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega)
-    Mc = V.sub(V.add(V.mv(I_A, V.scale(psidd, EZ)), gyro), M_g)   # = sum of constraint moments
+    Mc = V.sub(V.add(V.mv(I_A, V.scale(psidd, EZ)), gyro), M_g)  # = sum of constraint moments
     rL, rR, y = V.mv(Q, V.v3(der.rho_L)), V.mv(Q, V.v3(der.rho_R)), V.col(Q, 1)
-    sol = solve3_columns(V.arr(V.cross(rL, EZ)), V.arr(V.cross(rR, EZ)),
-                         V.arr(V.cross(rL, y)), V.arr(Mc))
+    sol = solve3_columns(
+        V.arr(V.cross(rL, EZ)), V.arr(V.cross(rR, EZ)), V.arr(V.cross(rL, y)), V.arr(Mc)
+    )
     return sol, Q, omega, psid
 
 
@@ -139,8 +146,10 @@ def one_wheel_axis(der, side):
 def _axis_t(der, side):
     """`one_wheel_axis` as tuples; `der`'s vectors may be arrays or tuples of scalars."""
     left = side == LEFT
-    return (V.where(left, V.v3(der.rho_L), V.v3(der.rho_R)),
-            V.where(left, V.v3(der.a_L), V.v3(der.a_R)))
+    return (
+        V.where(left, V.v3(der.rho_L), V.v3(der.rho_R)),
+        V.where(left, V.v3(der.a_L), V.v3(der.a_R)),
+    )
 
 
 def _one_wheel_frame(p, der, side, beta, psi, share=None):
@@ -153,8 +162,7 @@ def _one_wheel_frame(p, der, side, beta, psi, share=None):
     denominator does not depend on psi (Rz leaves e_z alone), and du/dbeta = a x u.
     """
     rho_roll, a = _axis_t(der, side)
-    sb, c1b, c, s = V.shared(share, (jnp.sin(beta), 1 - jnp.cos(beta), jnp.cos(psi),
-                                     jnp.sin(psi)))
+    sb, c1b, c, s = V.shared(share, (jnp.sin(beta), 1 - jnp.cos(beta), jnp.cos(psi), jnp.sin(psi)))
     R = rot_sc(a, sb, c1b)
     Rz = rotz_cs(c, s)
     Q = V.mm(Rz, R)
@@ -202,7 +210,7 @@ def rhs_one_wheel_t(p, der, x, flags, side, share=None):
     # psi_dot = G(beta, psi) and its time derivative G_beta Omega + G_psi psi_dot
     psidd = G_b * Omega + G_p * psid
     omega = V.add(V.scale(psid, EZ), V.scale(Omega, a_w))
-    kappa = V.scale(Omega * psid, V.cross(EZ, a_w))     # d(a_w)/dt * Omega
+    kappa = V.scale(Omega * psid, V.cross(EZ, a_w))  # d(a_w)/dt * Omega
     I_A, M_g, gyro = _moment_terms(p, der, Q, omega, share)
     free = (side != LEFT, side == LEFT)
     M_w = _free_moments(p, der, Q, omega, flags, free, share)
@@ -221,8 +229,13 @@ def rhs_one_wheel_t(p, der, x, flags, side, share=None):
     Lam = (g11 * r2 - r1 * g12) / det
     z = jnp.zeros_like(psid)
     left = side == LEFT
-    return _state_eval((Omega, psid, z, Omegad, z, z),
-                       (jnp.where(left, N, 0.0), jnp.where(left, 0.0, N)), Lam, Q, omega)
+    return _state_eval(
+        (Omega, psid, z, Omegad, z, z),
+        (jnp.where(left, N, 0.0), jnp.where(left, 0.0, N)),
+        Lam,
+        Q,
+        omega,
+    )
 
 
 def rhs_L(p, der, x, flags):
@@ -256,23 +269,30 @@ def rhs_N_t(p, der, x, flags, share=None):
     return _state_eval(tuple(rates) + tuple(omegad), (z, z), z, Q, omega)
 
 
-RHS = (rhs_B, rhs_L, rhs_R, rhs_N)   # state order = outcomes.STATES
+RHS = (rhs_B, rhs_L, rhs_R, rhs_N)  # state order = outcomes.STATES
 # lax.switch branches: B, one wheel (L and R share it, the side is data), N
-BRANCH = np.array([0, 1, 1, 2])   # (NumPy: importing starts no JAX backend)
+BRANCH = np.array([0, 1, 1, 2])  # (NumPy: importing starts no JAX backend)
 
 
 @jax.jit  # trace cache (see _b_forces_t)
 def evaluate(mode, p, der, x, flags) -> StateEval:
     """The state's RHS selected with lax.switch (a select over the branches under vmap)."""
     side = jnp.clip(mode - 1, 0, 1)
-    return jax.lax.switch(jnp.asarray(BRANCH)[mode], (
-        lambda x, side: rhs_B(p, der, x, flags),
-        lambda x, side: rhs_one_wheel(p, der, x, flags, side),
-        lambda x, side: rhs_N(p, der, x, flags)), x, side)
+    return jax.lax.switch(
+        jnp.asarray(BRANCH)[mode],
+        (
+            lambda x, side: rhs_B(p, der, x, flags),
+            lambda x, side: rhs_one_wheel(p, der, x, flags, side),
+            lambda x, side: rhs_N(p, der, x, flags),
+        ),
+        x,
+        side,
+    )
 
 
 def pose(mode, p, der, x):
     """(Q, omega) of padded state x in `mode` — the cheap kinematic part only."""
+
     def b(x, side):
         return V.marr(rotz_t(x[1])), V.arr(V.scale(b_heading_rate(p, der, x[1]), EZ))
 

@@ -15,6 +15,7 @@ change heights.  By Rodrigues' formula the height of any body point rho is
 Both are the values of state L (negative: beta < 0 lifts the right wheel); state R mirrors them
 (+|beta|).  Plain NumPy, broadcasting over array parameters: for plots and `info`.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,8 +29,11 @@ def _frame(l, h, b, e, f):
     z = np.zeros_like(d)
     rho_L = np.stack([-d, b, -h], -1)
     rho_R = np.stack([-d, -b, -h], -1)
-    rho_C = (np.stack([-d, z, -h], -1) + e[..., None] * np.stack([d, z, h], -1) / l[..., None]
-             + f[..., None] * np.stack([-h, z, d], -1) / l[..., None])
+    rho_C = (
+        np.stack([-d, z, -h], -1)
+        + e[..., None] * np.stack([d, z, h], -1) / l[..., None]
+        + f[..., None] * np.stack([-h, z, d], -1) / l[..., None]
+    )
     a = -rho_L / np.linalg.norm(rho_L, axis=-1)[..., None]
     return a, rho_C, rho_R
 

@@ -10,6 +10,7 @@
   psi0 the coordinate (docs/model.md §4); `one_wheel_start_heading`: the same with the heading chi0
   given instead (psi0 solved for).
 """
+
 from __future__ import annotations
 
 import jax

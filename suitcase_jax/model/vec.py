@@ -9,6 +9,7 @@ also rank-polymorphic: components may be arrays of any common shape.
 
 A vector is `(x, y, z)`; a matrix is a tuple of three rows.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp

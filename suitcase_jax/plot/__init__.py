@@ -6,6 +6,7 @@ state (`colors.STATE_COLORS`).  Functions take an `xarray.Dataset` of a results 
 path) and return matplotlib Axes/Figures; nothing here selects a backend (the CLI uses Agg).
 See docs/plotting.md.
 """
+
 from __future__ import annotations
 
 from .basin import plot_basin, plot_map
@@ -26,12 +27,38 @@ from .measurements import (
 from .motion import MotionAnimation, animate, plot_paths, plot_snapshots
 
 __all__ = [
-    "plot_basin", "plot_map", "Boundary", "boundary_crossings", "plot_boundaries",
-    "plot_boundary", "stable_indicator", "FILL_COLOR", "OUTCOME_COLORS", "STATE_COLORS",
-    "outcome_color", "state_color", "default_axes", "open_results", "select_2d",
-    "plot_stable_fraction", "stable_fraction", "plot_uncertainty", "history_axes", "plot_history",
+    "plot_basin",
+    "plot_map",
+    "Boundary",
+    "boundary_crossings",
+    "plot_boundaries",
+    "plot_boundary",
+    "stable_indicator",
+    "FILL_COLOR",
+    "OUTCOME_COLORS",
+    "STATE_COLORS",
+    "outcome_color",
+    "state_color",
+    "default_axes",
+    "open_results",
+    "select_2d",
+    "plot_stable_fraction",
+    "stable_fraction",
+    "plot_uncertainty",
+    "history_axes",
+    "plot_history",
     "state_segments",
-    "Measurements", "add_d0_axis", "plot_comparison", "plot_measurements", "read_measurements",
-    "MotionAnimation", "animate", "plot_paths", "plot_snapshots", "Explored", "explore",
-    "explore_on_click", "clicks_supported",
+    "Measurements",
+    "add_d0_axis",
+    "plot_comparison",
+    "plot_measurements",
+    "read_measurements",
+    "MotionAnimation",
+    "animate",
+    "plot_paths",
+    "plot_snapshots",
+    "Explored",
+    "explore",
+    "explore_on_click",
+    "clicks_supported",
 ]

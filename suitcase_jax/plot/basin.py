@@ -1,4 +1,5 @@
 """Categorical basin maps: the outcome of every cell of a 2-D slice, one fixed colour each."""
+
 from __future__ import annotations
 
 import json
@@ -48,11 +49,18 @@ def draw_cells(ax, xv: np.ndarray, yv: np.ndarray, rgba: np.ndarray, **kw):
 
     xe, ye = cell_edges(xv), cell_edges(yv)
     if _is_uniform(xv) and _is_uniform(yv):
-        im = ax.imshow(rgba, origin="lower", extent=(xe[0], xe[-1], ye[0], ye[-1]),
-                       aspect="auto", interpolation="nearest", **kw)
+        im = ax.imshow(
+            rgba,
+            origin="lower",
+            extent=(xe[0], xe[-1], ye[0], ye[-1]),
+            aspect="auto",
+            interpolation="nearest",
+            **kw,
+        )
     else:
-        im = NonUniformImage(ax, interpolation="nearest", extent=(xe[0], xe[-1], ye[0], ye[-1]),
-                             **kw)
+        im = NonUniformImage(
+            ax, interpolation="nearest", extent=(xe[0], xe[-1], ye[0], ye[-1]), **kw
+        )
         im.set_data(xv, yv, rgba)
         ax.add_image(im)
         ax.set_xlim(xe[0], xe[-1])
@@ -72,16 +80,27 @@ def basin_legend_handles(codes: np.ndarray, names: Mapping[int, str], show: str 
     if None in present:
         handles.append(Patch(facecolor=UNKNOWN_COLOR, label="unknown code"))
     if np.any(codes < 0):
-        handles.append(Patch(facecolor=FILL_COLOR, edgecolor="0.3", linewidth=0.5,
-                             label=FILL_NAME))
+        handles.append(Patch(facecolor=FILL_COLOR, edgecolor="0.3", linewidth=0.5, label=FILL_NAME))
     return handles
 
 
-def plot_basin(data, x: str | None = None, y: str | None = None, *,
-               sel: Mapping[str, Any] | None = None, abs_y: bool | str = False, ax=None,
-               var: str = "outcome", legend: bool | str = True, boundary: bool = True,
-               stable: tuple[str, ...] = ("stable",), boundary_kw: Mapping[str, Any] | None = None,
-               title: str | None = None, statics: bool = True, **sel_kwargs):
+def plot_basin(
+    data,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = False,
+    ax=None,
+    var: str = "outcome",
+    legend: bool | str = True,
+    boundary: bool = True,
+    stable: tuple[str, ...] = ("stable",),
+    boundary_kw: Mapping[str, Any] | None = None,
+    title: str | None = None,
+    statics: bool = True,
+    **sel_kwargs,
+):
     """Draw the categorical basin map of ``var`` (default ``outcome``) over axes ``x`` and ``y``.
 
     ``data``: an `xarray.Dataset` or a results-file path.  ``x``/``y`` default to ``v``/``beta0``
@@ -118,14 +137,22 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
         if _contour_indicator(ax, xv, yv, ind, **kw) is not None and legend:
             from matplotlib.lines import Line2D
 
-            handles.append(Line2D([], [], color=kw["colors"], lw=kw["linewidths"],
-                                  label="stability boundary"))
+            handles.append(
+                Line2D([], [], color=kw["colors"], lw=kw["linewidths"], label="stability boundary")
+            )
     if statics:
         handles += draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=bool(legend))
     if handles:
-        ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.0, 1.01),
-                  ncol=min(len(handles), 4), fontsize="small", frameon=False,
-                  borderaxespad=0.0, handlelength=1.5)
+        ax.legend(
+            handles=handles,
+            loc="lower left",
+            bbox_to_anchor=(0.0, 1.01),
+            ncol=min(len(handles), 4),
+            fontsize="small",
+            frameon=False,
+            borderaxespad=0.0,
+            handlelength=1.5,
+        )
     fixed = {k: v for k, v in da.coords.items() if k not in da.dims and np.ndim(v.values) == 0}
     if title is None and fixed:
         title = ", ".join(_fixed_text(k, v) for k, v in fixed.items())
@@ -136,7 +163,8 @@ def plot_basin(data, x: str | None = None, y: str | None = None, *,
 
 STATIC_STYLE: dict[str, dict[str, Any]] = {
     "beta_tip": dict(color="0.15", ls="--", lw=1.2, label="static tipping angle β_tip"),
-    "beta_overturn": dict(color="0.15", ls=":", lw=1.4, label="overturn limit (|α| = α_over)")}
+    "beta_overturn": dict(color="0.15", ls=":", lw=1.4, label="overturn limit (|α| = α_over)"),
+}
 
 
 def slice_geometry(ds, da) -> dict[str, Any] | None:
@@ -174,9 +202,11 @@ def draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=True):
     if mode not in ("L", "R"):
         return []
     alpha = geo.pop("alpha_over")
-    sign = -1.0 if mode == "L" else 1.0   # state R mirrors state L
-    vals = {"beta_tip": abs(beta_tip(**geo)),
-            "beta_overturn": abs(beta_overturn(**geo, alpha_over=alpha))}
+    sign = -1.0 if mode == "L" else 1.0  # state R mirrors state L
+    vals = {
+        "beta_tip": abs(beta_tip(**geo)),
+        "beta_overturn": abs(beta_overturn(**geo, alpha_over=alpha)),
+    }
     lim = ax.get_ylim() if yname == "beta0" else ax.get_xlim()
     handles = []
     from matplotlib.lines import Line2D
@@ -187,8 +217,9 @@ def draw_static_limits(ax, ds, da, yname, xname, abs_y, legend=True):
         pos = val if (yname == "beta0" and abs_y) else sign * val
         if not (min(lim) <= pos <= max(lim)):
             continue
-        line = (ax.axhline if yname == "beta0" else ax.axvline)(pos, **{
-            k: v for k, v in STATIC_STYLE[key].items() if k != "label"})
+        line = (ax.axhline if yname == "beta0" else ax.axvline)(
+            pos, **{k: v for k, v in STATIC_STYLE[key].items() if k != "label"}
+        )
         line.set_gid(key)
         if legend:
             handles.append(Line2D([], [], **STATIC_STYLE[key]))
@@ -204,9 +235,19 @@ def _fixed_text(name, coord) -> str:
     return f"{name} = {val}{units}"
 
 
-def plot_map(data, var: str, x: str | None = None, y: str | None = None, *,
-             sel: Mapping[str, Any] | None = None, abs_y: bool | str = False, ax=None,
-             cmap: str = "viridis", colorbar: bool = True, **sel_kwargs):
+def plot_map(
+    data,
+    var: str,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    sel: Mapping[str, Any] | None = None,
+    abs_y: bool | str = False,
+    ax=None,
+    cmap: str = "viridis",
+    colorbar: bool = True,
+    **sel_kwargs,
+):
     """A continuous diagnostic (``t_outcome``, ``max_roll``, ...) as a colour map over x and y."""
     import matplotlib.pyplot as plt
 
@@ -214,13 +255,17 @@ def plot_map(data, var: str, x: str | None = None, y: str | None = None, *,
     yname, xname = da.dims
     if ax is None:
         _, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
-    mesh = ax.pcolormesh(cell_edges(xv), cell_edges(yv), np.asarray(da.values, float),
-                         cmap=cmap, shading="flat")
+    mesh = ax.pcolormesh(
+        cell_edges(xv), cell_edges(yv), np.asarray(da.values, float), cmap=cmap, shading="flat"
+    )
     ax.set_xlabel(axis_label(da, xname))
     ax.set_ylabel(axis_label(da, yname, absolute=bool(abs_y)))
     if colorbar:
         units = da.attrs.get("units")
-        label = (da.attrs["long_name"] + (f" [{units}]" if units and units != "1" else "")
-                 if "long_name" in da.attrs else label_of(var))
+        label = (
+            da.attrs["long_name"] + (f" [{units}]" if units and units != "1" else "")
+            if "long_name" in da.attrs
+            else label_of(var)
+        )
         ax.figure.colorbar(mesh, ax=ax, label=label)
     return ax

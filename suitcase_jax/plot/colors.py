@@ -5,6 +5,7 @@ measurement dots (red) read on top of them.  Colours are keyed by *name*, never 
 file whose ``flag_values``/``flag_meanings`` number the outcomes differently is still drawn with
 the same colours.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -16,14 +17,14 @@ from ..outcomes import OUTCOMES, STATES
 
 #: outcome name -> colour (hex).  Keys are exactly `suitcase_jax.outcomes.OUTCOMES`.
 OUTCOME_COLORS: dict[str, str] = {
-    "stable": "#a6d96a",           # light green: the domain of attraction of straight rolling
-    "overturned": "#f4a582",       # salmon
-    "jackknifed": "#fdd835",       # yellow
-    "undecided": "#bdbdbd",        # grey
-    "nonfinite": "#c51b7d",        # magenta: must never pass unnoticed
+    "stable": "#a6d96a",  # light green: the domain of attraction of straight rolling
+    "overturned": "#f4a582",  # salmon
+    "jackknifed": "#fdd835",  # yellow
+    "undecided": "#bdbdbd",  # grey
+    "nonfinite": "#c51b7d",  # magenta: must never pass unnoticed
     "flight_excluded": "#92c5de",  # light blue: three-state variant left the ground
-    "chatter": "#b2abd2",          # lavender: three-state variant switched L <-> R too often
-    "unresolved": "#4d4d4d",       # dark grey: the integrator could not resolve the lane
+    "chatter": "#b2abd2",  # lavender: three-state variant switched L <-> R too often
+    "unresolved": "#4d4d4d",  # dark grey: the integrator could not resolve the lane
 }
 #: colour of cells not computed yet (any code < 0: the files' fill value -127, or NaN decoded)
 FILL_COLOR: str = "#ffffff"
@@ -40,15 +41,26 @@ STATE_COLORS: dict[str, str] = {
 }
 #: long names of the states, for legends
 STATE_NAMES: dict[str, str] = {
-    "B": "B: both wheels", "L": "L: left wheel", "R": "R: right wheel", "N": "N: flight",
+    "B": "B: both wheels",
+    "L": "L: left wheel",
+    "R": "R: right wheel",
+    "N": "N: flight",
 }
 
 #: boundary line and measurement dots (the paper's Fig. 9: blue line, red dots)
 BOUNDARY_COLOR: str = "#08306b"
 MEASUREMENT_COLOR: str = "#e31a1c"
 #: colours of several boundaries in one figure (the paper's Fig. 4), in order
-BOUNDARY_CYCLE: tuple[str, ...] = ("#08519c", "#e6550d", "#31a354", "#756bb1", "#636363",
-                                   "#a50f15", "#3182bd", "#8c6d31")
+BOUNDARY_CYCLE: tuple[str, ...] = (
+    "#08519c",
+    "#e6550d",
+    "#31a354",
+    "#756bb1",
+    "#636363",
+    "#a50f15",
+    "#3182bd",
+    "#8c6d31",
+)
 
 assert tuple(OUTCOME_COLORS) == OUTCOMES, "OUTCOME_COLORS must follow outcomes.OUTCOMES"
 assert tuple(STATE_COLORS) == STATES, "STATE_COLORS must follow outcomes.STATES"
@@ -84,16 +96,18 @@ def state_color(state: int | str) -> tuple[float, float, float, float]:
     return to_rgba(STATE_COLORS[STATES[code]])
 
 
-def code_names(flag_values: Iterable[int] | None = None,
-               flag_meanings: str | Iterable[str] | None = None) -> dict[int, str]:
+def code_names(
+    flag_values: Iterable[int] | None = None, flag_meanings: str | Iterable[str] | None = None
+) -> dict[int, str]:
     """Code -> outcome name from a variable's ``flag_values``/``flag_meanings`` (CF style).
 
     Without them the default numbering of `OUTCOMES` is used.
     """
     if flag_values is None or flag_meanings is None:
         return dict(enumerate(OUTCOMES))
-    meanings = (flag_meanings.split() if isinstance(flag_meanings, str)
-                else [str(m) for m in flag_meanings])
+    meanings = (
+        flag_meanings.split() if isinstance(flag_meanings, str) else [str(m) for m in flag_meanings]
+    )
     values = [int(v) for v in np.atleast_1d(np.asarray(flag_values))]
     if len(values) != len(meanings):
         raise ValueError(f"flag_values {values} and flag_meanings {meanings} differ in length")

@@ -6,6 +6,7 @@ codes with ``flag_values``/``flag_meanings``; a negative code marks cells not co
 files hold the netCDF int8 fill value -127 there; a NaN, should a reader have decoded a
 ``_FillValue``, becomes -1 in `outcome_codes`).  The plots treat every code < 0 alike.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,16 +23,29 @@ from .colors import code_names
 
 #: symbols of the usual sweep axes, for axis labels (initial conditions: from the schema)
 SYMBOLS: dict[str, str] = {
-    "v": "v", "f": "f", "e": "e", "h": "h", "l": "l", "b": "b", "m": "m", "k": "k", "zeta": "ζ",
-    "mu": "μ", **{c.name: c.symbol for c in INITIAL},
+    "v": "v",
+    "f": "f",
+    "e": "e",
+    "h": "h",
+    "l": "l",
+    "b": "b",
+    "m": "m",
+    "k": "k",
+    "zeta": "ζ",
+    "mu": "μ",
+    **{c.name: c.symbol for c in INITIAL},
 }
 
 #: short axis names for figures (a file's long_name is a full sentence)
 SHORT_NAMES: dict[str, str] = {
-    "v": "towing speed", **{c.name: c.short_name for c in INITIAL},
+    "v": "towing speed",
+    **{c.name: c.short_name for c in INITIAL},
     "e": "centre of mass along the length",
-    "f": "centre of mass off the wheel plane", "h": "towing height", "l": "length",
-    "b": "half track", "m": "mass",
+    "f": "centre of mass off the wheel plane",
+    "h": "towing height",
+    "l": "length",
+    "b": "half track",
+    "m": "mass",
 }
 
 
@@ -44,14 +58,15 @@ def open_results(path: str | os.PathLike):
     import xarray as xr
 
     path = os.fspath(check_input_file(path, "results file"))
-    hdf5.screen(path, "results file")        # before anything here parses the file
+    hdf5.screen(path, "results file")  # before anything here parses the file
     if _is_sweep_file(path):
         hdf5.check_results(path, "results file", screened=True)
     try:
         return xr.open_dataset(path, engine="h5netcdf")
     except Exception as exc:  # noqa: BLE001 - any reader failure is a bad input file
-        raise UserError(f"cannot read results file {path!r}: {' '.join(str(exc).split())}"
-                        ) from None
+        raise UserError(
+            f"cannot read results file {path!r}: {' '.join(str(exc).split())}"
+        ) from None
 
 
 def _is_sweep_file(path: str) -> bool:
@@ -64,8 +79,9 @@ def _is_sweep_file(path: str) -> bool:
             fmt = f.attrs.get("file_format")
     except Exception:  # noqa: BLE001 - not HDF5, or damaged: xarray says which
         return False
-    return isinstance(fmt, str) and fmt.startswith("suitcase_jax.sweep/") or fmt in \
-        hdf5.SWEEP_FORMATS
+    return (
+        isinstance(fmt, str) and fmt.startswith("suitcase_jax.sweep/") or fmt in hdf5.SWEEP_FORMATS
+    )
 
 
 def as_dataset(data):
@@ -75,8 +91,9 @@ def as_dataset(data):
     return data
 
 
-def default_axes(ds, x: str | None = None, y: str | None = None,
-                 var: str = "outcome") -> tuple[str, str]:
+def default_axes(
+    ds, x: str | None = None, y: str | None = None, var: str = "outcome"
+) -> tuple[str, str]:
     """The (x, y) axes to draw: ``v`` and ``beta0`` when present, else the first two dims.
 
     Dimensions of length 1 are skipped when choosing defaults.  A given axis is checked.
@@ -84,27 +101,35 @@ def default_axes(ds, x: str | None = None, y: str | None = None,
     dims = list(_var(ds, var).dims)
     for name in (x, y):
         if name is not None and name not in dims:
-            raise UserError(f"axis {name!r} is not in the results; available axes: "
-                            f"{', '.join(dims) or '(none)'}")
+            raise UserError(
+                f"axis {name!r} is not in the results; available axes: "
+                f"{', '.join(dims) or '(none)'}"
+            )
     if x is not None and x == y:
         raise UserError(f"x and y are the same axis {x!r}")
     sized = [d for d in dims if _var(ds, var).sizes[d] > 1] or dims
     if x is None:
         x = "v" if "v" in dims and y != "v" else next((d for d in sized if d != y), None)
     if y is None:
-        y = ("beta0" if "beta0" in dims and x != "beta0"
-             else next((d for d in sized if d != x), None))
+        y = (
+            "beta0"
+            if "beta0" in dims and x != "beta0"
+            else next((d for d in sized if d != x), None)
+        )
     if x is None or y is None:
-        raise UserError(f"the results have fewer than two axes ({', '.join(dims) or 'none'}); "
-                        "a map needs two")
+        raise UserError(
+            f"the results have fewer than two axes ({', '.join(dims) or 'none'}); a map needs two"
+        )
     return x, y
 
 
 def _var(ds, var: str):
     if hasattr(ds, "data_vars"):
         if var not in ds.variables:
-            raise UserError(f"variable {var!r} is not in the results; available: "
-                            f"{', '.join(map(str, ds.data_vars))}")
+            raise UserError(
+                f"variable {var!r} is not in the results; available: "
+                f"{', '.join(map(str, ds.data_vars))}"
+            )
         return ds[var]
     return ds  # already a DataArray
 
@@ -134,22 +159,32 @@ def select(ds, sel: Mapping[str, Any] | None = None, var: str | None = None):
     picks = {}
     for name, value in sel.items():
         if name not in obj.dims:
-            raise UserError(f"axis {name!r} (in a selection) is not in the results; available "
-                            f"axes: {', '.join(map(str, obj.dims))}")
+            raise UserError(
+                f"axis {name!r} (in a selection) is not in the results; available "
+                f"axes: {', '.join(map(str, obj.dims))}"
+            )
         if name in obj.coords:
             picks[name] = _match_value(obj[name], value, name)
         else:
             try:
                 idx = int(value)
             except (TypeError, ValueError):
-                raise UserError(f"axis {name!r} has no coordinate; select it by index, got "
-                                f"{value!r}") from None
+                raise UserError(
+                    f"axis {name!r} has no coordinate; select it by index, got {value!r}"
+                ) from None
             obj = obj.isel({name: idx})
     return obj.sel(picks) if picks else obj
 
 
-def select_2d(ds, x: str | None = None, y: str | None = None, *, var: str = "outcome",
-              sel: Mapping[str, Any] | None = None, **sel_kwargs):
+def select_2d(
+    ds,
+    x: str | None = None,
+    y: str | None = None,
+    *,
+    var: str = "outcome",
+    sel: Mapping[str, Any] | None = None,
+    **sel_kwargs,
+):
     """The 2-D `DataArray` ``var`` with dims ``(y, x)`` after selecting the other axes.
 
     Other axes of length 1 are dropped; an axis with several values left unselected raises a
@@ -166,10 +201,14 @@ def select_2d(ds, x: str | None = None, y: str | None = None, *, var: str = "out
             da = da.isel({d: 0})
         else:
             vals = da[d].values if d in da.coords else np.arange(da.sizes[d])
-            shown = ", ".join(f"{v:g}" if np.ndim(v) == 0 and np.asarray(v).dtype.kind in "fiu"
-                              else str(v) for v in vals[:8]) + (", ..." if len(vals) > 8 else "")
-            raise UserError(f"axis {d!r} has {da.sizes[d]} values ({shown}); choose one with "
-                            f"--sel {d}=VALUE (or sel={{'{d}': VALUE}})")
+            shown = ", ".join(
+                f"{v:g}" if np.ndim(v) == 0 and np.asarray(v).dtype.kind in "fiu" else str(v)
+                for v in vals[:8]
+            ) + (", ..." if len(vals) > 8 else "")
+            raise UserError(
+                f"axis {d!r} has {da.sizes[d]} values ({shown}); choose one with "
+                f"--sel {d}=VALUE (or sel={{'{d}': VALUE}})"
+            )
     return da.transpose(y, x)
 
 
@@ -191,8 +230,12 @@ def outcome_codes(da) -> np.ndarray:
 def names_of(da, ds=None) -> dict[int, str]:
     """Code -> outcome name for an outcome variable (its flag attributes, or the defaults)."""
     attrs = dict(getattr(da, "attrs", {}))
-    if ("flag_values" not in attrs or "flag_meanings" not in attrs) and ds is not None \
-            and hasattr(ds, "data_vars") and "outcome" in ds:
+    if (
+        ("flag_values" not in attrs or "flag_meanings" not in attrs)
+        and ds is not None
+        and hasattr(ds, "data_vars")
+        and "outcome" in ds
+    ):
         attrs = {**ds["outcome"].attrs, **attrs}
     return code_names(attrs.get("flag_values"), attrs.get("flag_meanings"))
 
@@ -201,8 +244,9 @@ def stable_codes(names: Mapping[int, str], stable=("stable",)) -> list[int]:
     return [c for c, n in names.items() if n in tuple(stable)]
 
 
-def fold_abs(values: np.ndarray, name: str,
-             mode: bool | str = True) -> tuple[np.ndarray, np.ndarray]:
+def fold_abs(
+    values: np.ndarray, name: str, mode: bool | str = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Indices and |values| for drawing an axis as a magnitude, sorted ascending.
 
     ``mode``: True (the axis must be one-signed; zero allowed), ``"neg"`` or ``"pos"`` (keep
@@ -211,9 +255,11 @@ def fold_abs(values: np.ndarray, name: str,
     values = np.asarray(values, float)
     if mode is True:
         if np.any(values < 0) and np.any(values > 0):
-            raise UserError(f"axis {name!r} has values of both signs; |{name}| would fold two "
-                            f"halves onto one another: select a half (abs_y='neg' or 'pos', "
-                            f"or --sel on a one-signed file)")
+            raise UserError(
+                f"axis {name!r} has values of both signs; |{name}| would fold two "
+                f"halves onto one another: select a half (abs_y='neg' or 'pos', "
+                f"or --sel on a one-signed file)"
+            )
         keep = np.arange(values.size)
     elif mode in ("neg", "pos"):
         keep = np.flatnonzero(values <= 0) if mode == "neg" else np.flatnonzero(values >= 0)

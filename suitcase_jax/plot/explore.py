@@ -3,6 +3,7 @@ the grid point nearest to the given coordinates with the file's own resolved con
 (`sweep.cell.cell_of`) and shows its Fig. 3 layout, animation, snapshots or marker paths;
 `explore_on_click` does it for clicks on a drawn map (backends with events only).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -29,10 +30,10 @@ VIEWS = ("history", "animation", "snapshots", "paths")
 class Explored:
     """What `explore` opened: the cell, the file's outcome there, the new run and its view."""
 
-    cell: Any                 # sweep.cell.Cell
-    file_outcome: str         # the outcome the results file holds for the cell
-    result: Any               # the SimResult of the re-simulation
-    view: Any                 # Figure, or MotionAnimation for show="animation"
+    cell: Any  # sweep.cell.Cell
+    file_outcome: str  # the outcome the results file holds for the cell
+    result: Any  # the SimResult of the re-simulation
+    view: Any  # Figure, or MotionAnimation for show="animation"
 
     @property
     def agrees(self) -> bool:
@@ -57,8 +58,9 @@ def open_cell(results_file: str | os.PathLike, **coords: Any):
     return cell, ("not computed" if code < 0 else names.get(code, f"code {code}"))
 
 
-def explore(results_file: str | os.PathLike, *, show: str = "history", out=None,
-            **coords: Any) -> Explored:
+def explore(
+    results_file: str | os.PathLike, *, show: str = "history", out=None, **coords: Any
+) -> Explored:
     """Re-simulate the cell of ``results_file`` nearest to ``coords`` (e.g. ``v=1.2,
     beta0=-0.3``; every axis with more than one value) with the file's own parameters and
     initial conditions, and show it: ``show`` = "history" (the Fig. 3 layout), "animation",
@@ -70,9 +72,9 @@ def explore(results_file: str | os.PathLike, *, show: str = "history", out=None,
         (check_animation_path if show == "animation" else check_image_path)(out, "out")
     cell, file_outcome = open_cell(results_file, **coords)
     res = simulate(**cell.simulate_kwargs())
-    title = (f"cell {cell.label()} of {os.path.basename(os.fspath(results_file))}: "
-             f"{res.outcome}" + ("" if res.outcome == file_outcome
-                                 else f" (the file says {file_outcome})"))
+    title = f"cell {cell.label()} of {os.path.basename(os.fspath(results_file))}: {res.outcome}" + (
+        "" if res.outcome == file_outcome else f" (the file says {file_outcome})"
+    )
     view = draw(res, show, title=title)
     if out is not None:
         if show == "animation":
@@ -100,9 +102,17 @@ def _png_metadata(path, meta: dict[str, str]) -> dict[str, str] | None:
     return meta if str(path).lower().endswith(".png") else None
 
 
-def explore_on_click(ax, results_file: str | os.PathLike, *, x: str = "v", y: str = "beta0",
-                     show: str = "snapshots", abs_y: bool = False, sel: dict | None = None,
-                     on_open=None):
+def explore_on_click(
+    ax,
+    results_file: str | os.PathLike,
+    *,
+    x: str = "v",
+    y: str = "beta0",
+    show: str = "snapshots",
+    abs_y: bool = False,
+    sel: dict | None = None,
+    on_open=None,
+):
     """Open the clicked cell of a basin map drawn in ``ax`` (axes ``x``, ``y``; the rest fixed
     by ``sel``): each click calls `explore` and then ``on_open(explored)`` (default: show its
     figure).  ``abs_y``: the map's y is |y| (``plot_basin(..., abs_y=True)``, the paper's
@@ -123,7 +133,7 @@ def explore_on_click(ax, results_file: str | os.PathLike, *, x: str = "v", y: st
         try:
             yv = sign * abs(float(event.ydata)) if abs_y else float(event.ydata)
             got = explore(results_file, show=show, **{**sel, x: float(event.xdata), y: yv})
-        except UserError as exc:        # a click outside the axes' cells
+        except UserError as exc:  # a click outside the axes' cells
             ax.set_title(f"{exc}", fontsize="x-small")
             ax.figure.canvas.draw_idle()
             return

@@ -8,6 +8,7 @@ the pose (see `tilt_through_states`).  ``history`` is the dict of
 `suitcase_jax.simulate(...).history` (keys ``t, state, beta, omega, psi, chi, z_L, z_R, N_L, N_R,
 alpha``) or the result object itself.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -32,8 +33,9 @@ def _history_dict(history) -> Mapping[str, Any]:
     if hasattr(history, "history"):
         history = history.history
     if not isinstance(history, Mapping):
-        raise TypeError("expected a history dict or an object with .history, "
-                        f"got {type(history)!r}")
+        raise TypeError(
+            f"expected a history dict or an object with .history, got {type(history)!r}"
+        )
     missing = [k for k in ("t", "state") if k not in history]
     if missing:
         raise KeyError(f"history lacks {', '.join(missing)}")
@@ -63,8 +65,14 @@ def shade_states(ax, t, state, alpha: float = 1.0, label: bool = True):
     patches, seen = [], set()
     for t0, t1, code in state_segments(t, state):
         name = STATES[code]
-        p = ax.axvspan(t0, t1, color=STATE_COLORS[name], alpha=alpha, lw=0,
-                       label=STATE_NAMES[name] if label and name not in seen else None)
+        p = ax.axvspan(
+            t0,
+            t1,
+            color=STATE_COLORS[name],
+            alpha=alpha,
+            lw=0,
+            label=STATE_NAMES[name] if label and name not in seen else None,
+        )
         p.set_gid(name)
         seen.add(name)
         patches.append(p)
@@ -95,8 +103,9 @@ def tilt_through_states(h, key: str = "beta") -> tuple[np.ndarray, np.ndarray]:
     return np.where(flight, np.nan, val), dashed
 
 
-def plot_history(history, *, fig=None, title: str | None = None, shade_all: bool = False,
-                 figsize=(10.0, 7.0)):
+def plot_history(
+    history, *, fig=None, title: str | None = None, shade_all: bool = False, figsize=(10.0, 7.0)
+):
     """The Fig. 3 layout of one trajectory; returns the Figure.
 
     Axes carry labels (``ax.get_label()``): ``beta``, ``omega``, ``chi`` (row 1), ``z_L``,
@@ -111,8 +120,13 @@ def plot_history(history, *, fig=None, title: str | None = None, shade_all: bool
     if fig is None:
         fig = plt.figure(figsize=figsize, layout="constrained")
     gs = fig.add_gridspec(3, 6, height_ratios=[1.0, 1.0, 0.55])
-    slots = {"beta": gs[0, 0:2], "omega": gs[0, 2:4], "chi": gs[0, 4:6],
-             "z_L": gs[1, 0:3], "z_R": gs[1, 3:6]}
+    slots = {
+        "beta": gs[0, 0:2],
+        "omega": gs[0, 2:4],
+        "chi": gs[0, 4:6],
+        "z_L": gs[1, 0:3],
+        "z_R": gs[1, 3:6],
+    }
     axes: dict[str, Any] = {}
     share = None
     for name, slot in slots.items():
@@ -148,8 +162,13 @@ def plot_history(history, *, fig=None, title: str | None = None, shade_all: bool
     present = [STATES[c] for c in sorted(set(state.tolist()))]
     from matplotlib.patches import Patch
 
-    ax.legend(handles=[Patch(color=STATE_COLORS[s], label=STATE_NAMES[s]) for s in present],
-              loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize="small", frameon=False)
+    ax.legend(
+        handles=[Patch(color=STATE_COLORS[s], label=STATE_NAMES[s]) for s in present],
+        loc="upper left",
+        bbox_to_anchor=(1.0, 1.0),
+        fontsize="small",
+        frameon=False,
+    )
     if title:
         fig.suptitle(title)
     return fig

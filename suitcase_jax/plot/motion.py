@@ -18,6 +18,7 @@ t0 + k·speed/fps, the last frame the end of the run; so a run of T seconds give
 ceil(T·fps/speed) + 1 frames (both ends included) and plays in real time at ``speed = 1``.
 GIF frame delays are whole hundredths of a second, so real time is exact for fps 10, 20, 25, 50.
 """
+
 from __future__ import annotations
 
 import base64
@@ -38,13 +39,21 @@ from .colors import STATE_COLORS, STATE_NAMES
 from .history import shade_states
 
 #: marker colours of the path plots (the wheels in their state's colour)
-MARKER_COLORS: dict[str, str] = {"A": "#000000", "C": "#e08214", "L": STATE_COLORS["L"],
-                                 "R": STATE_COLORS["R"]}
-MARKER_NAMES: dict[str, str] = {"A": "A (towing point)", "C": "C (centre of mass)",
-                                "L": "L (left wheel)", "R": "R (right wheel)"}
+MARKER_COLORS: dict[str, str] = {
+    "A": "#000000",
+    "C": "#e08214",
+    "L": STATE_COLORS["L"],
+    "R": STATE_COLORS["R"],
+}
+MARKER_NAMES: dict[str, str] = {
+    "A": "A (towing point)",
+    "C": "C (centre of mass)",
+    "L": "L (left wheel)",
+    "R": "R (right wheel)",
+}
 #: view of the 3-D panels: from behind and to the right of the suitcase, a little above
 VIEW = {"elev": 14.0, "azim": -150.0}
-ZOOM = 1.3           # of the 3-D box in its axes (mplot3d leaves a wide margin)
+ZOOM = 1.3  # of the 3-D box in its axes (mplot3d leaves a wide margin)
 #: "auto" camera: follow A along x once the run's travel exceeds this many times the size of
 #: the suitcase's motion across (y) and up (z); below it the whole motion stays in one view
 FOLLOW_RATIO = 4.0
@@ -59,8 +68,10 @@ def _history(result) -> Mapping[str, Any]:
         raise TypeError(f"expected a simulate result or its history dict, got {type(result)!r}")
     missing = [k for k in ("t", "state", *(f"r_{m}" for m in MARKERS)) if k not in h]
     if missing:
-        raise ValueError(f"the history lacks {', '.join(missing)}: a history of "
-                         "suitcase_jax.simulate(..., record=True) has them")
+        raise ValueError(
+            f"the history lacks {', '.join(missing)}: a history of "
+            "suitcase_jax.simulate(..., record=True) has them"
+        )
     return h
 
 
@@ -76,8 +87,13 @@ def on_ground(result) -> np.ndarray:
     moving up, with no force left)."""
     h = _history(result)
     state = np.asarray(h["state"]).astype(int)
-    rolling = np.stack([(state == STATES.index("B")) | (state == STATES.index("L")),
-                        (state == STATES.index("B")) | (state == STATES.index("R"))], axis=1)
+    rolling = np.stack(
+        [
+            (state == STATES.index("B")) | (state == STATES.index("L")),
+            (state == STATES.index("B")) | (state == STATES.index("R")),
+        ],
+        axis=1,
+    )
     out = rolling.copy()
     for i, w in enumerate("LR"):
         if f"contact_{w}" in h:
@@ -101,8 +117,12 @@ def frame_schedule(t, fps: float, speed: float = 1.0) -> tuple[np.ndarray, np.nd
 
 
 def _positive(name: str, x: Any) -> None:
-    if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(x)) or float(x) <= 0:
+    if (
+        isinstance(x, bool)
+        or not isinstance(x, (int, float, np.integer, np.floating))
+        or not math.isfinite(float(x))
+        or float(x) <= 0
+    ):
         raise UserError(f"{name}={x!r} must be a positive number")
 
 
@@ -117,7 +137,7 @@ def extents(result, margin: float = 0.06) -> np.ndarray:
 
 
 def choose_camera(result, camera: str = "auto") -> str:
-    """"fixed" (one view holding the whole motion) or "follow" (the view travels with A: the
+    """ "fixed" (one view holding the whole motion) or "follow" (the view travels with A: the
     drawing is in the frame translating with A, x - v t, so the suitcase stays in view and the
     ground, with its cross lines and the wheels' tracks, scrolls past; y and z hold the whole
     motion).  "auto": fixed unless the run travels more than FOLLOW_RATIO times the size of its
@@ -149,7 +169,7 @@ class SuitcaseArtists:
 
     def __init__(self, ax, result, *, tracks: bool = True, trail: bool = True):
         self.ax = ax
-        ax.computed_zorder = False    # the order below: ground, tracks, body, wheels on top
+        ax.computed_zorder = False  # the order below: ground, tracks, body, wheels on top
         self.h = _history(result)
         self.t = np.asarray(self.h["t"], float)
         self.state = np.asarray(self.h["state"]).astype(int)
@@ -160,10 +180,12 @@ class SuitcaseArtists:
         self.ground_patch = None
         (self.towline,) = ax.plot(nan, nan, nan, color="0.45", lw=0.8, ls="--", zorder=1)
         # both wheels' tracks in one line (NaN between them): one artist less to draw per frame
-        (self.tracks,) = ax.plot(nan, nan, nan, color="0.25", lw=1.6, solid_capstyle="butt",
-                                 zorder=2)
-        (self.trail,) = ax.plot(nan, nan, nan, color=MARKER_COLORS["C"], lw=0.8, alpha=0.6,
-                                zorder=2)
+        (self.tracks,) = ax.plot(
+            nan, nan, nan, color="0.25", lw=1.6, solid_capstyle="butt", zorder=2
+        )
+        (self.trail,) = ax.plot(
+            nan, nan, nan, color=MARKER_COLORS["C"], lw=0.8, alpha=0.6, zorder=2
+        )
         (self.rods,) = ax.plot(nan, nan, nan, lw=2.6, solid_capstyle="round", zorder=3)
         (self.mass,) = ax.plot(nan, nan, nan, "o", color="k", ms=9, zorder=5)
         (self.point_A,) = ax.plot(nan, nan, nan, "s", color="k", ms=6, zorder=5)
@@ -171,8 +193,8 @@ class SuitcaseArtists:
         (self.stripes,) = ax.plot(nan, nan, nan, color="0.8", lw=0.7, zorder=1)
         self.window: tuple[float, float] | None = None
         self.y_range: tuple[float, float] = (-1.0, 1.0)
-        self.stripe_step = 0.0          # > 0: ground lines across x (the follow camera)
-        self.shift = 0.0                # x drawn = x - shift (the follow camera: x - x_A(t))
+        self.stripe_step = 0.0  # > 0: ground lines across x (the follow camera)
+        self.shift = 0.0  # x drawn = x - shift (the follow camera: x - x_A(t))
 
     # ---- the ground
     def set_ground(self, x0: float, x1: float, y0: float, y1: float) -> None:
@@ -181,8 +203,9 @@ class SuitcaseArtists:
 
         verts = [[(x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)]]
         if self.ground_patch is None:
-            self.ground_patch = Poly3DCollection(verts, facecolor="0.92", edgecolor="0.75",
-                                                 lw=0.6, zorder=0)
+            self.ground_patch = Poly3DCollection(
+                verts, facecolor="0.92", edgecolor="0.75", lw=0.6, zorder=0
+            )
             self.ax.add_collection3d(self.ground_patch)
         else:
             self.ground_patch.set_verts(verts)
@@ -242,22 +265,36 @@ class SuitcaseArtists:
             _set3d(self.trail, self._clip(self._shifted(self.m["C"][: i + 1])))
         if self.stripe_step > 0 and self.window is not None:
             x0, x1 = self.window
-            k = np.arange(np.ceil((x0 + self.shift) / self.stripe_step),
-                          np.floor((x1 + self.shift) / self.stripe_step) + 1)
+            k = np.arange(
+                np.ceil((x0 + self.shift) / self.stripe_step),
+                np.floor((x1 + self.shift) / self.stripe_step) + 1,
+            )
             xs = k * self.stripe_step - self.shift
             y0, y1 = self.y_range
             seg = np.full((xs.size, 3, 3), np.nan)
             seg[:, 0] = np.stack([xs, np.full_like(xs, y0), 0 * xs], axis=1)
             seg[:, 1] = np.stack([xs, np.full_like(xs, y1), 0 * xs], axis=1)
             _set3d(self.stripes, seg.reshape(-1, 3) if xs.size else np.full((1, 3), np.nan))
-        return [self.stripes, self.rods, self.mass, self.point_A, *self.wheels, self.towline,
-                self.tracks, self.trail]
+        return [
+            self.stripes,
+            self.rods,
+            self.mass,
+            self.point_A,
+            *self.wheels,
+            self.towline,
+            self.tracks,
+            self.trail,
+        ]
 
     def drawn(self) -> dict[str, np.ndarray]:
         """What the artists hold now, read back from them and put back into the ground frame
         (x + shift): A, C, L, R as (3,) (the test's view of a frame)."""
-        out = {"A": _get3d(self.point_A)[0], "C": _get3d(self.mass)[0],
-               "L": _get3d(self.wheels[0])[0], "R": _get3d(self.wheels[1])[0]}
+        out = {
+            "A": _get3d(self.point_A)[0],
+            "C": _get3d(self.mass)[0],
+            "L": _get3d(self.wheels[0])[0],
+            "R": _get3d(self.wheels[1])[0],
+        }
         for v in out.values():
             v[0] += self.shift
         return out
@@ -277,7 +314,7 @@ def _style_3d(ax, ext: np.ndarray, *, ticks: bool = True) -> None:
     ax.set_xlim(*ext[0])
     ax.set_ylim(*ext[1])
     ax.set_zlim(*ext[2])
-    ax.set_box_aspect(tuple(ext[:, 1] - ext[:, 0]), zoom=ZOOM)   # equal scale on the three axes
+    ax.set_box_aspect(tuple(ext[:, 1] - ext[:, 0]), zoom=ZOOM)  # equal scale on the three axes
     ax.view_init(**VIEW)
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
         axis.set_pane_color((1.0, 1.0, 1.0, 0.0))
@@ -311,7 +348,8 @@ def _outcome_text(result) -> str:
     side = ""
     if outcome == "overturned":
         side = {1: " (left wheel up)", -1: " (right wheel up)"}.get(
-            int(getattr(result, "overturn_side", 0)), "")
+            int(getattr(result, "overturn_side", 0)), ""
+        )
     return f"{outcome}{side}" + ("" if math.isnan(t) else f" at {t:.3f} s")
 
 
@@ -321,8 +359,17 @@ class MotionAnimation:
     matplotlib `FuncAnimation`, ``.frame_times`` and ``.frame_samples`` say which recorded
     instant each frame shows, `save` writes it (GIF through Pillow, MP4 through ffmpeg)."""
 
-    def __init__(self, result, *, fps: float = 25.0, speed: float = 1.0, camera: str = "auto",
-                 figsize=(6.4, 4.8), dpi: float = 80.0, title: str | None = None):
+    def __init__(
+        self,
+        result,
+        *,
+        fps: float = 25.0,
+        speed: float = 1.0,
+        camera: str = "auto",
+        figsize=(6.4, 4.8),
+        dpi: float = 80.0,
+        title: str | None = None,
+    ):
         import matplotlib.pyplot as plt
 
         self.result = result
@@ -336,7 +383,7 @@ class MotionAnimation:
         ext = extents(result)
         self.ext = ext.copy()
         self.art = SuitcaseArtists(ax, result)
-        if self.camera == "follow":       # axes moving with A: x - x_A(t), the ground scrolls
+        if self.camera == "follow":  # axes moving with A: x - x_A(t), the ground scrolls
             width = _follow_width(ext)
             ext[0] = (-0.75 * width, 0.25 * width)
             self.art.stripe_step = _nice_step(width / 6)
@@ -356,10 +403,17 @@ class MotionAnimation:
         head = title if title is not None else _outcome_text(result)
         rate = "real time" if self.speed == 1 else f"{self.speed:.3g}× real time"
         fig.text(0.02, 0.965, head, fontsize=8, va="top")
-        fig.text(0.98, 0.965, f"{rate}, {self.fps:g} fps, camera {self.camera}", fontsize=6,
-                 va="top", ha="right", color="0.4")
+        fig.text(
+            0.98,
+            0.965,
+            f"{rate}, {self.fps:g} fps, camera {self.camera}",
+            fontsize=6,
+            va="top",
+            ha="right",
+            color="0.4",
+        )
         self.clock = _PathText(fig, 0.02, 0.915, size=9.0)
-        self._animation: Any = None          # a FuncAnimation once made
+        self._animation: Any = None  # a FuncAnimation once made
         self.draw_frame(0)
 
     @property
@@ -368,8 +422,14 @@ class MotionAnimation:
         if self._animation is None:
             from matplotlib.animation import FuncAnimation
 
-            self._animation = FuncAnimation(self.fig, self.draw_frame, frames=self.n_frames,
-                                            interval=1000.0 / self.fps, blit=False, repeat=True)
+            self._animation = FuncAnimation(
+                self.fig,
+                self.draw_frame,
+                frames=self.n_frames,
+                interval=1000.0 / self.fps,
+                blit=False,
+                repeat=True,
+            )
         return self._animation
 
     @property
@@ -392,8 +452,18 @@ class MotionAnimation:
     def animated_artists(self) -> list:
         """The artists that change from frame to frame (everything else is background)."""
         a = self.art
-        return [a.stripes, a.towline, a.tracks, a.trail, a.rods, a.mass, a.point_A, *a.wheels,
-                self.clock, self.cursor]
+        return [
+            a.stripes,
+            a.towline,
+            a.tracks,
+            a.trail,
+            a.rods,
+            a.mass,
+            a.point_A,
+            *a.wheels,
+            self.clock,
+            self.cursor,
+        ]
 
     def frames_rgba(self, dpi: float | None = None):
         """Render every frame: yields (k, RGBA bytes of the figure).
@@ -442,9 +512,10 @@ class MotionAnimation:
             from matplotlib.animation import FFMpegWriter
 
             # (matplotlib's annotations say int; ffmpeg takes a fractional rate as given)
-            writer = FFMpegWriter(fps=self.fps,  # type: ignore[arg-type]
-                                  metadata={"title": meta.get("Title", ""),
-                                            "comment": meta.get("Description", "")})
+            writer = FFMpegWriter(
+                fps=self.fps,  # type: ignore[arg-type]
+                metadata={"title": meta.get("Title", ""), "comment": meta.get("Description", "")},
+            )
         self.fig.set_dpi(dpi)
         with writer.saving(self.fig, str(p), dpi):
             for _, rgba in self.frames_rgba(dpi):
@@ -471,8 +542,10 @@ class MotionAnimation:
 
     def _repr_html_(self) -> str:
         """In a notebook: the animation as an inline GIF."""
-        return (f'<img src="data:image/gif;base64,{base64.b64encode(self.to_gif()).decode()}" '
-                'alt="suitcase animation"/>')
+        return (
+            f'<img src="data:image/gif;base64,{base64.b64encode(self.to_gif()).decode()}" '
+            'alt="suitcase animation"/>'
+        )
 
 
 def _grab_rgba(writer, rgba: bytes) -> None:
@@ -487,9 +560,10 @@ def _grab_rgba(writer, rgba: bytes) -> None:
         # a palette per frame by the fast octree (Pillow's default median cut takes 6x as long
         # and was most of the rendering time); flat colours need no dithering
         frames = writer._frames  # type: ignore[attr-defined]  # PillowWriter's own frame list
-        frames.append(im.convert("RGB").quantize(method=Image.Quantize.FASTOCTREE,
-                                                 dither=Image.Dither.NONE))
-    else:                       # FFMpegWriter: frame_format rgba on its stdin
+        frames.append(
+            im.convert("RGB").quantize(method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+        )
+    else:  # FFMpegWriter: frame_format rgba on its stdin
         writer._proc.stdin.write(rgba)
 
 
@@ -508,8 +582,12 @@ class _PathText:
         self.prop = FontProperties(family="monospace", size=size)
         w, h = fig.get_size_inches()
         # TextPath units are points; place the baseline one font size below the top
-        self.patch = PathPatch(MPath(np.zeros((1, 2))), lw=0, transform=Affine2D().scale(1 / 72)
-                               .translate(x * w, y_top * h - size / 72) + fig.dpi_scale_trans)
+        self.patch = PathPatch(
+            MPath(np.zeros((1, 2))),
+            lw=0,
+            transform=Affine2D().scale(1 / 72).translate(x * w, y_top * h - size / 72)
+            + fig.dpi_scale_trans,
+        )
         fig.add_artist(self.patch)
         self.text = ""
         self.axes = None
@@ -546,9 +624,15 @@ def _gif_writer_class():
 
         def finish(self):
             frames = self._frames  # type: ignore[attr-defined]  # PillowWriter's frame list
-            frames[0].save(self.outfile, save_all=True, append_images=frames[1:],
-                                 format="GIF", duration=round(1000 / self.fps), loop=0,
-                                 comment=self.comment.encode("utf-8"))
+            frames[0].save(
+                self.outfile,
+                save_all=True,
+                append_images=frames[1:],
+                format="GIF",
+                duration=round(1000 / self.fps),
+                loop=0,
+                comment=self.comment.encode("utf-8"),
+            )
 
     return GifWriter
 
@@ -557,8 +641,17 @@ def _GifWriter(**k):
     return _gif_writer_class()(**k)
 
 
-def animate(result, out=None, *, fps: float = 25.0, speed: float = 1.0, camera: str = "auto",
-            figsize=(6.4, 4.8), dpi: float = 80.0, title: str | None = None) -> MotionAnimation:
+def animate(
+    result,
+    out=None,
+    *,
+    fps: float = 25.0,
+    speed: float = 1.0,
+    camera: str = "auto",
+    figsize=(6.4, 4.8),
+    dpi: float = 80.0,
+    title: str | None = None,
+) -> MotionAnimation:
     """A 3-D animation of one `simulate` result (record=True).
 
     Frame k shows the recorded instant at or before t0 + k·speed/fps (`frame_schedule`): real
@@ -570,8 +663,9 @@ def animate(result, out=None, *, fps: float = 25.0, speed: float = 1.0, camera: 
     """
     if out is not None:
         check_animation_path(out, "animation")
-    anim = MotionAnimation(result, fps=fps, speed=speed, camera=camera, figsize=figsize, dpi=dpi,
-                           title=title)
+    anim = MotionAnimation(
+        result, fps=fps, speed=speed, camera=camera, figsize=figsize, dpi=dpi, title=title
+    )
     if out is not None:
         anim.save(out)
     return anim
@@ -582,18 +676,27 @@ def output_metadata(result, **extra: Any) -> dict[str, str]:
     """What an image or animation of one trajectory records: the resolved parameters, the
     initial conditions, the outcome, the versions (`io.hdf5.provenance`) and ``extra`` (e.g.
     the results file and cell it was opened from)."""
-    info: dict[str, Any] = {"params": getattr(result, "params", None),
-                            "initial": getattr(result, "initial", None),
-                            "outcome": getattr(result, "outcome", None), **extra}
+    info: dict[str, Any] = {
+        "params": getattr(result, "params", None),
+        "initial": getattr(result, "initial", None),
+        "outcome": getattr(result, "outcome", None),
+        **extra,
+    }
     info.update({k: (v.item() if hasattr(v, "item") else v) for k, v in provenance().items()})
-    return {"Title": f"suitcase_jax trajectory: {_outcome_text(result)}",
-            "Software": f"suitcase_jax {info['suitcase_jax_version']}",
-            "Description": json.dumps(info, sort_keys=True, default=str)}
+    return {
+        "Title": f"suitcase_jax trajectory: {_outcome_text(result)}",
+        "Software": f"suitcase_jax {info['suitcase_jax_version']}",
+        "Description": json.dumps(info, sort_keys=True, default=str),
+    }
 
 
 # --------------------------------------------------------------------------- snapshots
-_EVENT_WORDS = {"liftoff": "lift-off", "capture": "capture", "overturn": "overturn",
-                "jackknife": "jackknife"}
+_EVENT_WORDS = {
+    "liftoff": "lift-off",
+    "capture": "capture",
+    "overturn": "overturn",
+    "jackknife": "jackknife",
+}
 
 
 def snapshot_moments(result) -> list[dict[str, Any]]:
@@ -608,7 +711,7 @@ def snapshot_moments(result) -> list[dict[str, Any]]:
         kind = ev["event"]
         if kind == "touchdown" and ev.get("impact"):
             label = f"impact {ev['wheel']} ({abs(ev['zdot']):.2f} m/s)"
-        elif kind == "release":       # a free wheel leaves its contact spring: off the ground
+        elif kind == "release":  # a free wheel leaves its contact spring: off the ground
             label = f"{ev['wheel']} leaves the ground"
         elif kind == "liftoff":
             label = f"lift-off {ev['wheel']} ({ev['from']}→{ev['to']})"
@@ -624,19 +727,22 @@ def snapshot_moments(result) -> list[dict[str, Any]]:
             moments.append({"t": float(ev["t"]), "labels": [label]})
     end = getattr(result, "outcome", None) or "end"
     if end == "overturned":
-        end += {1: " (left up)", -1: " (right up)"}.get(int(getattr(result, "overturn_side", 0)),
-                                                         "")
+        end += {1: " (left up)", -1: " (right up)"}.get(
+            int(getattr(result, "overturn_side", 0)), ""
+        )
     if abs(moments[-1]["t"] - t[-1]) <= 1e-9 and len(moments) > 1:
         if not any(x in ("overturn", "jackknife") for x in moments[-1]["labels"]):
             moments[-1]["labels"].append(end)
         else:
-            moments[-1]["labels"] = [end if x in ("overturn", "jackknife") else x
-                                     for x in moments[-1]["labels"]]
+            moments[-1]["labels"] = [
+                end if x in ("overturn", "jackknife") else x for x in moments[-1]["labels"]
+            ]
     else:
         moments.append({"t": float(t[-1]), "labels": [end]})
     for mo in moments:
-        mo["sample"] = int(np.clip(np.searchsorted(t, mo["t"] + 1e-12, side="right") - 1, 0,
-                                   t.size - 1))
+        mo["sample"] = int(
+            np.clip(np.searchsorted(t, mo["t"] + 1e-12, side="right") - 1, 0, t.size - 1)
+        )
     return moments
 
 
@@ -651,8 +757,9 @@ def pick_moments(moments: Sequence[dict], max_panels: int) -> list[dict]:
     return [moments[i] for i in keep]
 
 
-def plot_snapshots(result, *, max_panels: int = 8, panel_size: float = 2.3, fig=None,
-                   title: str | None = None):
+def plot_snapshots(
+    result, *, max_panels: int = 8, panel_size: float = 2.3, fig=None, title: str | None = None
+):
     """A strip of poses at the run's events, like the paper's Fig. 6: the start, lift-offs,
     impacts, captures and the outcome, each labelled with its time, its events and the motion
     state just after; at most ``max_panels`` (evenly spread over the run, start and end kept;
@@ -681,12 +788,20 @@ def plot_snapshots(result, *, max_panels: int = 8, panel_size: float = 2.3, fig=
         i = mo["sample"]
         code = int(art.state[i])
         heights = f"z_L {_mm(art.m['L'][i, 2])}, z_R {_mm(art.m['R'][i, 2])} mm"
-        ax.set_title(f"({k + 1}) t = {art.t[i]:.3f} s\n" + "\n".join(mo["labels"])
-                     + f"\nstate {STATES[code]}; {heights}", fontsize=7,
-                     color=STATE_COLORS[STATES[code]], pad=0)
+        ax.set_title(
+            f"({k + 1}) t = {art.t[i]:.3f} s\n"
+            + "\n".join(mo["labels"])
+            + f"\nstate {STATES[code]}; {heights}",
+            fontsize=7,
+            color=STATE_COLORS[STATES[code]],
+            pad=0,
+        )
         artists.append(art)
-    shown = (f"{n} instants" if n == len(allm) else
-             f"{n} of {len(allm)} instants (evenly spread; start and end kept)")
+    shown = (
+        f"{n} instants"
+        if n == len(allm)
+        else f"{n} of {len(allm)} instants (evenly spread; start and end kept)"
+    )
     head = title if title is not None else f"{_outcome_text(result)} — {shown}"
     fig.suptitle(head, fontsize=9)
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.78, wspace=0.0)
@@ -725,7 +840,7 @@ def plot_paths(result, *, fig=None, title: str | None = None, figsize=(10.0, 7.0
     plan.legend(fontsize="x-small", loc="best")
     rear.axhline(0.0, color="0.5", lw=0.6)
     rear.set_aspect("equal", adjustable="datalim")
-    rear.invert_xaxis()           # seen from behind: the left (+y) on the left
+    rear.invert_xaxis()  # seen from behind: the left (+y) on the left
     rear.set_xlabel("y [m] (seen from behind: left on the left)")
     rear.set_ylabel("z [m]")
     rear.set_title("view from behind (z against y)", fontsize="small")

@@ -2,6 +2,7 @@
 
 They are not physics: the outcome follows a rule given by the caller.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -21,8 +22,7 @@ AXIS_ATTRS: dict[str, dict[str, str]] = {
 }
 
 
-def synthetic_results(axes: Mapping[str, np.ndarray],
-                      rule: Callable[..., np.ndarray]):
+def synthetic_results(axes: Mapping[str, np.ndarray], rule: Callable[..., np.ndarray]):
     """A Dataset over ``axes`` (name -> 1-D values, in order) whose ``outcome`` is
     ``rule(**grids)`` (integer codes of `OUTCOMES`, -1 = not computed), with the usual
     diagnostics (``t_outcome``, ``max_roll``, ``max_heading``, ``impacts_L``, ``impacts_R``)."""
@@ -34,17 +34,26 @@ def synthetic_results(axes: Mapping[str, np.ndarray],
     outcome = np.asarray(rule(**grids)).astype(np.int8)
     if outcome.shape != tuple(v.size for v in vals):
         outcome = np.broadcast_to(outcome, tuple(v.size for v in vals)).astype(np.int8)
-    coords = {n: (n, v, AXIS_ATTRS.get(n, {"units": "1", "long_name": n}))
-              for n, v in zip(names, vals)}
+    coords = {
+        n: (n, v, AXIS_ATTRS.get(n, {"units": "1", "long_name": n})) for n, v in zip(names, vals)
+    }
     beta = np.abs(grids.get("beta0", np.zeros(outcome.shape)))
     ds = xr.Dataset(
         {
-            "outcome": (names, outcome, {
-                "long_name": "outcome of the trajectory",
-                "flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
-                "flag_meanings": " ".join(OUTCOMES)}),
-            "t_outcome": (names, np.where(outcome >= 0, 1.0 + beta, np.nan),
-                          {"units": "s", "long_name": "time of the outcome"}),
+            "outcome": (
+                names,
+                outcome,
+                {
+                    "long_name": "outcome of the trajectory",
+                    "flag_values": np.arange(len(OUTCOMES), dtype=np.int8),
+                    "flag_meanings": " ".join(OUTCOMES),
+                },
+            ),
+            "t_outcome": (
+                names,
+                np.where(outcome >= 0, 1.0 + beta, np.nan),
+                {"units": "s", "long_name": "time of the outcome"},
+            ),
             "max_roll": (names, 1.5 * beta, {"units": "rad", "long_name": "maximum |roll|"}),
             "max_heading": (names, 0.5 * beta, {"units": "rad", "long_name": "maximum |heading|"}),
             "impacts_L": (names, np.zeros(outcome.shape, np.int32), {"long_name": "impacts L"}),

@@ -10,6 +10,7 @@ comm (bound to 127.0.0.1), so these subclasses skip `start_http_server`.  ``run 
 Imported only when such a cluster is made (it imports `distributed`), and by the spawned
 worker processes, which unpickle `QuietWorker` by name.
 """
+
 from __future__ import annotations
 
 from distributed import Scheduler, Worker
@@ -18,7 +19,7 @@ from distributed.http.routing import RoutingApplication
 
 def _no_http_server(self, routes, dashboard_address, default_port=0, ssl_options=None):
     """`ServerNode.start_http_server` without the server: nothing listens."""
-    self.http_application = RoutingApplication([])     # closed by _stop_services: empty
+    self.http_application = RoutingApplication([])  # closed by _stop_services: empty
     self.http_server = None
 
 

@@ -9,6 +9,7 @@ computed from (see `config_hash`); `docs/sweeps.md` is the user-facing reference
 Every error is a `UserError` whose message names the offending key and value.  Nothing here
 writes anything.
 """
+
 from __future__ import annotations
 
 import copy
@@ -24,9 +25,8 @@ from .. import batch
 from ..errors import UserError, check_nesting, parse_assignments
 from ..io.hdf5 import config_sha256
 from ..io.paths import check_input_file
-from ..model.params import FIELDS, Params, ParamError
-from ..schema import (ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, Initial,
-                      units_of)
+from ..model.params import FIELDS, ParamError, Params
+from ..schema import ANGLE_NAMES, DERIVED_FIELDS, DERIVED_NAMES, INITIAL_NAMES, Initial, units_of
 from .grid import point_values, tile_inputs, tile_range
 
 # version of the resolved-config layout recorded in files.  2 (model v4): psi0 is the paper's
@@ -50,9 +50,9 @@ DEFAULT_MAX_POINTS = 10_000_000
 # live on every device (batch.MAX_BATCH_SIZE), a chunk's step count is an int32 on the device.
 MAX_TILE_SIZE = 1 << 20
 MAX_CHUNK_STEPS = 1 << 20
-MAX_AXIS_VALUES = 10_000_000   # values of one axis (they are listed in the recorded config)
-MAX_GRID_POINTS = 10 ** 12     # the most sweep.max_points / --max-points may allow
-MAX_DEPTH = 16              # tables/arrays nested deeper than this are no sweep config
+MAX_AXIS_VALUES = 10_000_000  # values of one axis (they are listed in the recorded config)
+MAX_GRID_POINTS = 10**12  # the most sweep.max_points / --max-points may allow
+MAX_DEPTH = 16  # tables/arrays nested deeper than this are no sweep config
 
 SECTIONS = ("sweep", "params", "initial", "integration", "axes")
 SWEEP_KEYS = ("name", "mode", "out", "tile_size", "max_points")
@@ -122,7 +122,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise UserError(f"config file path {shown!r} contains a NUL character")
     if not Path(path).exists():
         raise UserError(f"config file not found: {shown!r}")
-    p = check_input_file(path, "config file")        # a FIFO or a device: refused, not read
+    p = check_input_file(path, "config file")  # a FIFO or a device: refused, not read
     try:
         text = p.read_bytes().decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -137,7 +137,7 @@ def parse_toml(text: str, what: str) -> dict[str, Any]:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{what} is not valid TOML: {exc}") from None
-    except ValueError as exc:             # an integer of thousands of digits
+    except ValueError as exc:  # an integer of thousands of digits
         raise UserError(f"{what}: {' '.join(str(exc).split()[:12])}") from None
     except RecursionError:
         raise UserError(f"{what} is nested too deeply (more than {MAX_DEPTH} levels)") from None
@@ -150,12 +150,17 @@ def check_depth(value: Any, what: str, limit: int = MAX_DEPTH) -> None:
     check_nesting(value, what, limit)
 
 
-def load_config(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-                out: str | Path | None = None, max_points: int | None = None) -> SweepConfig:
+def load_config(
+    path: str | Path,
+    overrides: list[str] | dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    max_points: int | None = None,
+) -> SweepConfig:
     """Read ``path``, apply ``--set`` overrides (``["params.v=1.5", ...]``) and resolve."""
     raw = read_toml(path)
-    return resolve_config(raw, overrides, default_name=Path(path).stem, out=out,
-                          max_points=max_points)
+    return resolve_config(
+        raw, overrides, default_name=Path(path).stem, out=out, max_points=max_points
+    )
 
 
 # --------------------------------------------------------------------------- overrides
@@ -168,16 +173,19 @@ def _section_of_bare(name: str) -> str:
         return "params"
     raise UserError(
         f"unknown override {name!r}: use a dotted path (sweep.tile_size, params.v, axes.v.num, ...)"
-        f" or a bare parameter name ({', '.join(AXIS_NAMES)})")
+        f" or a bare parameter name ({', '.join(AXIS_NAMES)})"
+    )
 
 
-def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None
-                    ) -> dict[str, Any]:
+def apply_overrides(
+    raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None
+) -> dict[str, Any]:
     """Return a copy of ``raw`` with the overrides applied.
 
     A dotted key sets that path (``axes.v.num=8``); a bare parameter name goes to [params],
     [integration] (dt, t_end) or [initial] (beta0, omega0, psi0, chi0).  Giving one of
-    psi0/chi0 drops the other from [initial] and [axes] (they are alternatives).  An override wins over the file:
+    psi0/chi0 drops the other from [initial] and [axes] (they are alternatives).  An override wins
+    over the file:
     fixing a value that the file sweeps drops that axis, sweeping (``axes.X...``) a value the file
     fixes drops the fixed value, and setting ``values`` of an axis drops its start/stop/num (and
     vice versa).  Conflicts among the overrides themselves are reported by validation.
@@ -203,8 +211,10 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] |
                     if isinstance(cfg.get(sec), dict):
                         cfg[sec].pop(other, None)
         if section not in SECTIONS:
-            raise UserError(f"unknown config section {section!r} in override {key!r}; "
-                            f"known: {', '.join(SECTIONS)}")
+            raise UserError(
+                f"unknown config section {section!r} in override {key!r}; "
+                f"known: {', '.join(SECTIONS)}"
+            )
         if section == "axes":
             if len(parts) not in (2, 3):
                 raise UserError(f"bad override key {key!r}: use axes.NAME.KEY or axes.NAME={{...}}")
@@ -221,8 +231,11 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str] | dict[str, Any] |
                 sub = parts[2]
                 if first and isinstance(axes.get(axname), dict):
                     # the file's spec of the other form is superseded
-                    drop = ("start", "stop", "num") if sub == "values" else (
-                        ("values",) if sub in ("start", "stop", "num") else ())
+                    drop = (
+                        ("start", "stop", "num")
+                        if sub == "values"
+                        else (("values",) if sub in ("start", "stop", "num") else ())
+                    )
                     for d in drop:
                         axes[axname].pop(d, None)
                 ax = axes.setdefault(axname, {})
@@ -257,7 +270,7 @@ def _is_number(x: Any) -> bool:
 
 def _shown(x: Any) -> str:
     """repr of a value, an integer of many digits shortened (its repr could be 4000 digits)."""
-    if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 10 ** 30:
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) >= 10**30:
         return f"an integer of {len(str(abs(x)))} digits"
     text = repr(x)
     return text if len(text) <= 200 else text[:200] + "..."
@@ -281,8 +294,10 @@ def _int(key: str, x: Any, lo: int = 1, hi: int | None = None, why: str = "") ->
     if x < lo:
         raise UserError(f"config: {key} = {_shown(x)} must be >= {lo}")
     if hi is not None and x > hi:
-        raise UserError(f"config: {key} = {_shown(x)} is more than the limit of {hi}"
-                        + (f" ({why})" if why else ""))
+        raise UserError(
+            f"config: {key} = {_shown(x)} is more than the limit of {hi}"
+            + (f" ({why})" if why else "")
+        )
     return int(x)
 
 
@@ -297,8 +312,10 @@ def _check_keys(section: str, table: dict[str, Any], allowed: tuple[str, ...], h
     for k in table:
         if k not in allowed:
             extra = f" ({hint})" if hint else ""
-            raise UserError(f"config: unknown key {section}.{k} = {_shown(table[k])}{extra}; "
-                            f"known: {', '.join(allowed)}")
+            raise UserError(
+                f"config: unknown key {section}.{k} = {_shown(table[k])}{extra}; "
+                f"known: {', '.join(allowed)}"
+            )
 
 
 def _param_value(key: str, name: str, x: Any) -> Any:
@@ -319,63 +336,86 @@ def _no_duplicates(key: str, arr: np.ndarray, how: str) -> None:
     _, first, counts = np.unique(arr, return_index=True, return_counts=True)
     if np.any(counts > 1):
         j = int(np.argmax(counts > 1))
-        raise UserError(f"config: {key} {how} the value {_fmt(arr[first[j]])} {counts[j]} times; "
-                        "an axis needs distinct values")
+        raise UserError(
+            f"config: {key} {how} the value {_fmt(arr[first[j]])} {counts[j]} times; "
+            "an axis needs distinct values"
+        )
 
 
 def _parse_axis(name: str, spec: Any, max_points: int = DEFAULT_MAX_POINTS) -> Axis:
     key = f"axes.{name}"
     if name not in AXIS_NAMES:
-        raise UserError(f"config: unknown axis {key}: not a parameter or initial condition; "
-                        f"known: {', '.join(AXIS_NAMES)}")
+        raise UserError(
+            f"config: unknown axis {key}: not a parameter or initial condition; "
+            f"known: {', '.join(AXIS_NAMES)}"
+        )
     if not isinstance(spec, dict):
-        raise UserError(f"config: {key} = {_shown(spec)} must be a table with start/stop/num or values")
+        raise UserError(
+            f"config: {key} = {_shown(spec)} must be a table with start/stop/num or values"
+        )
     _check_keys(key, spec, AXIS_KEYS)
     if "values" in spec:
         other = [k for k in ("start", "stop", "num") if k in spec]
         if other:
-            raise UserError(f"config: {key} gives both values and {other[0]} = {spec[other[0]]!r};"
-                            " use either values or start/stop/num")
+            raise UserError(
+                f"config: {key} gives both values and {other[0]} = {spec[other[0]]!r};"
+                " use either values or start/stop/num"
+            )
         vals = spec["values"]
         if not isinstance(vals, list) or not vals:
             raise UserError(f"config: {key}.values = {_shown(vals)} must be a non-empty list")
         if len(vals) > min(max_points, MAX_AXIS_VALUES):
-            raise UserError(f"config: {key}.values lists {len(vals)} values, more than the limit "
-                            f"of {min(max_points, MAX_AXIS_VALUES)}")
+            raise UserError(
+                f"config: {key}.values lists {len(vals)} values, more than the limit "
+                f"of {min(max_points, MAX_AXIS_VALUES)}"
+            )
         if name == "flight":
             for i, v in enumerate(vals):
                 if not isinstance(v, bool):
-                    raise UserError(f"config: {key}.values[{i}] = {_shown(v)} must be true or false")
+                    raise UserError(
+                        f"config: {key}.values[{i}] = {_shown(v)} must be true or false"
+                    )
             arr = np.asarray(vals, dtype=bool)
         else:
-            arr = np.asarray([_number(f"{key}.values[{i}]", v) for i, v in enumerate(vals)],
-                             dtype=np.float64)
+            arr = np.asarray(
+                [_number(f"{key}.values[{i}]", v) for i, v in enumerate(vals)], dtype=np.float64
+            )
         _no_duplicates(key, arr, "values = [...] lists")
         return Axis(name, arr, {"values": arr.tolist()})
     missing = [k for k in ("start", "stop", "num") if k not in spec]
     if missing:
-        raise UserError(f"config: {key} needs start, stop and num (or values); "
-                        f"{key}.{missing[0]} is missing")
+        raise UserError(
+            f"config: {key} needs start, stop and num (or values); {key}.{missing[0]} is missing"
+        )
     if name == "flight":
         raise UserError(f"config: {key} must be given as values = [true, false]")
     start = _number(f"{key}.start", spec["start"])
     stop = _number(f"{key}.stop", spec["stop"])
     num = _int(f"{key}.num", spec["num"], 1)
     if num > max_points:  # before numpy allocates it
-        raise UserError(f"config: {key}.num = {_shown(num)} is more than the grid limit of "
-                        f"{max_points} points; raise sweep.max_points (or run --max-points) if "
-                        "you mean it")
+        raise UserError(
+            f"config: {key}.num = {_shown(num)} is more than the grid limit of "
+            f"{max_points} points; raise sweep.max_points (or run --max-points) if "
+            "you mean it"
+        )
     if num > MAX_AXIS_VALUES:
-        raise UserError(f"config: {key}.num = {_shown(num)} is more than the limit of "
-                        f"{MAX_AXIS_VALUES} values of one axis")
+        raise UserError(
+            f"config: {key}.num = {_shown(num)} is more than the limit of "
+            f"{MAX_AXIS_VALUES} values of one axis"
+        )
     arr = np.linspace(start, stop, num, dtype=np.float64)
     _no_duplicates(key, arr, f"(start = {start:g}, stop = {stop:g}, num = {num}) gives")
     return Axis(name, arr, {"start": start, "stop": stop, "num": num})
 
 
-def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | None = None, *,
-                   default_name: str = "sweep", out: str | Path | None = None,
-                   max_points: int | None = None) -> SweepConfig:
+def resolve_config(
+    raw: dict[str, Any],
+    overrides: list[str] | dict[str, Any] | None = None,
+    *,
+    default_name: str = "sweep",
+    out: str | Path | None = None,
+    max_points: int | None = None,
+) -> SweepConfig:
     """Validate a parsed TOML dict (plus overrides) and return the resolved `SweepConfig`.
 
     ``max_points`` (default: the config's sweep.max_points, else DEFAULT_MAX_POINTS) bounds the
@@ -387,8 +427,10 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     raw = apply_overrides(raw, overrides)
     for k in raw:
         if k not in SECTIONS:
-            raise UserError(f"config: unknown section or key {k!r} = {raw[k]!r}; "
-                            f"known sections: {', '.join(SECTIONS)}")
+            raise UserError(
+                f"config: unknown section or key {k!r} = {raw[k]!r}; "
+                f"known sections: {', '.join(SECTIONS)}"
+            )
     sweep = _table(raw, "sweep")
     params_t = _table(raw, "params")
     initial_t = _table(raw, "initial")
@@ -400,8 +442,9 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     if not isinstance(name, str) or not name.strip():
         raise UserError(f"config: sweep.name = {_shown(name)} must be a non-empty string")
     if any(ord(c) < 32 or ord(c) == 127 for c in name):
-        raise UserError(f"config: sweep.name = {name!r} must not contain control characters "
-                        "(NUL, newline, ...)")
+        raise UserError(
+            f"config: sweep.name = {name!r} must not contain control characters (NUL, newline, ...)"
+        )
     mode = sweep.get("mode", "L")
     if not isinstance(mode, str) or mode.upper() not in MODES:
         raise UserError(f"config: sweep.mode = {mode!r} must be one of L, R, B")
@@ -409,8 +452,7 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     if out is None:
         out = sweep.get("out", f"results/{name}.h5")
         if not isinstance(out, str) or not out.strip():
-            raise UserError(f"config: sweep.out = {_shown(out)} must be a non-empty path "
-                            "string")
+            raise UserError(f"config: sweep.out = {_shown(out)} must be a non-empty path string")
     elif not str(out).strip():
         raise UserError(f"output path {str(out)!r} is empty: give a file name")
     if "\0" in str(out):
@@ -418,15 +460,25 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     out_path = Path(out)
     if out_path.name.endswith(".partial"):
         raise UserError(f"config: output path {str(out_path)!r} must not end in .partial")
-    tile_size = _int("sweep.tile_size", sweep.get("tile_size", DEFAULT_TILE_SIZE), 1,
-                     MAX_TILE_SIZE, "points a tile holds in memory at once")
+    tile_size = _int(
+        "sweep.tile_size",
+        sweep.get("tile_size", DEFAULT_TILE_SIZE),
+        1,
+        MAX_TILE_SIZE,
+        "points a tile holds in memory at once",
+    )
     if max_points is None:
-        max_points = _int("sweep.max_points", sweep.get("max_points", DEFAULT_MAX_POINTS), 1,
-                          MAX_GRID_POINTS)
-    elif isinstance(max_points, bool) or not isinstance(max_points, int) or not (
-            1 <= max_points <= MAX_GRID_POINTS):
-        raise UserError(f"max_points {_shown(max_points)} must be an integer from 1 to "
-                        f"{MAX_GRID_POINTS}")
+        max_points = _int(
+            "sweep.max_points", sweep.get("max_points", DEFAULT_MAX_POINTS), 1, MAX_GRID_POINTS
+        )
+    elif (
+        isinstance(max_points, bool)
+        or not isinstance(max_points, int)
+        or not (1 <= max_points <= MAX_GRID_POINTS)
+    ):
+        raise UserError(
+            f"max_points {_shown(max_points)} must be an integer from 1 to {MAX_GRID_POINTS}"
+        )
 
     for k in params_t:
         if k in INTEGRATION_FIELDS:
@@ -436,11 +488,20 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
     _check_keys("params", params_t, PARAM_FIELDS, "Params fields")
     _check_keys("initial", initial_t, INITIAL_NAMES)
     _check_keys("integration", integ_t, INTEGRATION_KEYS)
-    batch_size = _int("integration.batch_size",
-                      integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)), 1,
-                      batch.MAX_BATCH_SIZE, "lanes computed side by side on each device")
-    chunk_steps = _int("integration.chunk_steps", integ_t.get("chunk_steps", DEFAULT_CHUNK_STEPS),
-                       1, MAX_CHUNK_STEPS, "steps between refills of the batch")
+    batch_size = _int(
+        "integration.batch_size",
+        integ_t.get("batch_size", min(DEFAULT_BATCH_SIZE, tile_size)),
+        1,
+        batch.MAX_BATCH_SIZE,
+        "lanes computed side by side on each device",
+    )
+    chunk_steps = _int(
+        "integration.chunk_steps",
+        integ_t.get("chunk_steps", DEFAULT_CHUNK_STEPS),
+        1,
+        MAX_CHUNK_STEPS,
+        "steps between refills of the batch",
+    )
 
     # axes (table order = dimension order)
     axes: list[Axis] = []
@@ -450,10 +511,12 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
         n_points *= axes[-1].size  # a Python int: no overflow
         if n_points > max_points:
             shape = " x ".join(str(a.size) for a in axes)
-            raise UserError(f"config: the grid has {n_points} points ({shape}"
-                            f"{' x ...' if len(axes) < len(axes_t) else ''}), more than the limit "
-                            f"of {max_points}; raise sweep.max_points (or run --max-points) if "
-                            "you mean it")
+            raise UserError(
+                f"config: the grid has {n_points} points ({shape}"
+                f"{' x ...' if len(axes) < len(axes_t) else ''}), more than the limit "
+                f"of {max_points}; raise sweep.max_points (or run --max-points) if "
+                "you mean it"
+            )
     if not axes:
         raise UserError("config: no [axes.NAME] table: a sweep needs at least one axis")
     axis_set = {a.name for a in axes}
@@ -465,8 +528,10 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
                 continue
             key = f"{sec}.{k}"
             if k in axis_set:
-                raise UserError(f"config: {key} = {_shown(v)} is also swept as axes.{k}; "
-                                "a value is either fixed or an axis")
+                raise UserError(
+                    f"config: {key} = {_shown(v)} is also swept as axes.{k}; "
+                    "a value is either fixed or an axis"
+                )
             if k in INITIAL_NAMES:
                 given[k] = (key, _number(key, v))
             else:
@@ -474,21 +539,37 @@ def resolve_config(raw: dict[str, Any], overrides: list[str] | dict[str, Any] | 
 
     fixed = {n: FIELDS[n][0] for n in FIELDS if n not in axis_set}
     fixed.update({k: v for k, (_, v) in given.items() if k in FIELDS})
-    angles = [f"initial.{n}" if n in initial_t else f"axes.{n}" for n in ANGLE_NAMES
-              if n in initial_t or n in axis_set]
+    angles = [
+        f"initial.{n}" if n in initial_t else f"axes.{n}"
+        for n in ANGLE_NAMES
+        if n in initial_t or n in axis_set
+    ]
     if len(angles) == 2:
-        raise UserError(f"config: {angles[0]} and {angles[1]} are both given: give either psi0 "
-                        "(the paper's L/R coordinate) or chi0 (the heading), not both")
+        raise UserError(
+            f"config: {angles[0]} and {angles[1]} are both given: give either psi0 "
+            "(the paper's L/R coordinate) or chi0 (the heading), not both"
+        )
     defaults = ("omega0", "psi0") if not angles else ("omega0",)
     initial = {n: 0.0 for n in defaults if n not in axis_set}
     initial.update({k: v for k, (_, v) in given.items() if k in INITIAL_NAMES})
     if "beta0" not in axis_set and "beta0" not in initial:
-        raise UserError("config: initial.beta0 is missing: give [initial] beta0 = ... or sweep "
-                        "it with [axes.beta0]")
+        raise UserError(
+            "config: initial.beta0 is missing: give [initial] beta0 = ... or sweep "
+            "it with [axes.beta0]"
+        )
 
-    cfg = SweepConfig(name=name, mode=mode, out=out_path, tile_size=tile_size,
-                      batch_size=batch_size, chunk_steps=chunk_steps, fixed=fixed,
-                      initial=initial, axes=tuple(axes), resolved={})
+    cfg = SweepConfig(
+        name=name,
+        mode=mode,
+        out=out_path,
+        tile_size=tile_size,
+        batch_size=batch_size,
+        chunk_steps=chunk_steps,
+        fixed=fixed,
+        initial=initial,
+        axes=tuple(axes),
+        resolved={},
+    )
     _validate_grid(cfg, given)
     resolved = _resolved_dict(cfg, given)
     return dataclasses.replace(cfg, resolved=resolved)
@@ -514,19 +595,28 @@ def check_starts(cfg: SweepConfig, t: int, params: Params, ic: Initial) -> None:
     start (its index in the flattened grid) and its grid point."""
     a, _ = tile_range(cfg, t)
     try:
-        batch.check_starts(params, cfg.mode, ic.beta0, ic.omega0, first=a, total=cfg.n_points,
-                           **{cfg.angle_given: ic.angle})
+        batch.check_starts(
+            params,
+            cfg.mode,
+            ic.beta0,
+            ic.omega0,
+            first=a,
+            total=cfg.n_points,
+            **{cfg.angle_given: ic.angle},
+        )
     except ParamError as exc:
         msg = " ".join(str(exc).split())
         if isinstance(exc, batch.StartError):
             pts = point_values(cfg, exc.index, exc.index + 1)
-            msg += " at the grid point " + ", ".join(f"axes.{k} = {_fmt(v[0])}"
-                                                    for k, v in pts.items())
+            msg += " at the grid point " + ", ".join(
+                f"axes.{k} = {_fmt(v[0])}" for k, v in pts.items()
+            )
         raise UserError(f"config: {msg}") from None
 
 
-def _param_hint(exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]],
-                t: int) -> str:
+def _param_hint(
+    exc: ParamError, cfg: SweepConfig, given: dict[str, tuple[str, Any]], t: int
+) -> str:
     """The refusal with the grid point that caused it: the swept values at the first bad point
     of tile t (a fixed value such as params.h can only be wrong together with an axis value)."""
     msg = " ".join(str(exc).split())
@@ -568,19 +658,28 @@ def _resolved_dict(cfg: SweepConfig, given: dict[str, tuple[str, Any]]) -> dict[
             params[n] = bool(res[n])
         else:
             params[n] = float(res[n])
-    integration: dict[str, Any] = {n: float(cfg.fixed[n]) for n in INTEGRATION_FIELDS
-                                   if n not in axis_set}
+    integration: dict[str, Any] = {
+        n: float(cfg.fixed[n]) for n in INTEGRATION_FIELDS if n not in axis_set
+    }
     integration["batch_size"] = cfg.batch_size
     integration["chunk_steps"] = cfg.chunk_steps
     axes = []
     for a in cfg.axes:
-        entry: dict[str, Any] = {"name": a.name, "units": units_of(a.name), **a.spec,
-                                 "values": a.values.tolist()}
+        entry: dict[str, Any] = {
+            "name": a.name,
+            "units": units_of(a.name),
+            **a.spec,
+            "values": a.values.tolist(),
+        }
         axes.append(entry)
     return {
         "format": FORMAT,
-        "sweep": {"name": cfg.name, "mode": cfg.mode, "out": str(cfg.out),
-                  "tile_size": cfg.tile_size},
+        "sweep": {
+            "name": cfg.name,
+            "mode": cfg.mode,
+            "out": str(cfg.out),
+            "tile_size": cfg.tile_size,
+        },
         "params": params,
         "initial": {k: float(v) for k, v in cfg.initial.items()},
         "initial_angle": cfg.angle_given,

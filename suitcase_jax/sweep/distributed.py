@@ -19,13 +19,15 @@ result reaches the client once, when a run of it completes.
 Dask (``pip install "suitcase_jax[dask]"``) is imported only here, and only when a cluster is
 asked for.
 """
+
 from __future__ import annotations
 
 import contextlib
 import os
 import time
 import uuid
-from typing import Any, Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from .. import batch
 from ..errors import UserError
@@ -69,11 +71,12 @@ def check_devices(devices) -> None:
 def check_options(workers, scheduler) -> int | None:
     """Validate ``workers`` / ``scheduler`` (at most one); returns workers as an int."""
     if workers is not None and scheduler is not None:
-        raise UserError("--workers and --scheduler exclude each other: --workers starts a "
-                        "local cluster, --scheduler uses a running one")
+        raise UserError(
+            "--workers and --scheduler exclude each other: --workers starts a "
+            "local cluster, --scheduler uses a running one"
+        )
     if scheduler is not None and isinstance(scheduler, str) and not scheduler.strip():
-        raise UserError("--scheduler '': give the scheduler's address, e.g. "
-                        "tcp://host:8786")
+        raise UserError("--scheduler '': give the scheduler's address, e.g. tcp://host:8786")
     return None if workers is None else positive_int(workers, "--workers")
 
 
@@ -83,8 +86,9 @@ def import_distributed():
         import dask
         import distributed
     except ImportError as exc:
-        raise UserError(f"--workers/--scheduler need Dask, which is not installed ({exc}): "
-                        f"{EXTRA_HINT}") from None
+        raise UserError(
+            f"--workers/--scheduler need Dask, which is not installed ({exc}): {EXTRA_HINT}"
+        ) from None
     # worker processes are spawned, never forked: this process has JAX (and its threads)
     dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
     return distributed
@@ -95,8 +99,7 @@ def worker_devices(n_workers: int, devices=None) -> int:
     """JAX devices each LocalCluster worker runs its tiles on: ``devices`` if a number, else
     the cores shared out (at least 1), so that the workers together use one device per
     core."""
-    if devices is not None and not (isinstance(devices, str)
-                                    and devices.strip().lower() == "all"):
+    if devices is not None and not (isinstance(devices, str) and devices.strip().lower() == "all"):
         return positive_int(devices, "--devices")
     return max(1, cpu_cores() // n_workers)
 
@@ -123,8 +126,13 @@ def local_cluster(n_workers: int, *, dashboard: str | bool | None = None, **kwar
     distributed = import_distributed()
     if dashboard:
         address = f"{LOOPBACK}:8787" if dashboard is True else str(dashboard)
-        opts = dict(n_workers=n_workers, threads_per_worker=1, processes=True,
-                    host=LOOPBACK, dashboard_address=address)
+        opts = dict(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host=LOOPBACK,
+            dashboard_address=address,
+        )
         opts.update(kwargs)
         return distributed.LocalCluster(**opts)
     if kwargs:
@@ -136,24 +144,44 @@ def local_cluster(n_workers: int, *, dashboard: str | bool | None = None, **kwar
     # lazy: it imports Dask (optional)
     from ._dask_services import QuietScheduler, QuietWorker
 
-    scheduler = {"cls": QuietScheduler,
-                 "options": dict(host=LOOPBACK, port=0, protocol="tcp://", dashboard=False,
-                                 dashboard_address=None)}
-    worker = {"cls": distributed.Nanny,
-              "options": dict(host=LOOPBACK, protocol="tcp://", nthreads=1, dashboard=False,
-                              dashboard_address=None, worker_class=QuietWorker,
-                              memory_limit=parse_memory_limit("auto", 1, n_workers,
-                                                             logger=logging.getLogger(__name__)),
-                              silence_logs=logging.WARN)}
-    return distributed.SpecCluster(scheduler=scheduler, worker=worker,
-                                   workers={i: worker for i in range(n_workers)},
-                                   silence_logs=logging.WARN)
+    scheduler = {
+        "cls": QuietScheduler,
+        "options": dict(
+            host=LOOPBACK, port=0, protocol="tcp://", dashboard=False, dashboard_address=None
+        ),
+    }
+    worker = {
+        "cls": distributed.Nanny,
+        "options": dict(
+            host=LOOPBACK,
+            protocol="tcp://",
+            nthreads=1,
+            dashboard=False,
+            dashboard_address=None,
+            worker_class=QuietWorker,
+            memory_limit=parse_memory_limit(
+                "auto", 1, n_workers, logger=logging.getLogger(__name__)
+            ),
+            silence_logs=logging.WARN,
+        ),
+    }
+    return distributed.SpecCluster(
+        scheduler=scheduler,
+        worker=worker,
+        workers={i: worker for i in range(n_workers)},
+        silence_logs=logging.WARN,
+    )
 
 
 @contextlib.contextmanager
-def connect(*, workers: int | None = None, scheduler=None, devices=None,
-            log: Callable[[str], None] = lambda s: None,
-            dashboard: str | bool | None = None) -> Iterator[tuple[Any, Any]]:
+def connect(
+    *,
+    workers: int | None = None,
+    scheduler=None,
+    devices=None,
+    log: Callable[[str], None] = lambda s: None,
+    dashboard: str | bool | None = None,
+) -> Iterator[tuple[Any, Any]]:
     """(client, devices for each worker's tiles): a `distributed.Client` of a new
     LocalCluster of ``workers`` processes (closed on exit), each running its tiles on
     `worker_devices`; or of ``scheduler``: an address (``tcp://host:8786``), a cluster
@@ -169,9 +197,11 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
             # on another thread, and xarray then asks for it when writing a file)
             client = distributed.Client(cluster, set_as_default=False)
             try:
-                log(f"local Dask cluster: {workers} worker process(es), {per} JAX "
+                log(
+                    f"local Dask cluster: {workers} worker process(es), {per} JAX "
                     f"device(s) each, on {LOOPBACK}"
-                    + (f"; dashboard {cluster.dashboard_link}" if dashboard else ""))
+                    + (f"; dashboard {cluster.dashboard_link}" if dashboard else "")
+                )
                 yield client, per
             finally:
                 client.close()
@@ -185,8 +215,9 @@ def connect(*, workers: int | None = None, scheduler=None, devices=None,
         client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         where = scheduler if isinstance(scheduler, str) else type(scheduler).__name__
-        raise UserError(f"--scheduler {where!r}: cannot connect: "
-                        f"{' '.join(str(exc).split())}") from None
+        raise UserError(
+            f"--scheduler {where!r}: cannot connect: {' '.join(str(exc).split())}"
+        ) from None
     try:
         n = len(client.scheduler_info().get("workers", {}))
         log(f"Dask scheduler {client.scheduler.address}: {n} worker(s) now")
@@ -205,12 +236,15 @@ def _worker_setup(cache_dir: str | None) -> None:
 
     configure()
 
-    if cache_dir and not jax.config.jax_compilation_cache_dir \
-            and not os.environ.get("SUITCASE_JAX_NO_CACHE"):
+    if (
+        cache_dir
+        and not jax.config.jax_compilation_cache_dir
+        and not os.environ.get("SUITCASE_JAX_NO_CACHE")
+    ):
         try:
             os.makedirs(cache_dir, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", cache_dir)
-        except OSError:      # not reachable from this machine: run without the cache
+        except OSError:  # not reachable from this machine: run without the cache
             pass
 
 
@@ -222,19 +256,34 @@ def run_tile(cfg, t: int, devices=None, cache_dir: str | None = None) -> dict[st
 
     # Params and starts checked when the client resolved cfg: built once here, unchecked
     params, ic = tile_inputs(cfg, t, validate=False)
-    out = list(batch.run_tiles([(t, params, ic.beta0, ic.omega0, ic.angle)], cfg.mode,
-                               angle_given=cfg.angle_given, batch_size=cfg.batch_size,
-                               chunk_steps=cfg.chunk_steps, devices=devices, checked=True))
-    if len(out) != 1 or out[0][0] != t:     # pragma: no cover - a bug, never silent
+    out = list(
+        batch.run_tiles(
+            [(t, params, ic.beta0, ic.omega0, ic.angle)],
+            cfg.mode,
+            angle_given=cfg.angle_given,
+            batch_size=cfg.batch_size,
+            chunk_steps=cfg.chunk_steps,
+            devices=devices,
+            checked=True,
+        )
+    )
+    if len(out) != 1 or out[0][0] != t:  # pragma: no cover - a bug, never silent
         raise RuntimeError(f"run_tile: the engine returned {len(out)} tiles for tile {t}")
     return {"result": out[0][1], "seconds": time.perf_counter() - t0, "pid": os.getpid()}
 
 
 # --------------------------------------------------------------------------- on the client
-def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = lambda: False,
-              progress: Callable[[int], Any] | None = None, devices=None,
-              stats: dict | None = None, log: Callable[[str], None] = lambda s: None
-              ) -> Iterator[tuple[int, dict]]:
+def run_tiles(
+    client,
+    cfg,
+    tiles: Iterable[int],
+    *,
+    stop: Callable[[], bool] = lambda: False,
+    progress: Callable[[int], Any] | None = None,
+    devices=None,
+    stats: dict | None = None,
+    log: Callable[[str], None] = lambda s: None,
+) -> Iterator[tuple[int, dict]]:
     """Run the tiles (indices) of ``cfg`` as tasks on ``client``'s cluster; yields
     (tile, results) in completion order, each tile once.
 
@@ -252,18 +301,20 @@ def run_tiles(client, cfg, tiles: Iterable[int], *, stop: Callable[[], bool] = l
     futures = {}
     for t in tiles:
         key = f"suitcase-{cfg.name}-tile-{t}-{run}"
-        futures[client.submit(run_tile, cfg, t, devices, cache_dir, key=key,
-                              priority=-t, retries=RETRIES)] = t
+        futures[
+            client.submit(
+                run_tile, cfg, t, devices, cache_dir, key=key, priority=-t, retries=RETRIES
+            )
+        ] = t
     if stats is not None:
-        stats.update(tiles=0, worker_s=0.0, first_s=None, submitted=time.perf_counter(),
-                     pids=set())
+        stats.update(tiles=0, worker_s=0.0, first_s=None, submitted=time.perf_counter(), pids=set())
     stopped = False
     try:
         for fut in distributed.as_completed(list(futures), loop=client.loop):
             t = futures.pop(fut)
             if fut.cancelled():
                 continue
-            out = fut.result()          # a task's exception is raised here, after its retries
+            out = fut.result()  # a task's exception is raised here, after its retries
             fut.release()
             if stats is not None:
                 stats["tiles"] += 1

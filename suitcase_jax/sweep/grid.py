@@ -5,6 +5,7 @@ axis varies fastest.  Tile ``t`` holds the points ``[t*tile_size, min((t+1)*tile
 Nothing here materialises the whole grid: a tile's inputs are built from its index range.
 ``cfg`` is a `SweepConfig` (sweep/config.py, which imports this module).
 """
+
 from __future__ import annotations
 
 from typing import Any

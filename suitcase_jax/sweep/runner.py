@@ -3,8 +3,10 @@
 Memory is bounded by the tile size: a tile's inputs are built from its index range
 (`grid.tile_inputs`) when the engine needs them, and its results are written to the (partial)
 file, flushed, and dropped as it completes; at most a few tiles are in flight at a time (those
-whose trajectories occupy the engine's lanes).  See docs/sweeps.md for the resume and interruption semantics.
+whose trajectories occupy the engine's lanes).  See docs/sweeps.md for the resume and
+interruption semantics.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -14,12 +16,12 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
-
-import numpy as np
+from typing import Any
 
 import jax
+import numpy as np
 
 from .. import batch
 from ..errors import UserError
@@ -76,19 +78,11 @@ def derived_tables(cfg: SweepConfig) -> dict[str, tuple[tuple[str, ...], np.ndar
 
 
 def _derive_values(fields: dict[str, Any], name: str, k: int) -> np.ndarray:
-    p = Params(**fields)
-    try:
-        d = jax.jit(jax.vmap(derive))(p)
-        if name == "c":
-            return np.asarray(d.c, dtype=np.float64)
-        i = ("J_axle", "J_length", "J_normal").index(name)
-        return np.asarray(d.J[:, i], dtype=np.float64)
-    except Exception:  # pragma: no cover - fallback if derive's interface changes
-        vals = np.empty(k)
-        for i in range(k):
-            vals[i] = Params(**{n: np.asarray(v)[i].item() for n, v in fields.items()}
-                             ).resolved()[name]
-        return vals
+    d = jax.jit(jax.vmap(derive))(Params(**fields))
+    if name == "c":
+        return np.asarray(d.c, dtype=np.float64)
+    i = ("J_axle", "J_length", "J_normal").index(name)
+    return np.asarray(d.J[:, i], dtype=np.float64).reshape(k)
 
 
 # --------------------------------------------------------------------------- Ctrl-C
@@ -123,10 +117,19 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
-              progress: bool = True, log: Callable[[str], None] = _stderr,
-              devices=None, workers: int | None = None, scheduler=None,
-              stats: dict | None = None, dashboard: str | bool | None = None) -> SweepResult:
+def run_sweep(
+    cfg: SweepConfig,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] = _stderr,
+    devices=None,
+    workers: int | None = None,
+    scheduler=None,
+    stats: dict | None = None,
+    dashboard: str | bool | None = None,
+) -> SweepResult:
     """Run (or resume) ``cfg`` into ``cfg.out``; see docs/sweeps.md.
 
     The pending tiles are streamed through the engine (`batch.run_tiles`: the batches stay
@@ -145,18 +148,18 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
     output or its partial file is looked at and held to the end; a second run on the same
     output is refused at once.
     """
-    require_x64("run_sweep")      # before any file is touched
+    require_x64("run_sweep")  # before any file is touched
     cluster = workers is not None or scheduler is not None
     if cluster:
         workers = dist.check_options(workers, scheduler)
-        dist.check_devices(devices)         # the number is checked by each worker
-        dist.import_distributed()           # a missing extra is refused before any work
+        dist.check_devices(devices)  # the number is checked by each worker
+        dist.import_distributed()  # a missing extra is refused before any work
         if dashboard and workers is None:
             raise UserError("--dashboard needs --workers (a --scheduler's cluster has its own)")
     else:
         if dashboard:
             raise UserError("--dashboard needs --workers (it is the local cluster's)")
-        batch.resolve_devices(devices)      # a bad value is refused before any work
+        batch.resolve_devices(devices)  # a bad value is refused before any work
 
     out = check_output_path(cfg.out, "output", make_parents=True)
     part = check_output_path(hdf5.partial_path(out), "partial output", make_parents=True)
@@ -165,10 +168,21 @@ def run_sweep(cfg: SweepConfig, *, resume: bool = False, force: bool = False,
         # one writer per output: taken before the output or its partial is looked at, held
         # until the file is renamed (or kept) and closed
         with output_lock(out):
-            return _sweep_locked(cfg, out, part, resume=resume, force=force,
-                                 progress=progress, log=log, devices=devices,
-                                 cluster=cluster, workers=workers, scheduler=scheduler,
-                                 stats=stats, dashboard=dashboard)
+            return _sweep_locked(
+                cfg,
+                out,
+                part,
+                resume=resume,
+                force=force,
+                progress=progress,
+                log=log,
+                devices=devices,
+                cluster=cluster,
+                workers=workers,
+                scheduler=scheduler,
+                stats=stats,
+                dashboard=dashboard,
+            )
     finally:
         remove_empty_folders(made)
 
@@ -184,13 +198,12 @@ def make_folders(folder: Path) -> list[Path]:
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"cannot make the output folder {str(folder)!r}: {os_cause(exc)}") \
-            from None
+        raise UserError(f"cannot make the output folder {str(folder)!r}: {os_cause(exc)}") from None
     return missing
 
 
 def remove_empty_folders(folders: list[Path]) -> None:
-    for d in folders:               # innermost first; a folder with anything in it stays
+    for d in folders:  # innermost first; a folder with anything in it stays
         try:
             d.rmdir()
         except OSError:
@@ -205,9 +218,22 @@ class _WriteError(Exception):
         self.path, self.exc, self.doing = path, exc, doing
 
 
-def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, force: bool,
-                  progress: bool, log: Callable[[str], None], devices, cluster: bool,
-                  workers, scheduler, stats, dashboard=None) -> SweepResult:
+def _sweep_locked(
+    cfg: SweepConfig,
+    out: Path,
+    part: Path,
+    *,
+    resume: bool,
+    force: bool,
+    progress: bool,
+    log: Callable[[str], None],
+    devices,
+    cluster: bool,
+    workers,
+    scheduler,
+    stats,
+    dashboard=None,
+) -> SweepResult:
     """`run_sweep` under the output's lock."""
     t0 = time.perf_counter()
     if resume and not os.path.lexists(part) and out.exists():
@@ -218,12 +244,21 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
             except hdf5.READ_ERRORS as exc:
                 raise hdf5.damaged(out, exc) from None
         if old != cfg.sha256:
-            raise UserError(f"cannot resume: {str(out)!r} is complete but from a different "
-                            f"config (hash {old[:12]} vs {cfg.sha256[:12]}); use --force to "
-                            "overwrite it")
+            raise UserError(
+                f"cannot resume: {str(out)!r} is complete but from a different "
+                f"config (hash {old[:12]} vs {cfg.sha256[:12]}); use --force to "
+                "overwrite it"
+            )
         log(f"{out} is already complete; nothing to resume")
-        return SweepResult(path=out, status="already complete", counts=counts,
-                           tiles_done=cfg.n_tiles, n_tiles=cfg.n_tiles, n_computed=0, wall_s=0.0)
+        return SweepResult(
+            path=out,
+            status="already complete",
+            counts=counts,
+            tiles_done=cfg.n_tiles,
+            n_tiles=cfg.n_tiles,
+            n_computed=0,
+            wall_s=0.0,
+        )
 
     f = derived = None
     if resume and os.path.lexists(part):
@@ -234,24 +269,42 @@ def _sweep_locked(cfg: SweepConfig, out: Path, part: Path, *, resume: bool, forc
         if out.exists() and not force:
             raise UserError(f"output {str(out)!r} exists; use --force to overwrite it")
         if os.path.lexists(part) and not force:
-            raise UserError(f"a partial run {str(part)!r} exists; use --resume to continue it or "
-                            "--force to start over")
+            raise UserError(
+                f"a partial run {str(part)!r} exists; use --resume to continue it or "
+                "--force to start over"
+            )
         derived = derived_tables(cfg)
 
     try:
         with contextlib.ExitStack() as stack:
             client = None
-            if cluster:   # connected before a new file is made: a bad address leaves none
-                client, devices = stack.enter_context(dist.connect(
-                    workers=workers, scheduler=scheduler, devices=devices, log=log,
-                    dashboard=dashboard))
+            if cluster:  # connected before a new file is made: a bad address leaves none
+                client, devices = stack.enter_context(
+                    dist.connect(
+                        workers=workers,
+                        scheduler=scheduler,
+                        devices=devices,
+                        log=log,
+                        dashboard=dashboard,
+                    )
+                )
             if f is None:
-                f = _create(part, cfg, derived, force)      # its room reserved in there
+                f = _create(part, cfg, derived, force)  # its room reserved in there
             else:
                 _reserve(f, part, cfg)
             # the file is closed (and, if complete, renamed) before the cluster is
-            return _run_tiles(cfg, f, part, out, t0, progress=progress, log=log,
-                              devices=devices, client=client, stats=stats)
+            return _run_tiles(
+                cfg,
+                f,
+                part,
+                out,
+                t0,
+                progress=progress,
+                log=log,
+                devices=devices,
+                client=client,
+                stats=stats,
+            )
     finally:
         if f is not None:
             _close_quietly(f)
@@ -271,11 +324,10 @@ def _create(part: Path, cfg: SweepConfig, derived, force: bool):
     for old in (part, new):
         if os.path.lexists(old):
             assert force or old == new, "a partial file is removed only with --force"
-            try:            # a killed create's leftover (`new`) goes whatever the flags
+            try:  # a killed create's leftover (`new`) goes whatever the flags
                 old.unlink()
             except OSError as exc:
-                raise UserError(f"cannot remove the old {str(old)!r}: {os_cause(exc)}") \
-                    from None
+                raise UserError(f"cannot remove the old {str(old)!r}: {os_cause(exc)}") from None
     try:
         f = hdf5.create(new, cfg, derived)
     except (OSError, RuntimeError) as exc:
@@ -284,17 +336,18 @@ def _create(part: Path, cfg: SweepConfig, derived, force: bool):
         err = _plain_error(exc)
         gc_and_remove(new)
         need = hdf5.estimate_size(cfg, derived) / 1e6
-        raise UserError(f"cannot write {str(part)!r}: {os_cause(err)} (the results need "
-                        f"about {need:.3g} MB); nothing was kept") from None
+        raise UserError(
+            f"cannot write {str(part)!r}: {os_cause(err)} (the results need "
+            f"about {need:.3g} MB); nothing was kept"
+        ) from None
     try:
         hdf5.sync_file(new)
-        os.rename(new, part)        # the open file keeps its inode: `file_identity` holds
+        os.rename(new, part)  # the open file keeps its inode: `file_identity` holds
     except OSError as exc:
         _close_quietly(f)
         with contextlib.suppress(OSError):
             new.unlink()
-        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was kept") \
-            from None
+        raise UserError(f"cannot create {str(part)!r}: {os_cause(exc)}; nothing was kept") from None
     return f
 
 
@@ -321,9 +374,11 @@ def _reserve(f, part: Path, cfg: SweepConfig) -> None:
     except OSError as exc:
         need = hdf5.expected_size(f) / 1e6
         done = int(hdf5.done_mask(f).sum())
-        raise UserError(f"cannot write {str(part)!r}: {os_cause(exc)} (the results need "
-                        f"about {need:.3g} MB); its {done} of {cfg.n_tiles} tiles done are "
-                        "kept: make room and continue with --resume") from None
+        raise UserError(
+            f"cannot write {str(part)!r}: {os_cause(exc)} (the results need "
+            f"about {need:.3g} MB); its {done} of {cfg.n_tiles} tiles done are "
+            "kept: make room and continue with --resume"
+        ) from None
 
 
 def _close_quietly(f) -> None:
@@ -335,7 +390,7 @@ def _close_quietly(f) -> None:
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *a: None
     try:
-        gc.collect()                 # objects of a failed write: released while f is open
+        gc.collect()  # objects of a failed write: released while f is open
         with contextlib.suppress(Exception):
             if f.id.valid:
                 f.close()
@@ -344,8 +399,19 @@ def _close_quietly(f) -> None:
         sys.unraisablehook = hook
 
 
-def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progress: bool,
-               log: Callable[[str], None], devices, client, stats) -> SweepResult:
+def _run_tiles(
+    cfg: SweepConfig,
+    f,
+    part: Path,
+    out: Path,
+    t0: float,
+    *,
+    progress: bool,
+    log: Callable[[str], None],
+    devices,
+    client,
+    stats,
+) -> SweepResult:
     """The pending tiles of the open (partial) file `f`, computed in this process or, with a
     Dask `client`, on its cluster; written here, each as it arrives; then the file is closed
     and, if every tile is done, renamed to `out`.  Every grid point and start was checked
@@ -357,15 +423,17 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
     finished tiles, removed when it holds none."""
     interrupted = False
     n_computed = 0
-    ident = hdf5.file_identity(f)       # the file this run writes: the one renamed at the end
+    ident = hdf5.file_identity(f)  # the file this run writes: the one renamed at the end
     done = hdf5.done_mask(f)
     try:
         pending = [int(t) for t in np.nonzero(~done)[0]]
-        done_points = sum(tile_range(cfg, t)[1] - tile_range(cfg, t)[0]
-                          for t in range(cfg.n_tiles) if done[t])
+        done_points = sum(
+            tile_range(cfg, t)[1] - tile_range(cfg, t)[0] for t in range(cfg.n_tiles) if done[t]
+        )
         bar = _progress_bar(cfg, done_points, int(done.sum()), enabled=progress)
         try:
             with _StopFlag(log) as flag:
+
                 def inputs():
                     # a tile's inputs are read when the engine needs its trajectories; after
                     # a Ctrl-C no new tile starts, the tiles in flight are finished
@@ -376,17 +444,30 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                         yield t, params, ic.beta0, ic.omega0, ic.angle
 
                 if client is None:
-                    stream = batch.run_tiles(inputs(), cfg.mode, angle_given=cfg.angle_given,
-                                             batch_size=cfg.batch_size,
-                                             chunk_steps=cfg.chunk_steps,
-                                             progress=bar.update, devices=devices,
-                                             stats=stats, checked=True)
+                    stream = batch.run_tiles(
+                        inputs(),
+                        cfg.mode,
+                        angle_given=cfg.angle_given,
+                        batch_size=cfg.batch_size,
+                        chunk_steps=cfg.chunk_steps,
+                        progress=bar.update,
+                        devices=devices,
+                        stats=stats,
+                        checked=True,
+                    )
                 else:
                     # every tile is a task; after a Ctrl-C those not yet running are
                     # cancelled, those running are finished and written
-                    stream = dist.run_tiles(client, cfg, pending, stop=lambda: flag.stop,
-                                            progress=bar.update, devices=devices,
-                                            stats=stats, log=log)
+                    stream = dist.run_tiles(
+                        client,
+                        cfg,
+                        pending,
+                        stop=lambda: flag.stop,
+                        progress=bar.update,
+                        devices=devices,
+                        stats=stats,
+                        log=log,
+                    )
                 try:
                     for t, res in stream:
                         missing = [k for k in batch.RESULT_KEYS if k not in res]
@@ -401,10 +482,9 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
                             raise _WriteError(part, _plain_error(exc)) from None
                         n_computed += b - a
                         done[t] = True
-                        bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}",
-                                            refresh=True)
+                        bar.set_postfix_str(f"tiles {int(done.sum())}/{cfg.n_tiles}", refresh=True)
                 finally:
-                    stream.close()          # stops the engine's devices after their chunk
+                    stream.close()  # stops the engine's devices after their chunk
                 if flag.stop:
                     interrupted = True
         except KeyboardInterrupt:
@@ -430,12 +510,25 @@ def _run_tiles(cfg: SweepConfig, f, part: Path, out: Path, t0: float, *, progres
 
     if interrupted:
         log(f"interrupted: {tiles_done} of {cfg.n_tiles} tiles done, kept in {part}")
-        return SweepResult(path=part, status="interrupted", counts=counts, tiles_done=tiles_done,
-                           n_tiles=cfg.n_tiles, n_computed=n_computed,
-                           wall_s=wall)
+        return SweepResult(
+            path=part,
+            status="interrupted",
+            counts=counts,
+            tiles_done=tiles_done,
+            n_tiles=cfg.n_tiles,
+            n_computed=n_computed,
+            wall_s=wall,
+        )
     hdf5.rename_into_place(part, out, ident, seal=True)
-    return SweepResult(path=out, status="complete", counts=counts, tiles_done=tiles_done,
-                       n_tiles=cfg.n_tiles, n_computed=n_computed, wall_s=wall)
+    return SweepResult(
+        path=out,
+        status="complete",
+        counts=counts,
+        tiles_done=tiles_done,
+        n_tiles=cfg.n_tiles,
+        n_computed=n_computed,
+        wall_s=wall,
+    )
 
 
 def _plain_error(exc: BaseException) -> OSError:
@@ -456,24 +549,37 @@ def _write_failed(err: _WriteError, tiles_done: int, n_tiles: int) -> UserError:
     part = err.path
     cause = os_cause(err.exc)
     if not part.parent.exists():
-        return UserError(f"cannot {err.doing} {str(part)!r}: its folder "
-                         f"{str(part.parent)!r} was removed during the run ({cause}); the "
-                         "results are lost")
+        return UserError(
+            f"cannot {err.doing} {str(part)!r}: its folder "
+            f"{str(part.parent)!r} was removed during the run ({cause}); the "
+            "results are lost"
+        )
     if tiles_done == 0:
         with contextlib.suppress(OSError):
             part.unlink()
-        return UserError(f"cannot {err.doing} {str(part)!r}: {cause}; no tile was finished, "
-                         "nothing was kept")
-    return UserError(f"cannot {err.doing} {str(part)!r}: {cause}; the {tiles_done} of "
-                     f"{n_tiles} tiles finished before are kept in it: fix the cause and "
-                     "continue with --resume")
+        return UserError(
+            f"cannot {err.doing} {str(part)!r}: {cause}; no tile was finished, nothing was kept"
+        )
+    return UserError(
+        f"cannot {err.doing} {str(part)!r}: {cause}; the {tiles_done} of "
+        f"{n_tiles} tiles finished before are kept in it: fix the cause and "
+        "continue with --resume"
+    )
 
 
 def _progress_bar(cfg: SweepConfig, initial: int, tiles_done: int, *, enabled: bool):
     from tqdm import tqdm
 
-    bar = tqdm(total=cfg.n_points, initial=initial, unit="traj", desc=cfg.name,
-               disable=not enabled, dynamic_ncols=True, file=sys.stderr, smoothing=0.1)
+    bar = tqdm(
+        total=cfg.n_points,
+        initial=initial,
+        unit="traj",
+        desc=cfg.name,
+        disable=not enabled,
+        dynamic_ncols=True,
+        file=sys.stderr,
+        smoothing=0.1,
+    )
     bar.set_postfix_str(f"tiles {tiles_done}/{cfg.n_tiles}", refresh=False)
     return bar
 
@@ -481,14 +587,18 @@ def _progress_bar(cfg: SweepConfig, initial: int, tiles_done: int, *, enabled: b
 def format_summary(res: SweepResult) -> str:
     total = sum(res.counts.values())
     head = {"complete": "done", "interrupted": "interrupted", "already complete": "complete"}
-    lines = [f"{head[res.status]}: {res.path} ({res.tiles_done}/{res.n_tiles} tiles, "
-             f"{total} trajectories)"]
+    lines = [
+        f"{head[res.status]}: {res.path} ({res.tiles_done}/{res.n_tiles} tiles, "
+        f"{total} trajectories)"
+    ]
     for name, c in res.counts.items():
         pct = 100.0 * c / total if total else 0.0
         lines.append(f"  {name:<16} {c:>8}  {pct:5.1f}%")
     if res.n_computed:
-        lines.append(f"  wall time {res.wall_s:.2f} s, {res.n_computed} trajectories computed, "
-                     f"{res.throughput:.1f} trajectories/s")
+        lines.append(
+            f"  wall time {res.wall_s:.2f} s, {res.n_computed} trajectories computed, "
+            f"{res.throughput:.1f} trajectories/s"
+        )
     return "\n".join(lines)
 
 

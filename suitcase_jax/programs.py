@@ -171,8 +171,7 @@ def program(name: str, fn, specs):
     if blob is not None:
         try:
             exported = jax.export.deserialize(bytearray(blob))
-        except Exception:  # noqa: BLE001 - a damaged entry (or another version's format):
-            # export again
+        except Exception:  # noqa: BLE001 - a damaged entry (or another version's format): export again
             exported = None
     leaves, in_tree = jax.tree_util.tree_flatten(specs)
     if exported is None:

@@ -25,8 +25,9 @@ class Discrete(NamedTuple):
     flags: jnp.ndarray  # (2,) bool: the free wheel's contact element engaged
     clock: jnp.ndarray  # (2,) dwell clock of each wheel (capture rule)
     since_lo: jnp.ndarray  # (2,) time since the wheel's own lift-off
-    resting: jnp.ndarray  # (2,) bool: the engaged free wheel's |zdot| is below v_capture
-    # (set at engagement and by guards 6, 7, cleared by `dwell`)
+    # (2,) bool: the engaged free wheel's |zdot| is below v_capture (set at engagement and by
+    # guards 6, 7, cleared by `dwell`)
+    resting: jnp.ndarray
 
 
 class Outcome(NamedTuple):

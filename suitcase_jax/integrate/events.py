@@ -47,8 +47,9 @@ from .carry import Discrete, Tally
 N_GUARDS = 8
 EPS_Z = 1e-9  # m: a wheel that has just lifted (z = 0) is not touching down again
 EPS_F = 1e-9  # N: engagement needs F > EPS_F, release F <= 0: the two guards never both fire
-EPS_V = 1e-9  # m/s: a rest begins at |zdot| <= v_capture - EPS_V, ends at |zdot| >= v_capture:
-# the wheel at a located rest's start is inside it
+# m/s: a rest begins at |zdot| <= v_capture - EPS_V, ends at |zdot| >= v_capture: the wheel at
+# a located rest's start is inside it
+EPS_V = 1e-9
 # three-state variant (docs/model.md §5, v4): an instant switch may not raise E = kinetic +
 # gravity by more than SWITCH_GAIN_TOL (the bound on their number: outcome.MAX_SWITCHES)
 SWITCH_GAIN_TOL = 1e-9  # J
@@ -240,8 +241,8 @@ class Applied(NamedTuple):
 
     d: Discrete
     x: jnp.ndarray
-    tally: Tally  # its counters updated (impacts, lift-offs, captures, energy
-    # jumps, instant switches)
+    # its counters updated (impacts, lift-offs, captures, energy jumps, instant switches)
+    tally: Tally
     excluded: jnp.ndarray  # the outcome rule `flight_excluded` holds (outcome.decide)
 
 

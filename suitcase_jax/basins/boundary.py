@@ -344,6 +344,7 @@ def _run_bisect(
                 "config's coarse map; rerun with --force"
             )
         for r in range(rounds_done):  # replay the recorded rounds
+            assert br is not None  # rounds were recorded: there are brackets
             pts = np.asarray(f["round_point"][r, :])
             oc = np.asarray(f["round_outcome"][r, :]).astype(np.int64)
             act = np.nonzero(np.isfinite(pts))[0]
@@ -1306,7 +1307,7 @@ def plot_refined(
     sx, sl = cx[order], loc[order]
     xs, first, count = np.unique(sx, return_index=True, return_counts=True)
     join = count[:-1] == count[1:]
-    if quad and xs.size > 1:  # only neighbouring fine columns
+    if col_id is not None and xs.size > 1:  # quadtree: only neighbouring fine columns
         cid = col_id[order][first]
         join &= np.diff(cid) == 1
     pairs = np.nonzero(join)[0]

@@ -634,23 +634,23 @@ def save_track(path, track: EdgeTrack, system: SuitcaseSystem | None = None, **m
     def arrays(xs):
         return np.stack([x.rows[0] if isinstance(x, LaneState) else np.asarray(x) for x in xs])
 
-    extra = {}
+    extra: dict[str, Any] = {}
     first = track.states[0] if track.segments else None
     if isinstance(first, LaneState):
         extra["consts"] = first.consts[0]
     if all(seg.states_b for seg in track.segments):
-        extra["states_b"] = arrays([x for seg in track.segments for x in seg.states_b])
+        extra["states_b"] = arrays([x for seg in track.segments for x in seg.states_b or []])
+    extra.update({k: np.asarray(v) for k, v in meta.items()})
     np.savez_compressed(
         path,
         t=track.t,
         states=arrays(track.states),
         seg_start=seg_start,
-        **extra,
         separation=np.concatenate([s.separation for s in track.segments]),
         eps=np.array([s.eps for s in track.segments]),
         bisections=track.bisections,
         classified=track.classified,
-        **{k: np.asarray(v) for k, v in meta.items()},
+        **extra,
     )
 
 

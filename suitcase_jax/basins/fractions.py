@@ -278,7 +278,9 @@ def parse_sampling(table: Mapping[str, Any] | None, cfg, **overrides: Any) -> Sa
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise UserError(f"sampling: seed = {seed!r} must be a non-negative integer")
     else:
-        seed = int(np.random.SeedSequence().entropy % (2**63))
+        entropy = np.random.SeedSequence().entropy  # an int when none is given
+        assert isinstance(entropy, int)
+        seed = entropy % (2**63)
     hw = _num("halfwidth", table.get("halfwidth", 0.01))
     if not 0 < hw < 0.5:
         raise UserError(f"sampling: halfwidth = {hw:g} must be in (0, 0.5)")
@@ -444,13 +446,13 @@ def to_dataset(res: FractionsResult, cfg=None):
     def grid(a, extra=()):
         return a.reshape(shape + tuple(extra))
 
-    coords = {
+    coords: dict[str, tuple] = {
         a.name: (a.name, a.values, {"units": units_of(a.name), "long_name": long_name_of(a.name)})
         for a in res.axes
     }
     coords["outcome"] = ("outcome", np.array(OUTCOMES, dtype=object))
     od = dims + ("outcome",)
-    data = {
+    data: dict[str, tuple] = {
         "count": (od, grid(res.counts, (K,)), {"long_name": "samples ending in the outcome"}),
         "fraction": (od, grid(frac, (K,)), {"long_name": "outcome fraction", "units": "1"}),
         "lower": (od, grid(lo, (K,)), {"long_name": "lower confidence bound", "units": "1"}),

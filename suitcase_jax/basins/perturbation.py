@@ -96,13 +96,14 @@ def minimal_fatal_perturbation(
     tol = check_tol(tol)
     names = tuple(names)
     if refs is None:
-        refs = [DEFAULT_REFS[n] for n in names]
+        scales = np.array([DEFAULT_REFS[n] for n in names], dtype=np.float64)
     elif isinstance(refs, Mapping):
-        refs = [refs[n] for n in names]
-    refs = np.asarray(refs, dtype=np.float64)
-    if refs.shape != (len(names),) or not np.all(np.isfinite(refs) & (refs > 0)):
+        scales = np.array([refs[n] for n in names], dtype=np.float64)
+    else:
+        scales = np.asarray(refs, dtype=np.float64)
+    if scales.shape != (len(names),) or not np.all(np.isfinite(scales) & (scales > 0)):
         raise UserError(
-            f"reference scales {refs.tolist()} must be one positive number per "
+            f"reference scales {scales.tolist()} must be one positive number per "
             f"perturbed value ({', '.join(names)})"
         )
     cases = np.asarray(cases, dtype=np.float64)
@@ -121,7 +122,7 @@ def minimal_fatal_perturbation(
 
     def physical(rows):  # rows [case..., s * u (scaled)] -> [case..., physical]
         out = rows.copy()
-        out[:, p:] *= refs
+        out[:, p:] *= scales
         return out
 
     s = s_max * np.arange(1, k + 1) / k
@@ -164,13 +165,13 @@ def minimal_fatal_perturbation(
         outcome[ci, ri] = br.lab_hi
         evaluations += br.evaluations
         rounds = br.rounds
-    any_ray = np.isfinite(radius).any(axis=1)
+    any_ray = np.any(np.isfinite(radius), axis=1, keepdims=False)
     ray = np.where(any_ray, np.argmin(np.where(np.isfinite(radius), radius, np.inf), axis=1), -1)
     mfp = np.where(any_ray, radius[np.arange(nc), np.maximum(ray, 0)], np.nan)
-    point = np.where(any_ray[:, None], mfp[:, None] * u[np.maximum(ray, 0)] * refs, np.nan)
+    point = np.where(any_ray[:, None], mfp[:, None] * u[np.maximum(ray, 0)] * scales, np.nan)
     return MFPResult(
         names=names,
-        refs=refs,
+        refs=scales,
         directions=u,
         radius=radius,
         lo=rlo,

@@ -244,9 +244,9 @@ def apply_overrides(
                 ax[sub] = value
                 set_axis_keys[axname].add(sub)
             # sweeping a value the file fixes: the override wins
-            sec = _section_of_bare(axname) if axname in AXIS_NAMES else None
-            if sec and isinstance(cfg.get(sec), dict) and axname not in set_fixed:
-                cfg[sec].pop(axname, None)
+            fixed_in = _section_of_bare(axname) if axname in AXIS_NAMES else None
+            if fixed_in and isinstance(cfg.get(fixed_in), dict) and axname not in set_fixed:
+                cfg[fixed_in].pop(axname, None)
         else:
             node = cfg
             for p in parts[:-1]:

@@ -101,12 +101,6 @@ def interval(k, n, confidence: float = 0.95, method: str = "wilson"):
     raise UserError(f"unknown interval {method!r}; use one of {', '.join(INTERVALS)}")
 
 
-def samples_for_halfwidth(halfwidth: float, p: float = 0.5, confidence: float = 0.95) -> int:
-    """Normal-approximation sample count for a half-width at fraction p (9604 for 0.01, 0.5)."""
-    z = _z(confidence)
-    return int(math.ceil(z * z * p * (1 - p) / halfwidth**2))
-
-
 # --------------------------------------------------------------------------- sampling spec
 @dataclasses.dataclass(frozen=True)
 class Variable:

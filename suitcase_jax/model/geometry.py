@@ -87,18 +87,6 @@ def rotz(a):
     return V.marr(rotz_t(a))
 
 
-def roty(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    z, o = jnp.zeros_like(a), jnp.ones_like(a)
-    return jnp.array([[c, z, s], [z, o, z], [-s, z, c]])
-
-
-def rotx(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    z, o = jnp.zeros_like(a), jnp.ones_like(a)
-    return jnp.array([[o, z, z], [z, c, -s], [z, s, c]])
-
-
 def zyx_t(yaw, pitch, roll):
     """Q = Rz(yaw) Ry(pitch) Rx(roll) as a tuple matrix (written out)."""
     return zyx_cs(*zyx_trig(yaw, pitch, roll))
@@ -148,11 +136,6 @@ def zyx_rates_cs(c, s, tan_pitch, cos_pitch, omega):
     w0 = c * omega[0] + s * omega[1]  # Rz(yaw)^T omega
     w1 = -s * omega[0] + c * omega[1]
     return (omega[2] + w0 * tan_pitch, w1, w0 / cos_pitch)
-
-
-def zyx_rates(ang, omega):
-    """Z-Y-X angle rates from the inertial angular velocity omega."""
-    return V.arr(zyx_rates_t(ang[0], ang[1], V.v3(omega)))
 
 
 def heading_t(Q):

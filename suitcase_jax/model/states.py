@@ -183,11 +183,6 @@ def one_wheel_pose(der, side, beta, psi):
     return V.marr(V.mm(rotz_t(psi), rot_t(a, beta)))
 
 
-def one_wheel_psi_rate(p, der, side, beta, psi):
-    """No-slip of the rolling wheel: psi_dot(beta, psi) (the beta_dot term vanishes)."""
-    return _one_wheel_frame(p, der, side, beta, psi)[2]
-
-
 def one_wheel_omega(p, der, side, beta, psi, Omega):
     _, a_w, psid, _, _ = _one_wheel_frame(p, der, side, beta, psi)
     return V.arr(V.add(V.scale(psid, EZ), V.scale(Omega, a_w))), psid
